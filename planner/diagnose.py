@@ -1,0 +1,106 @@
+"""Fast feasibility pre-checks that explain *why* there is no plan.
+
+They run in milliseconds before any solver: a gap wider than the robot's reach
+comes back ``infeasible`` with a reason a user can act on, instead of a long
+branch-and-bound that ends in a timeout. Each check returns a message or None.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import numpy as np
+from shapely.geometry import Point, Polygon
+
+from .model.context import ModelContext
+from .plan import LEGS
+
+
+def _poly(s) -> Polygon:  # type: ignore[no-untyped-def]
+    v = s.inset_vertices if s.inset_vertices is not None else s.vertices
+    return Polygon(np.asarray(v)[:, :2])
+
+
+def start_stance(problem) -> str | None:  # type: ignore[no-untyped-def]
+    from .model.kinematics import rot2
+
+    rob = problem.robot
+    nom = np.asarray(rob.nominal_feet_m)[:, :2]
+    feet = np.asarray(problem.start.xy)[None, :] + nom @ rot2(problem.start.yaw).T
+    for leg, (x, y) in zip(LEGS, feet, strict=True):
+        if not problem.terrain.surfaces_under(float(x), float(y)):
+            return (f"start stance not on any surface: in its nominal stance at start "
+                    f"{tuple(round(v, 3) for v in problem.start.xy)} the {leg} foot would be at "
+                    f"({x:.2f}, {y:.2f}), over no surface; move the start")
+    return None
+
+
+def reach_checks(ctx: ModelContext, footsteps: int, step_reach_m: float, stance_radius_m: float) -> str | None:
+    """Goal distance against the reach of the footsteps, goal stance, and surface connectivity."""
+    p = ctx.problem
+    usable = [s for s in ctx.surfaces if s.inset_vertices is not None]
+    if not usable:
+        return "no surface is large enough for a foot once shrunk by the safety margin"
+    assert ctx.goal_feet is not None and ctx.initial_feet is not None
+    # goal stance: every goal foot needs a surface within its kinematic box
+    rob = p.robot
+    lo, hi = np.asarray(rob.reach_lower_m), np.asarray(rob.reach_upper_m)
+    box_r = float(np.max(np.linalg.norm((hi - lo)[:, :2], axis=1)) / 2)
+    for leg in range(4):
+        pt = Point(*ctx.goal_feet[leg, :2])
+        dmin = min(_poly(s).distance(pt) for s in usable)
+        if dmin > box_r:
+            gx, gy = p.goal.xy
+            return (f"goal ({gx:.2f}, {gy:.2f}) is not over a usable surface: the {LEGS[leg]} foot of a "
+                    f"stance there would be {dmin:.2f} m from the nearest surface (reach {box_r:.2f} m)")
+    # distance
+    per_leg = math.ceil(footsteps / 4)
+    dist = float(np.linalg.norm(np.asarray(p.goal.xy) - np.asarray(p.start.xy)))
+    reach = per_leg * step_reach_m + box_r
+    if dist > reach:
+        return (f"goal {dist:.2f} m away but at most {reach:.2f} m reachable with {footsteps} footsteps "
+                f"({per_leg} per leg, {step_reach_m:.2f} m per step); plan more footsteps")
+    # connectivity of surfaces within one step of each other
+    polys = [_poly(s) for s in usable]
+    z_lo = np.array([np.min(np.asarray(s.vertices)[:, 2]) for s in usable])
+    z_hi = np.array([np.max(np.asarray(s.vertices)[:, 2]) for s in usable])
+    z_reach = float(np.max(hi[:, 2] - lo[:, 2])) + 2 * box_r * 0  # no body pitch: front/hind share the CoM height
+    n = len(usable)
+    adj = [[] for _ in range(n)]  # type: list[list[int]]
+    for i in range(n):
+        for j in range(i + 1, n):
+            gap = polys[i].distance(polys[j])
+            dz = max(0.0, max(z_lo[i], z_lo[j]) - min(z_hi[i], z_hi[j]))
+            if gap <= step_reach_m and dz <= z_reach + 1e-9:
+                adj[i].append(j)
+                adj[j].append(i)
+    start_ids = {i for i in range(n) for leg in range(4)
+                 if polys[i].distance(Point(*ctx.initial_feet[leg, :2])) <= 1e-6}
+    if not start_ids:
+        start_ids = {int(np.argmin([pl.distance(Point(*ctx.initial_feet[0, :2])) for pl in polys]))}
+    goal_ids = {i for i in range(n) if any(polys[i].distance(Point(*ctx.goal_feet[leg, :2])) <= box_r
+                                         for leg in range(4))}
+    seen = set(start_ids)
+    queue = deque(start_ids)
+    while queue:
+        i = queue.popleft()
+        for j in adj[i]:
+            if j not in seen:
+                seen.add(j)
+                queue.append(j)
+    if not seen & goal_ids:
+        # explain with the reached surface nearest to the goal
+        goal_pt = Point(*p.goal.xy)
+        last = min(seen, key=lambda i: polys[i].distance(goal_pt))
+        others = [j for j in range(n) if j not in seen]
+        if others:
+            nxt = min(others, key=lambda j: polys[last].distance(polys[j]))
+            gap = polys[last].distance(polys[nxt])
+            dz = max(0.0, max(z_lo[last], z_lo[nxt]) - min(z_hi[last], z_hi[nxt]))
+            why = (f"{gap:.2f} m away (one step reaches {step_reach_m:.2f} m)" if gap > step_reach_m
+                   else f"{dz:.2f} m higher or lower (the legs reach {z_reach:.2f} m vertically)")
+            return (f"no surface within reach after surface {usable[last].id!r}: the nearest next surface "
+                    f"{usable[nxt].id!r} is {why}")
+        return "the goal cannot be reached from the start over the terrain's surfaces"
+    return None

@@ -1,0 +1,108 @@
+"""The shared model under construction: variables, constraints and cost terms.
+
+Each constraint family (``gait``, ``regions``, ``yaw``, ``kinematics``,
+``swing``, ``dynamics``, ``friction``, ``torque``, ``costs``) is a function that
+takes a :class:`ModelContext`, adds its variables and constraints to it and
+stores the handles the later families need.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..problem import Problem
+from .gait import Schedule
+
+GRAVITY = np.array([0.0, 0.0, -9.81])
+
+
+def abs_le(x: Any, bound: Any) -> list[Any]:
+    """|x| ≤ bound as two linear inequalities.
+
+    Written out instead of ``cp.abs(x) <= bound``: cvxpy 1.9 propagates bounds
+    onto the auxiliary variable of ``abs`` and, for a product of a constant
+    matrix with zeros and an unbounded variable, computes 0·∞ = NaN bounds,
+    which HiGHS then reads as a fixed column and declares the model infeasible.
+    """
+    return [x <= bound, -x <= bound]
+
+
+@dataclass
+class Fixed:
+    """Integer decisions of the MILP handed to the conic stage.
+
+    Attributes:
+        swing: (N_t, 4) gait matrix.
+        surfaces: surface index (into ModelContext.surfaces) of every variable foothold.
+        yaw_segments: segment index of every yaw node (None: one segment).
+        footholds: (n_var, 3) MILP footholds (linearization point of the conic stage).
+    """
+
+    swing: np.ndarray
+    surfaces: np.ndarray
+    yaw_segments: np.ndarray | None
+    footholds: np.ndarray
+    com: np.ndarray
+    time: np.ndarray
+    forces: np.ndarray  # (4, K_milp, 3)
+    yaw: np.ndarray  # (n_slots + 1,)
+
+
+@dataclass
+class ModelContext:
+    problem: Problem
+    schedule: Schedule
+    stage: str  # "milp" or "conic"
+    fixed: Fixed | None = None
+    constraints: list[Any] = field(default_factory=list)
+    costs: list[Any] = field(default_factory=list)
+    binaries: int = 0
+    # filled by the families
+    surfaces: list[Any] = field(default_factory=list)  # usable Surface objects (inset not empty)
+    initial_feet: np.ndarray | None = None  # (4,3)
+    initial_surface: np.ndarray | None = None  # (4,) index into surfaces
+    goal_com: np.ndarray | None = None  # (3,) z unknown -> only xy used
+    goal_feet: np.ndarray | None = None  # (4,3) nominal stance at the goal
+    yaw_range: tuple[float, float] = (0.0, 0.0)
+    yaw_ref: float = 0.0
+    swing: Any = None  # (N_t,4) ndarray or Variable
+    contact: Any = None  # (K,4) ndarray or Expression
+    foothold_var: Any = None  # (n_var,3) Variable
+    footholds: Any = None  # (n_footholds,3) Expression incl. initial constants
+    foothold_class: Any = None  # (n_footholds, C) ndarray or Expression
+    cone_classes: list[Any] = field(default_factory=list)  # (normal, friction) per class
+    region_choice: Any = None  # Variable (n_var, R) or None
+    yaw_nodes: Any = None  # (N_t+1,) expression
+    cos_nodes: Any = None
+    sin_nodes: Any = None
+    yaw_segment_choice: Any = None
+    com: Any = None  # (K,3)
+    vel: Any = None
+    acc: Any = None
+    forces: list[Any] = field(default_factory=list)  # 4 × (K,3)
+    margin: Any = None  # (K,)
+    ang_mom: Any = None  # (K,3)
+    ang_rate: Any = None  # (K,3)
+    params: dict[str, Any] = field(default_factory=dict)
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def mass(self) -> float:
+        return float(self.problem.robot.mass_kg + self.problem.options.payload_kg)
+
+    @property
+    def n_knots(self) -> int:
+        return self.schedule.n_knots
+
+    def feet(self, leg: int) -> Any:
+        """(K,3) expression: the foothold leg ``leg`` stands on (or lifts off from) at each knot."""
+        idx = self.schedule.foothold_at[leg]
+        sel = np.zeros((self.n_knots, self.schedule.n_footholds))
+        sel[np.arange(self.n_knots), idx] = 1.0
+        return sel @ self.footholds
+
+    def is_free(self) -> bool:
+        return not isinstance(self.swing, np.ndarray)

@@ -1,0 +1,44 @@
+"""Costs (eq. 1–3): smooth CoM motion, small forces, large margin, early finish, reach the goal.
+
+MILP stage (HiGHS accepts only linear objectives): L1 surrogates,
+  q_a Σ|r̈| + q_f Σ|λ| − q_α Σα + q_t Σ_j j·T_j + q_g |r_T − r_G|₁ + q_ψ |ψ_T − ψ_G|.
+Conic stage: the paper's quadratic forms,
+  q_a Σ‖r̈‖² + q_f/(m g) Σ‖λ‖² + q_k Σ‖k‖² − q_α Σα + q_g ‖r_T − r_G‖² + q_ψ (ψ_T − ψ_G)².
+Weights are ``Options.weights`` (see :class:`planner.problem.Weights` for units).
+"""
+
+from __future__ import annotations
+
+import cvxpy as cp
+import numpy as np
+
+from .context import ModelContext
+
+
+def add_costs(ctx: ModelContext) -> cp.Expression:
+    w = ctx.problem.options.weights
+    k = ctx.n_knots
+    goal = np.asarray(ctx.problem.goal.xy)
+    goal_yaw = ctx.problem.goal.yaw
+    mg = ctx.mass * 9.81
+    terms = []
+    if ctx.stage == "milp":
+        terms.append(w.com_acceleration * cp.sum(cp.abs(ctx.acc)))
+        terms.append(w.force * sum(cp.sum(cp.abs(f)) for f in ctx.forces))
+        terms.append(-w.margin * cp.sum(ctx.margin))
+        terms.append(w.goal * cp.sum(cp.abs(ctx.com[k - 1, :2] - goal)))
+        terms.append(w.goal_yaw * cp.abs(ctx.yaw_nodes[-1] - goal_yaw))
+        slot_index = np.arange(1, ctx.schedule.n_slots + 1)
+        if ctx.is_free():
+            terms.append(w.time * cp.sum(slot_index @ ctx.swing))
+        else:  # constant for a fixed gait; kept so objectives of all gaits compare
+            terms.append(cp.Constant(w.time * float(np.sum(slot_index @ ctx.swing))))
+    else:
+        terms.append(w.com_acceleration * cp.sum_squares(ctx.acc))
+        terms.append(w.force / mg * sum(cp.sum_squares(f) for f in ctx.forces))
+        terms.append(w.angular_momentum * cp.sum_squares(ctx.ang_mom))
+        terms.append(-w.margin * cp.sum(ctx.margin))
+        terms.append(w.goal * cp.sum_squares(ctx.com[k - 1, :2] - goal))
+        terms.append(w.goal_yaw * cp.square(ctx.yaw_nodes[-1] - goal_yaw))
+    ctx.costs = terms
+    return cp.sum(cp.hstack(terms)) if len(terms) > 1 else terms[0]

@@ -1,0 +1,99 @@
+"""End-effector trajectories (eq. 13–14) and the swing-height bound.
+
+With the gait matrix known per slot, eq. 13 ("the leg reaches f_i at the end of
+its slot") and eq. 14 ("a leg that does not step stays put") hold by
+construction: every knot's foot position is the foothold the leg stands on,
+and a foot in swing flies from its lift-off foothold to its next one. The swing
+apex is ``swing_height_m`` above the higher of lift-off and touch-down; the
+model requires that apex, over the midpoint of the step, to be inside the
+leg's kinematic box relative to the CoM at mid-swing, so the swing is
+reachable. :func:`swing_positions` draws the flight between knots for the plan:
+horizontal progress by a smoothstep, height rising on a half sine to the apex
+and falling to the touch-down height.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..plan import LEGS
+from .context import ModelContext, abs_le
+from .kinematics import constraint_boxes, rot2
+
+
+def swing_height(ctx: ModelContext) -> float:
+    h = ctx.problem.options.swing_height_m
+    return float(h if h is not None else 0.25 * ctx.problem.robot.com_height_m)
+
+
+def lift_reach_m(robot) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """(4,) how far (m) each foot can rise straight above its nominal position (IK, bisection)."""
+    cached = _LIFT_CACHE.get(id(robot))
+    if cached is not None:
+        return cached
+    out = np.zeros(4)
+    for leg in range(4):
+        nominal = np.asarray(robot.nominal_feet_m[leg], float)
+        lo, hi = 0.0, float(robot.com_height_m)
+        for _ in range(14):
+            mid = 0.5 * (lo + hi)
+            _, err = robot.leg_ik(LEGS[leg], nominal + np.array([0.0, 0.0, mid]))
+            if err < 1e-4:
+                lo = mid
+            else:
+                hi = mid
+        out[leg] = 0.9 * lo
+    _LIFT_CACHE[id(robot)] = out
+    return out
+
+
+_LIFT_CACHE: dict[int, np.ndarray] = {}
+
+
+def add_swing(ctx: ModelContext) -> None:
+    if ctx.is_free():
+        return  # free gait MILP: enforced in the conic stage, where the gait matrix is fixed
+    sch = ctx.schedule
+    centre, d = constraint_boxes(ctx)
+    h_sw = swing_height(ctx)
+    rref = rot2(ctx.yaw_ref)
+    cons = ctx.constraints
+    fh = ctx.footholds
+    lift = lift_reach_m(ctx.problem.robot)
+    for leg in range(4):
+        rows = np.nonzero(sch.target_foothold[leg] >= 0)[0]
+        if len(rows) == 0:
+            continue
+        # mid-swing knot of each swing of this leg
+        groups: dict[int, list[int]] = {}
+        for kk in rows:
+            groups.setdefault(int(sch.target_foothold[leg, kk]), []).append(int(kk))
+        mids, prev, nxt = [], [], []
+        for tgt, ks in groups.items():
+            mids.append(ks[len(ks) // 2])
+            prev.append(int(sch.foothold_at[leg, ks[0]]))
+            nxt.append(tgt)
+        mids_a = np.array(mids)
+        p0 = fh[np.array(prev)]
+        p1 = fh[np.array(nxt)]
+        com = ctx.com[mids_a]
+        mid = (p0 + p1) / 2
+        delta = (mid[:, :2] - com[:, :2]) @ rref
+        cons += abs_le(delta[:, 0] - centre[leg, 0], d[leg, 0])
+        cons += abs_le(delta[:, 1] - centre[leg, 1], d[leg, 1])
+        # apex over the step's midpoint: within the leg's straight-up reach above its nominal foot
+        top = float(ctx.problem.robot.nominal_feet_m[leg][2]) + float(lift[leg])
+        cons.append(p0[:, 2] + h_sw - com[:, 2] <= top)
+        cons.append(p1[:, 2] + h_sw - com[:, 2] <= top)
+
+
+def swing_positions(p0: np.ndarray, p1: np.ndarray, phase: np.ndarray, apex_z: float) -> np.ndarray:
+    """Foot positions (n,3) at swing phases in [0, 1) from p0 to p1 with the given apex height."""
+    s = np.asarray(phase, float)
+    w = 3 * s**2 - 2 * s**3
+    xy = p0[None, :2] + (p1[:2] - p0[:2])[None, :] * w[:, None]
+    bump = np.sin(math.pi * s)
+    z = np.where(s <= 0.5, p0[2] + (apex_z - p0[2]) * bump, p1[2] + (apex_z - p1[2]) * bump)
+    return np.column_stack([xy, z])

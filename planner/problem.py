@@ -1,0 +1,217 @@
+"""Problem definition: terrain, robot, start, goal, gait and options.
+
+A :class:`Problem` is everything :func:`planner.plan` needs. Build it with
+:func:`make_problem`, which takes what the terrain file's ``task`` says for
+every argument you leave out.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+from .errors import InvalidInputError
+from .robot import Robot, load_robot
+from .terrain import Pose2D, Terrain, load_terrain
+
+GAITS: tuple[str, ...] = ("walk", "trot", "free")
+
+
+@dataclass(frozen=True)
+class Weights:
+    """Cost weights of eq. (1)–(3). Each term is summed over knots.
+
+    Attributes:
+        com_acceleration: per (m/s²) in the MILP (L1), per (m/s²)² in the conic stage.
+        force: per N (L1) / per N² (quadratic), applied to the tangential and normal force.
+        margin: reward per N of friction-cone margin α at each knot (enters with a minus sign).
+        time: per slot index of each step (free gait: finishing early is better).
+        goal: per m (L1) / per m² (quadratic) of final CoM distance to the goal.
+        goal_yaw: per rad (L1) / rad² of final yaw error.
+        angular_momentum: per N·m·s (L1) / (N·m·s)² of angular momentum about the CoM.
+    """
+
+    com_acceleration: float = 1.0
+    force: float = 1e-4
+    margin: float = 2e-3
+    time: float = 0.05
+    goal: float = 200.0
+    goal_yaw: float = 20.0
+    angular_momentum: float = 0.01
+
+
+@dataclass(frozen=True)
+class Options:
+    """Planner options. ``None`` means "derive from the robot and the terrain".
+
+    Attributes:
+        footsteps: number of footsteps N_f to plan (a multiple of 4 for free gait;
+            of 2 for trot). None: estimated from the goal distance and the robot's reach.
+        dt: knot spacing of the conic stage and of the plan, seconds.
+        swing_duration_s: duration of one swing phase, seconds (None: 1.25·sqrt(h/g)).
+        shift_duration_s: four-leg support phase before each swing, seconds
+            (None: 2·sqrt(h/g) for walk and free, 0.6·sqrt(h/g) for trot).
+        final_duration_s: standing phase at the end, seconds (None: shift duration).
+        milp_swing_knots: knots per swing phase in the MILP stage (coarse then fine).
+        time_limit_s: wall-clock limit for the MILP solve, seconds.
+        mip_gap: relative MIP gap at which HiGHS stops.
+        goal_tolerance_m: the final CoM must be within this distance of the goal (x, y).
+        max_yaw_step_rad: largest body yaw change per slot, rad.
+        swing_height_m: apex of a swing above the higher of lift-off and touch-down
+            (None: 0.25 × nominal CoM height).
+        torque_limit_fraction: fraction of the URDF effort limit the approximate
+            torque constraint J*ᵀλ ≤ τ_max may use (the exact torques at IK
+            configurations differ from the nominal-Jacobian estimate).
+        payload_kg: extra mass carried at the CoM, kg (changes gravity load and torques).
+        scp_iterations: maximum sequential linearizations of the bilinear angular
+            dynamics in the conic stage.
+        threads: HiGHS threads.
+        verify: run the independent verifier on the result.
+        weights: cost weights.
+    """
+
+    footsteps: int | None = None
+    dt: float = 0.05
+    swing_duration_s: float | None = None
+    shift_duration_s: float | None = None
+    final_duration_s: float | None = None
+    milp_swing_knots: int = 2
+    time_limit_s: float = 30.0
+    mip_gap: float = 1e-2
+    goal_tolerance_m: float = 0.03
+    max_yaw_step_rad: float = math.pi / 8
+    swing_height_m: float | None = None
+    torque_limit_fraction: float = 0.9
+    payload_kg: float = 0.0
+    scp_iterations: int = 8
+    threads: int = 1
+    verify: bool = True
+    weights: Weights = field(default_factory=Weights)
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One planning query.
+
+    Attributes:
+        terrain: validated terrain.
+        robot: robot model from its URDF.
+        start: start pose of the CoM (x, y metres; yaw rad); the robot stands in its
+            nominal stance there.
+        goal: goal pose of the CoM.
+        gait: "walk", "trot" or "free".
+        options: planner options.
+    """
+
+    terrain: Terrain
+    robot: Robot
+    start: Pose2D
+    goal: Pose2D
+    gait: str
+    options: Options
+
+    def with_options(self, **changes: Any) -> Problem:
+        return replace(self, options=replace(self.options, **changes))
+
+    def __repr__(self) -> str:
+        return (f"Problem(terrain={self.terrain.name!r}, robot={self.robot.name!r}, "
+                f"gait={self.gait!r}, start={self.start.xy}, goal={self.goal.xy}, "
+                f"footsteps={self.options.footsteps})")
+
+
+def _pose(value: Any, field_name: str) -> Pose2D:
+    if isinstance(value, Pose2D):
+        pose = value
+    else:
+        try:
+            if isinstance(value, dict):
+                xy = value["xy"]
+                yaw = value.get("yaw", 0.0)
+            else:
+                seq = list(value)
+                xy, yaw = seq[:2], (seq[2] if len(seq) > 2 else 0.0)
+            pose = Pose2D(xy=(float(xy[0]), float(xy[1])), yaw=float(yaw))
+        except (KeyError, TypeError, ValueError, IndexError):
+            raise InvalidInputError("<arguments>", field_name,
+                                    "expected (x, y[, yaw]) or {\"xy\": [x, y], \"yaw\": yaw}") from None
+    if not all(math.isfinite(v) for v in (*pose.xy, pose.yaw)):
+        raise InvalidInputError("<arguments>", field_name, "contains NaN or infinite values")
+    return pose
+
+
+def make_problem(
+    terrain: Terrain | str,
+    robot: Robot | str | None = None,
+    start: Any = None,
+    goal: Any = None,
+    gait: str | None = None,
+    options: Options | None = None,
+    **option_overrides: Any,
+) -> Problem:
+    """Build a Problem; missing pieces come from the terrain's ``task``.
+
+    Args:
+        terrain: a Terrain, a terrain file path or a bundled terrain name.
+        robot: a Robot, "hyq", "go1" or a robot TOML path (default: the task's robot).
+        start, goal: Pose2D, (x, y[, yaw]) or {"xy": [x, y], "yaw": yaw}.
+        gait: "walk", "trot" or "free" (default: the task's gait, else "walk").
+        options: Options; keyword overrides are applied on top (e.g. footsteps=8).
+    """
+    terr = terrain if isinstance(terrain, Terrain) else load_terrain(terrain)
+    task = terr.task
+    robot_ref = robot if robot is not None else (task.robot if task and task.robot else None)
+    if robot_ref is None:
+        raise InvalidInputError(terr.source, "task.robot", "no robot given and the terrain's task names none")
+    rob = robot_ref if isinstance(robot_ref, Robot) else load_robot(robot_ref)
+    start_v = start if start is not None else (task.start if task else None)
+    goal_v = goal if goal is not None else (task.goal if task else None)
+    if start_v is None:
+        raise InvalidInputError(terr.source, "task.start", "no start given and the terrain's task has none")
+    if goal_v is None:
+        raise InvalidInputError(terr.source, "task.goal", "no goal given and the terrain's task has none")
+    g = gait if gait is not None else (task.gait if task and task.gait else "walk")
+    if g not in GAITS:
+        raise InvalidInputError("<arguments>", "gait", f"{g!r} is not one of {', '.join(GAITS)}")
+    opts = options or Options()
+    if task and task.footsteps and opts.footsteps is None and "footsteps" not in option_overrides:
+        opts = replace(opts, footsteps=task.footsteps)
+    if option_overrides:
+        unknown = set(option_overrides) - set(Options.__dataclass_fields__)
+        if unknown:
+            raise InvalidInputError("<arguments>", ", ".join(sorted(unknown)), "unknown option")
+        opts = replace(opts, **option_overrides)
+    _check_options(opts, g)
+    return Problem(terrain=terr, robot=rob, start=_pose(start_v, "start"), goal=_pose(goal_v, "goal"),
+                   gait=g, options=opts)
+
+
+def _check_options(o: Options, gait: str) -> None:
+    def bad(name: str, why: str) -> None:
+        raise InvalidInputError("<options>", name, why)
+
+    if o.footsteps is not None:
+        if int(o.footsteps) != o.footsteps or o.footsteps < 1:
+            bad("footsteps", f"must be a positive integer, got {o.footsteps}")
+        if o.footsteps > 64:
+            bad("footsteps", f"{o.footsteps} is more than the supported 64 per plan; plan in pieces")
+        if gait == "trot" and o.footsteps % 2:
+            bad("footsteps", f"trot moves legs in pairs: use an even number, got {o.footsteps}")
+        if gait == "free" and o.footsteps % 4:
+            bad("footsteps", f"free gait plans the same number of steps per leg: use a multiple of 4, got {o.footsteps}")
+    for name in ("dt", "time_limit_s", "goal_tolerance_m", "max_yaw_step_rad", "torque_limit_fraction"):
+        v = getattr(o, name)
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+            bad(name, f"must be a positive finite number, got {v!r}")
+    if not 0.005 <= o.dt <= 0.2:
+        bad("dt", f"{o.dt} s is outside the supported 0.005–0.2 s")
+    if not 0 <= o.mip_gap < 1:
+        bad("mip_gap", f"must be in [0, 1), got {o.mip_gap}")
+    if o.milp_swing_knots < 1:
+        bad("milp_swing_knots", "must be at least 1")
+    if o.payload_kg < 0 or not math.isfinite(o.payload_kg):
+        bad("payload_kg", f"must be >= 0, got {o.payload_kg}")
+    for name in ("swing_duration_s", "shift_duration_s", "final_duration_s", "swing_height_m"):
+        v = getattr(o, name)
+        if v is not None and not (math.isfinite(v) and v > 0):
+            bad(name, f"must be positive, got {v}")

@@ -1,0 +1,918 @@
+"""Quadruped robot models: everything the planner needs, computed from the URDF.
+
+A robot is described by a small TOML file (bundled ones live in
+``planner/robots/``) that only names the URDF, the four foot frames and the
+nominal standing configuration::
+
+    name = "hyq"
+    description = "IIT HyQ hydraulic quadruped"
+    urdf = "example-robot-data:hyq_description/robots/hyq_no_sensors.urdf"
+    [feet]
+    LF = "lf_foot"
+    RF = "rf_foot"
+    LH = "lh_foot"
+    RH = "rh_foot"
+    [nominal]
+    srdf = "example-robot-data:hyq_description/srdf/hyq.srdf"
+    state = "standing"
+    # or, instead of srdf + state:   [nominal.joints]  lf_haa_joint = -0.2 ...
+
+``urdf`` and ``srdf`` are either ``"example-robot-data:<path>"`` (a file of the
+``example-robot-data`` package, found at run time under
+``<site-packages>/cmeel.prefix/share/example-robot-data/robots/``), a path
+relative to the TOML file, or an absolute path.
+
+Everything else (masses, inertia, hip positions, joint and effort limits, foot
+Jacobians, reach boxes) is computed from the URDF with pinocchio; nothing is
+typed by hand. Legs are always named ``LF RF LH RH`` (left-front, right-front,
+left-hind, right-hind), and arrays with one row per leg follow that order.
+
+Conventions: the model has a free-flyer root joint. ``q_nominal`` puts the base
+at ``(0, 0, h)`` with identity orientation, ``h`` chosen so that the lowest foot
+is at ``z = 0``. Positions "relative to the CoM" are ``p - com`` at the
+nominal configuration, in base axes (world axes at identity orientation).
+Units are in the names: ``_m``, ``_kg``, ``_kgm2``, ``_nm``, ``_rad``.
+
+Reach box (``reach_lower_m``, ``reach_upper_m``). The planner constrains every
+foothold with ``|foot - (com + R(yaw) c_l)| <= w_l`` where ``c_l`` and ``w_l``
+are the centre and half-width of leg ``l``'s box, so the box must be an *inner*
+approximation of what the leg reaches within its joint limits. It is built as
+follows (``h`` = nominal CoM height):
+
+1. joint limits shrunk by 2 % of each joint's range on both sides (margin);
+2. an outer box: the bounding box of the foot positions of a 10 x 10 x 10 grid
+   of joint angles within those limits;
+3. intersected with a working box around the nominal foot: x within
+   +-0.4 h, y within +-0.25 h, z from nominal - 0.2 h (body higher) to
+   nominal + 0.25 h (body lower);
+4. intersected with separation constraints: a foot stays on its own side of
+   the body's sagittal plane with ``|y_base| >= 0.3 |y_nominal,base|``, and the
+   front and hind boxes stay ``0.05 h`` away from the mid-point between the
+   front and hind nominal feet, so they never overlap in x;
+5. shrunk toward the nominal foot until every point of a 3 x 3 x 3 grid on the
+   box (corners, edge mid-points, face centres, centre) and then of a denser
+   5 x 5 x 5 grid passes IK within the margin limits with an error below
+   ``1e-4`` m: each failing point moves the faces it lies on 10 % closer to
+   the nominal foot.
+
+The grid check is a numerical certificate, not a proof: the reachable set is
+not convex in general, but with the margin on the joint limits and the dense
+final grid the box corners, faces and interior pass IK (tests check corners,
+centres and random points).
+"""
+
+from __future__ import annotations
+
+import difflib
+import functools
+import importlib.metadata
+import math
+import os
+import sys
+import sysconfig
+import threading
+import tomllib
+import xml.etree.ElementTree as ET
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from itertools import product
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+from scipy.optimize import least_squares
+
+from planner.errors import RobotError
+
+__all__ = ["LEGS", "Robot", "bundled_robots", "load_robot"]
+
+LEGS: tuple[str, ...] = ("LF", "RF", "LH", "RH")
+"""Leg names, always in this order: left-front, right-front, left-hind, right-hind."""
+
+_LEG_SIGNS: dict[str, tuple[int, int]] = {
+    "LF": (1, 1),
+    "RF": (1, -1),
+    "LH": (-1, 1),
+    "RH": (-1, -1),
+}
+_LEG_WORDS: dict[str, str] = {
+    "LF": "front-left (x > 0, y > 0)",
+    "RF": "front-right (x > 0, y < 0)",
+    "LH": "hind-left (x < 0, y > 0)",
+    "RH": "hind-right (x < 0, y < 0)",
+}
+
+_ROBOTS_DIR = Path(__file__).resolve().with_name("robots")
+_ERD_PREFIX = "example-robot-data:"
+_ERD_SUBDIR = Path("cmeel.prefix", "share", "example-robot-data", "robots")
+
+# Reach-box construction parameters (fractions of the nominal CoM height h).
+_LIMIT_MARGIN_FRAC = 0.02  # of each joint range, kept free at both ends
+_FK_GRID_PER_JOINT = 10  # outer box and IK seeds: a 10 x 10 x 10 grid of joint angles
+_WORK_HALF_X_FRAC = 0.40
+_WORK_HALF_Y_FRAC = 0.25
+_WORK_DOWN_FRAC = 0.20  # foot lower than nominal (body higher)
+_WORK_UP_FRAC = 0.25  # foot higher than nominal (body lower)
+_SAGITTAL_FRAC = 0.3  # |y_base| >= this * |nominal y_base|
+_FRONT_HIND_GAP_FRAC = 0.05
+_SHRINK_FACTOR = 0.9
+_REACH_IK_TOL_M = 1e-4
+_MIN_BOX_WIDTH_FRAC = 0.01
+
+_REVOLUTE_SHORTNAMES = {
+    "JointModelRX",
+    "JointModelRY",
+    "JointModelRZ",
+    "JointModelRevoluteUnaligned",
+}
+_TOP_KEYS = {"name", "description", "urdf", "feet", "nominal"}
+_NOMINAL_KEYS = {"srdf", "state", "joints"}
+
+
+# --------------------------------------------------------------------------- files
+
+
+@functools.lru_cache(maxsize=1)
+def _example_robot_data_dir() -> Path | None:
+    """The ``robots/`` folder of the example-robot-data package, or None."""
+    candidates: list[Path] = []
+    try:
+        dist = importlib.metadata.distribution("example-robot-data")
+        candidates.append(Path(str(dist.locate_file(_ERD_SUBDIR))))
+    except importlib.metadata.PackageNotFoundError:
+        pass
+    for key in ("purelib", "platlib"):
+        path = sysconfig.get_paths().get(key)
+        if path:
+            candidates.append(Path(path) / _ERD_SUBDIR)
+    candidates.extend(Path(entry) / _ERD_SUBDIR for entry in sys.path if entry)
+    for cand in candidates:
+        if cand.is_dir():
+            return cand.resolve()
+    return None
+
+
+def _resolve_data_path(value: str, toml_path: Path, field_name: str) -> Path:
+    """Turn a ``urdf``/``srdf`` entry of a robot TOML into an existing file path."""
+    source = str(toml_path)
+    if value.startswith(_ERD_PREFIX):
+        rel = value[len(_ERD_PREFIX) :].lstrip("/")
+        root = _example_robot_data_dir()
+        if root is None:
+            raise RobotError(
+                source,
+                field_name,
+                f"{value!r} needs the example-robot-data package, which is not installed "
+                "(pip install example-robot-data)",
+            )
+        path = root / rel
+    else:
+        path = Path(value).expanduser()
+        if not path.is_absolute():
+            path = toml_path.parent / path
+    if not path.is_file():
+        raise RobotError(source, field_name, f"file not found: {path}")
+    return path.resolve()
+
+
+def bundled_robots() -> list[str]:
+    """Names of the robots shipped with gaitplan (TOML files in ``planner/robots/``)."""
+    return sorted(p.stem for p in _ROBOTS_DIR.glob("*.toml"))
+
+
+# ---------------------------------------------------------------------- kinematics
+
+
+class _LegKinematics:
+    """Per-leg FK, Jacobian and bounded IK on the pinocchio model.
+
+    The base is fixed at the origin with identity orientation and the other
+    joints at their nominal angles; positions are returned relative to the
+    nominal CoM (``com_offset_m`` in the base frame). One ``pin.Data`` per
+    thread, so a shared (cached) robot can be used from several threads.
+    """
+
+    def __init__(
+        self,
+        model: pin.Model,
+        frame_ids: dict[str, int],
+        q_index: dict[str, np.ndarray],
+        v_index: dict[str, np.ndarray],
+        q_base_origin: np.ndarray,
+        com_offset_m: np.ndarray,
+        lower_rad: dict[str, np.ndarray],
+        upper_rad: dict[str, np.ndarray],
+        q_leg_nominal: dict[str, np.ndarray],
+    ) -> None:
+        self.model = model
+        self.frame_ids = frame_ids
+        self.q_index = q_index
+        self.v_index = v_index
+        self.q_base_origin = q_base_origin
+        self.com_offset_m = com_offset_m
+        self.lower_rad = lower_rad
+        self.upper_rad = upper_rad
+        self.q_leg_nominal = q_leg_nominal
+        self.seed_q: dict[str, np.ndarray] = {}
+        self.seed_p: dict[str, np.ndarray] = {}
+        self._local = threading.local()
+
+    def _data(self) -> pin.Data:
+        data = getattr(self._local, "data", None)
+        if data is None:
+            data = self.model.createData()
+            self._local.data = data
+        return data
+
+    def _check_leg(self, leg: str) -> None:
+        if leg not in self.frame_ids:
+            raise ValueError(f"unknown leg {leg!r}; legs are {', '.join(LEGS)}")
+
+    def fk(self, leg: str, q_leg: np.ndarray) -> np.ndarray:
+        data = self._data()
+        q = self.q_base_origin.copy()
+        q[self.q_index[leg]] = q_leg
+        pin.forwardKinematics(self.model, data, q)
+        fid = self.frame_ids[leg]
+        pin.updateFramePlacement(self.model, data, fid)
+        return data.oMf[fid].translation - self.com_offset_m
+
+    def fk_jac(self, leg: str, q_leg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        data = self._data()
+        q = self.q_base_origin.copy()
+        q[self.q_index[leg]] = q_leg
+        fid = self.frame_ids[leg]
+        jac = pin.computeFrameJacobian(self.model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)
+        pos = data.oMf[fid].translation - self.com_offset_m
+        return pos, jac[:3, self.v_index[leg]]
+
+    def build_seeds(self, leg: str, lower: np.ndarray, upper: np.ndarray) -> None:
+        """FK over a grid of joint angles: outer reach box and IK starting points."""
+        qs = _grid(lower, upper, _FK_GRID_PER_JOINT)
+        ps = np.array([self.fk(leg, q) for q in qs])
+        self.seed_q[leg] = qs
+        self.seed_p[leg] = ps
+
+    def _nearest_seed(self, leg: str, target: np.ndarray) -> np.ndarray | None:
+        ps = self.seed_p.get(leg)
+        if ps is None:
+            return None
+        i = int(np.argmin(np.sum((ps - target) ** 2, axis=1)))
+        return self.seed_q[leg][i]
+
+    def _dls(
+        self,
+        leg: str,
+        target: np.ndarray,
+        q0: np.ndarray,
+        lower: np.ndarray,
+        upper: np.ndarray,
+        tol_m: float,
+        max_iter: int = 60,
+    ) -> tuple[np.ndarray, float]:
+        """Damped least squares with an active set on the joint limits."""
+        q = np.minimum(np.maximum(q0, lower), upper)
+        best_q, best_err = q.copy(), math.inf
+        damping2 = np.diag([1e-4, 1e-4, 1e-4])  # (1e-2 m/rad)^2
+        eps = 1e-12
+        stalled = 0
+        for _ in range(max_iter):
+            pos, jac = self.fk_jac(leg, q)
+            err_vec = target - pos
+            err = math.sqrt(float(err_vec @ err_vec))
+            if err < best_err * (1.0 - 1e-6):
+                stalled = 0
+            else:
+                stalled += 1
+                if stalled >= 5:  # stuck at a limit or a singularity
+                    break
+            if err < best_err:
+                best_q, best_err = q.copy(), err
+            if err < tol_m:
+                break
+            grad = jac.T @ err_vec  # descent direction of 0.5 |err|^2
+            free = ~(((q <= lower + eps) & (grad < 0)) | ((q >= upper - eps) & (grad > 0)))
+            if not free.any():
+                break
+            if free.all():
+                step = jac.T @ np.linalg.solve(jac @ jac.T + damping2, err_vec)
+            else:
+                jf = jac[:, free]
+                step = np.zeros(3)
+                step[free] = jf.T @ np.linalg.solve(jf @ jf.T + damping2, err_vec)
+            biggest = float(np.abs(step).max())
+            if biggest > 0.5:
+                step *= 0.5 / biggest
+            q_new = np.minimum(np.maximum(q + step, lower), upper)
+            if float(np.abs(q_new - q).max()) < 1e-12:
+                break
+            q = q_new
+        return best_q, best_err
+
+    def _bounded_lsq(
+        self, leg: str, target: np.ndarray, q0: np.ndarray, lower: np.ndarray, upper: np.ndarray
+    ) -> tuple[np.ndarray, float]:
+        """scipy bounded least squares (trust-region reflective), the robust fallback."""
+        span = upper - lower
+        x0 = np.clip(q0, lower + 1e-9 * span, upper - 1e-9 * span)
+
+        def residual(x: np.ndarray) -> np.ndarray:
+            return self.fk(leg, x) - target
+
+        def jacobian(x: np.ndarray) -> np.ndarray:
+            return self.fk_jac(leg, x)[1]
+
+        sol = least_squares(
+            residual, x0, jac=jacobian, bounds=(lower, upper), method="trf",
+            xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=200,
+        )  # fmt: skip
+        q = np.clip(sol.x, lower, upper)
+        return q, float(np.linalg.norm(self.fk(leg, q) - target))
+
+    def ik(
+        self,
+        leg: str,
+        target: np.ndarray,
+        q0: np.ndarray | None,
+        tol_m: float,
+        lower: np.ndarray | None = None,
+        upper: np.ndarray | None = None,
+        robust: bool = True,
+    ) -> tuple[np.ndarray, float]:
+        """Joint angles within [lower, upper] bringing the foot closest to ``target``."""
+        self._check_leg(leg)
+        target = np.asarray(target, dtype=float).reshape(3)
+        lower = self.lower_rad[leg] if lower is None else lower
+        upper = self.upper_rad[leg] if upper is None else upper
+        starts: list[np.ndarray] = []
+        if q0 is not None:
+            starts.append(np.asarray(q0, dtype=float).reshape(3))
+        starts.append(self.q_leg_nominal[leg])
+        seed = self._nearest_seed(leg, target)
+        if seed is not None:
+            starts.append(seed)
+        best_q, best_err = np.clip(starts[0], lower, upper), math.inf
+        for start in starts:
+            q, err = self._dls(leg, target, start, lower, upper, tol_m)
+            if err < best_err:
+                best_q, best_err = q, err
+            if best_err < tol_m:
+                return best_q, best_err
+        if robust:
+            q, err = self._bounded_lsq(leg, target, best_q, lower, upper)
+            if err < best_err:
+                best_q, best_err = q, err
+        return best_q, best_err
+
+
+# --------------------------------------------------------------------------- robot
+
+
+def _readonly(arr: np.ndarray) -> np.ndarray:
+    out = np.array(arr, dtype=float)
+    out.setflags(write=False)
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class Robot:
+    """A quadruped loaded from its URDF; see the module docstring for conventions.
+
+    Arrays with a leg axis have their rows in :data:`LEGS` order. All arrays are
+    read-only (robots are cached and shared); do not modify ``model``.
+    """
+
+    name: str
+    description: str
+    urdf_path: Path
+    model: pin.Model
+    foot_frames: dict[str, str]
+    leg_joint_names: dict[str, tuple[str, str, str]]
+    leg_q_index: dict[str, np.ndarray]
+    leg_v_index: dict[str, np.ndarray]
+    q_nominal: np.ndarray
+    mass_kg: float
+    inertia_kgm2: np.ndarray
+    com_offset_m: np.ndarray
+    com_height_m: float
+    hip_positions_m: np.ndarray
+    nominal_feet_m: np.ndarray
+    reach_lower_m: np.ndarray
+    reach_upper_m: np.ndarray
+    foot_jacobians: np.ndarray
+    torque_limits_nm: np.ndarray
+    joint_lower_rad: np.ndarray
+    joint_upper_rad: np.ndarray
+    _kin: _LegKinematics = field(repr=False)
+
+    def leg_ik(
+        self,
+        leg: str,
+        foot_rel_com_m: np.ndarray,
+        q_leg_init: np.ndarray | None = None,
+        tol_m: float = 1e-4,
+    ) -> tuple[np.ndarray, float]:
+        """Position IK of one leg within its URDF joint limits.
+
+        Args:
+            leg: one of :data:`LEGS`.
+            foot_rel_com_m: (3,) foot target relative to the nominal CoM, base
+                axes; the base and the other legs stay at the nominal pose.
+            q_leg_init: (3,) starting joint angles (default: nominal).
+            tol_m: stop once the foot is this close to the target.
+
+        Returns:
+            ``(q_leg, error_m)``: joint angles (3,), always within the joint
+            limits, and the remaining distance from foot to target in metres
+            (large when the target is out of reach).
+
+        Damped least squares with an active set on the joint limits, started
+        from ``q_leg_init``, the nominal angles and the nearest point of a
+        precomputed FK grid; if none converges, bounded least squares
+        (``scipy.optimize.least_squares``, method "trf").
+        """
+        return self._kin.ik(leg, foot_rel_com_m, q_leg_init, tol_m)
+
+    def foot_position(self, leg: str, q_leg: np.ndarray) -> np.ndarray:
+        """(3,) foot position relative to the nominal CoM, base axes, for leg angles ``q_leg``."""
+        self._kin._check_leg(leg)
+        return self._kin.fk(leg, np.asarray(q_leg, dtype=float).reshape(3))
+
+    def leg_jacobian(self, leg: str, q_leg: np.ndarray) -> np.ndarray:
+        """(3, 3) d foot / d q_leg in base axes (rows x y z, columns hip to knee)."""
+        self._kin._check_leg(leg)
+        return self._kin.fk_jac(leg, np.asarray(q_leg, dtype=float).reshape(3))[1].copy()
+
+    @property
+    def leg_length_m(self) -> float:
+        """The nominal CoM height, used as the robot's length scale for tolerances."""
+        return self.com_height_m
+
+    def summary(self) -> str:
+        """One line: name, mass, nominal CoM height and reach box size per leg."""
+        size = self.reach_upper_m - self.reach_lower_m
+        boxes = ", ".join(
+            f"{leg} {s[0]:.2f}x{s[1]:.2f}x{s[2]:.2f}" for leg, s in zip(LEGS, size, strict=True)
+        )
+        return (
+            f"{self.name}: {self.description}; {self.mass_kg:.2f} kg, CoM height "
+            f"{self.com_height_m:.3f} m, reach box (x*y*z m) {boxes}"
+        )
+
+    def __repr__(self) -> str:
+        return (
+            f"Robot(name={self.name!r}, mass_kg={self.mass_kg:.3f}, "
+            f"com_height_m={self.com_height_m:.4f})"
+        )
+
+
+# ------------------------------------------------------------------------- loading
+
+
+def _expect_str(value: Any, source: str, field_name: str) -> str:
+    if not isinstance(value, str) or not value.strip():
+        raise RobotError(source, field_name, f"expected a non-empty string, got {value!r}")
+    return value
+
+
+def _unknown_keys(keys: Iterable[str], allowed: set[str], source: str, where: str) -> None:
+    extra = sorted(set(keys) - allowed)
+    if extra:
+        raise RobotError(
+            source,
+            f"{where}{extra[0]}",
+            f"unknown key; allowed keys are {', '.join(sorted(allowed))}",
+        )
+
+
+def _read_toml(path: Path) -> dict[str, Any]:
+    try:
+        with path.open("rb") as fh:
+            return tomllib.load(fh)
+    except tomllib.TOMLDecodeError as exc:
+        raise RobotError(str(path), "", f"not valid TOML: {exc}") from None
+    except OSError as exc:
+        raise RobotError(str(path), "", f"cannot read file: {exc.strerror or exc}") from None
+
+
+def _build_model(urdf_path: Path, source: str) -> pin.Model:
+    try:
+        model = pin.buildModelFromUrdf(str(urdf_path), pin.JointModelFreeFlyer())
+    except Exception as exc:  # pinocchio raises ValueError/RuntimeError with a message
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise RobotError(source, "urdf", f"cannot parse URDF {urdf_path}: {first}") from None
+    if model.njoints < 2 or model.joints[1].shortname() != "JointModelFreeFlyer":
+        raise RobotError(source, "urdf", f"{urdf_path}: could not attach a free-flyer base")
+    return model
+
+
+def _foot_frame_id(model: pin.Model, frame: str, source: str, leg: str) -> int:
+    if model.existFrame(frame):
+        return int(model.getFrameId(frame))
+    names = [f.name for f in model.frames]
+    close = difflib.get_close_matches(frame, names, n=5, cutoff=0.5)
+    if not close:
+        close = [n for n in names if "foot" in n.lower() or "toe" in n.lower()][:8]
+    hint = f"; close candidates: {', '.join(close)}" if close else ""
+    raise RobotError(source, f"feet.{leg}", f"frame {frame!r} is not in the URDF{hint}")
+
+
+def _leg_chain(model: pin.Model, frame_id: int, source: str, leg: str, frame: str) -> list[int]:
+    """Joint ids from the base to the foot frame (hip first), checked to be 3 revolute joints."""
+    chain: list[int] = []
+    j = int(model.frames[frame_id].parentJoint)
+    while j > 1:  # joint 1 is the free-flyer root, 0 the universe
+        chain.append(j)
+        j = int(model.parents[j])
+    if j != 1:
+        raise RobotError(source, f"feet.{leg}", f"frame {frame!r} is not attached to the base")
+    chain.reverse()
+    names = [model.names[j] for j in chain]
+    if len(chain) != 3:
+        raise RobotError(
+            source,
+            f"feet.{leg}",
+            f"leg of frame {frame!r} has {len(chain)} moving joints between foot and base "
+            f"({', '.join(names) or 'none'}); exactly 3 revolute joints are needed",
+        )
+    for j, jname in zip(chain, names, strict=True):
+        joint = model.joints[j]
+        if joint.nq != 1 or joint.nv != 1 or joint.shortname() not in _REVOLUTE_SHORTNAMES:
+            raise RobotError(
+                source,
+                f"feet.{leg}",
+                f"joint {jname!r} of leg {leg} is {joint.shortname()}; the 3 leg joints must be "
+                "revolute with position limits (not continuous, prismatic or floating)",
+            )
+    return chain
+
+
+def _srdf_state(srdf_path: Path, state: str, source: str) -> dict[str, list[float]]:
+    try:
+        root = ET.parse(srdf_path).getroot()
+    except (ET.ParseError, OSError) as exc:
+        raise RobotError(source, "nominal.srdf", f"cannot parse SRDF {srdf_path}: {exc}") from None
+    states = root.findall("group_state")
+    for gs in states:
+        if gs.get("name") == state:
+            values: dict[str, list[float]] = {}
+            for joint in gs.findall("joint"):
+                jname = joint.get("name", "")
+                try:
+                    values[jname] = [float(v) for v in joint.get("value", "").split()]
+                except ValueError:
+                    raise RobotError(
+                        source, "nominal.state", f"SRDF joint {jname!r} has a non-numeric value"
+                    ) from None
+            return values
+    known = ", ".join(sorted({gs.get("name", "") for gs in states})) or "none"
+    raise RobotError(
+        source,
+        "nominal.state",
+        f"no group_state {state!r} in SRDF {srdf_path}; available: {known}",
+    )
+
+
+def _nominal_joint_values(
+    cfg: Any, model: pin.Model, toml_path: Path, leg_joints: Iterable[str]
+) -> dict[str, float]:
+    source = str(toml_path)
+    if not isinstance(cfg, Mapping):
+        raise RobotError(source, "nominal", "missing table [nominal] (srdf + state, or joints)")
+    _unknown_keys(cfg.keys(), _NOMINAL_KEYS, source, "nominal.")
+    has_joints = "joints" in cfg
+    has_srdf = "srdf" in cfg or "state" in cfg
+    if has_joints == has_srdf:
+        raise RobotError(
+            source, "nominal", "give either srdf + state, or a [nominal.joints] table (not both)"
+        )
+    root_name = model.names[1]
+    values: dict[str, float] = {}
+    if has_joints:
+        joints = cfg["joints"]
+        if not isinstance(joints, Mapping):
+            raise RobotError(source, "nominal.joints", "expected a table of joint = angle (rad)")
+        for jname, val in joints.items():
+            if not isinstance(val, int | float) or isinstance(val, bool):
+                raise RobotError(
+                    source, f"nominal.joints.{jname}", f"expected a number, got {val!r}"
+                )
+            values[jname] = float(val)
+        where = "nominal.joints"
+    else:
+        srdf_value = _expect_str(cfg.get("srdf"), source, "nominal.srdf")
+        state = _expect_str(cfg.get("state"), source, "nominal.state")
+        srdf_path = _resolve_data_path(srdf_value, toml_path, "nominal.srdf")
+        for jname, vals in _srdf_state(srdf_path, state, source).items():
+            if jname == root_name or len(vals) == 7:  # floating-base pose: recomputed
+                continue
+            if len(vals) != 1:
+                raise RobotError(
+                    source, "nominal.state", f"SRDF joint {jname!r} has {len(vals)} values, need 1"
+                )
+            values[jname] = vals[0]
+        where = "nominal.state"
+    for jname in values:
+        if not model.existJointName(jname) or jname == root_name:
+            close = difflib.get_close_matches(jname, list(model.names)[2:], n=3, cutoff=0.5)
+            hint = f"; close: {', '.join(close)}" if close else ""
+            raise RobotError(source, where, f"unknown joint {jname!r} (not in the URDF){hint}")
+    missing = [j for j in leg_joints if j not in values]
+    if missing:
+        raise RobotError(source, where, f"no nominal angle for leg joint(s) {', '.join(missing)}")
+    return values
+
+
+def _grid(lower: np.ndarray, upper: np.ndarray, n: int) -> np.ndarray:
+    axes = [np.linspace(lo, hi, n) for lo, hi in zip(lower, upper, strict=True)]
+    return np.array(list(product(*axes)))
+
+
+def _reach_box(
+    kin: _LegKinematics,
+    leg: str,
+    nominal_foot: np.ndarray,
+    com_offset: np.ndarray,
+    x_split: float,
+    height: float,
+    source: str,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Inner approximation of the leg's reachable box (see the module docstring)."""
+    lower_q, upper_q = kin.lower_rad[leg], kin.upper_rad[leg]
+    margin = _LIMIT_MARGIN_FRAC * (upper_q - lower_q)
+    lo_q, hi_q = lower_q + margin, upper_q - margin
+    kin.build_seeds(leg, lo_q, hi_q)
+    outer_lo = kin.seed_p[leg].min(axis=0)
+    outer_hi = kin.seed_p[leg].max(axis=0)
+    work_half = np.array([_WORK_HALF_X_FRAC, _WORK_HALF_Y_FRAC, 0.0]) * height
+    work_lo = nominal_foot - work_half - np.array([0.0, 0.0, _WORK_DOWN_FRAC * height])
+    work_hi = nominal_foot + work_half + np.array([0.0, 0.0, _WORK_UP_FRAC * height])
+    lo = np.maximum(outer_lo, work_lo)
+    hi = np.minimum(outer_hi, work_hi)
+    sx, sy = _LEG_SIGNS[leg]
+    # Own side of the sagittal plane (base frame y = 0).
+    y_nom_base = nominal_foot[1] + com_offset[1]
+    y_min_base = _SAGITTAL_FRAC * abs(y_nom_base)
+    if sy > 0:
+        lo[1] = max(lo[1], y_min_base - com_offset[1])
+    else:
+        hi[1] = min(hi[1], -y_min_base - com_offset[1])
+    # Front boxes ahead of, hind boxes behind the front/hind mid-point.
+    gap = _FRONT_HIND_GAP_FRAC * height
+    if sx > 0:
+        lo[0] = max(lo[0], x_split + gap)
+    else:
+        hi[0] = min(hi[0], x_split - gap)
+    if np.any(lo > nominal_foot) or np.any(hi < nominal_foot):
+        raise RobotError(
+            source, "nominal", f"nominal foot of {leg} lies outside its admissible working box"
+        )
+
+    verdicts: dict[tuple[float, ...], bool] = {}  # grid points repeat between iterations
+
+    def passes(point: np.ndarray) -> bool:
+        key = tuple(point.tolist())
+        if key not in verdicts:
+            _, err = kin.ik(leg, point, None, _REACH_IK_TOL_M, lo_q, hi_q, robust=False)
+            verdicts[key] = err < _REACH_IK_TOL_M
+        return verdicts[key]
+
+    for n in (3, 5):
+        for _ in range(200):
+            pts = _grid(lo, hi, n)
+            shrink_lo = np.zeros(3, dtype=bool)
+            shrink_hi = np.zeros(3, dtype=bool)
+            failed = False
+            for p in pts:
+                if passes(p):
+                    continue
+                failed = True
+                at_lo = np.isclose(p, lo)
+                at_hi = np.isclose(p, hi)
+                if not (at_lo.any() or at_hi.any()):  # an interior point: shrink all faces
+                    at_lo[:] = True
+                    at_hi[:] = True
+                shrink_lo |= at_lo
+                shrink_hi |= at_hi
+            if not failed:
+                break
+            lo = np.where(shrink_lo, nominal_foot + _SHRINK_FACTOR * (lo - nominal_foot), lo)
+            hi = np.where(shrink_hi, nominal_foot + _SHRINK_FACTOR * (hi - nominal_foot), hi)
+            if np.any(hi - lo < _MIN_BOX_WIDTH_FRAC * height):
+                raise RobotError(
+                    source,
+                    "nominal",
+                    f"reach box of {leg} collapsed: the leg cannot move around its nominal "
+                    "foot position within its joint limits",
+                )
+    return lo, hi
+
+
+def _load(toml_path: Path) -> Robot:
+    source = str(toml_path)
+    cfg = _read_toml(toml_path)
+    _unknown_keys(cfg.keys(), _TOP_KEYS, source, "")
+    name = _expect_str(cfg.get("name", toml_path.stem), source, "name")
+    description = cfg.get("description", "")
+    if not isinstance(description, str):
+        raise RobotError(source, "description", f"expected a string, got {description!r}")
+    if "urdf" not in cfg:
+        raise RobotError(source, "urdf", "missing (path of the robot's URDF file)")
+    urdf_path = _resolve_data_path(_expect_str(cfg["urdf"], source, "urdf"), toml_path, "urdf")
+    feet_cfg = cfg.get("feet")
+    if not isinstance(feet_cfg, Mapping):
+        raise RobotError(source, "feet", "missing table [feet] with LF, RF, LH, RH = foot frame")
+    _unknown_keys(feet_cfg.keys(), set(LEGS), source, "feet.")
+    for leg in LEGS:
+        if leg not in feet_cfg:
+            raise RobotError(source, f"feet.{leg}", "missing foot frame name")
+    foot_frames = {leg: _expect_str(feet_cfg[leg], source, f"feet.{leg}") for leg in LEGS}
+
+    model = _build_model(urdf_path, source)
+    frame_ids = {leg: _foot_frame_id(model, foot_frames[leg], source, leg) for leg in LEGS}
+    chains = {leg: _leg_chain(model, frame_ids[leg], source, leg, foot_frames[leg]) for leg in LEGS}
+    seen: dict[int, str] = {}
+    for leg in LEGS:
+        for j in chains[leg]:
+            if j in seen:
+                raise RobotError(
+                    source,
+                    f"feet.{leg}",
+                    f"joint {model.names[j]!r} is shared with leg {seen[j]}: each foot frame "
+                    "must be on its own leg",
+                )
+            seen[j] = leg
+    leg_joint_names: dict[str, tuple[str, str, str]] = {
+        leg: (model.names[chains[leg][0]], model.names[chains[leg][1]], model.names[chains[leg][2]])
+        for leg in LEGS
+    }
+    q_index = {leg: np.array([model.joints[j].idx_q for j in chains[leg]]) for leg in LEGS}
+    v_index = {leg: np.array([model.joints[j].idx_v for j in chains[leg]]) for leg in LEGS}
+    for idx in (*q_index.values(), *v_index.values()):
+        idx.setflags(write=False)
+
+    lower = {leg: model.lowerPositionLimit[q_index[leg]].copy() for leg in LEGS}
+    upper = {leg: model.upperPositionLimit[q_index[leg]].copy() for leg in LEGS}
+    effort = {leg: model.effortLimit[v_index[leg]].copy() for leg in LEGS}
+    for leg in LEGS:
+        for k, jname in enumerate(leg_joint_names[leg]):
+            lo, hi, tau = lower[leg][k], upper[leg][k], effort[leg][k]
+            if not (np.isfinite(lo) and np.isfinite(hi) and hi > lo and hi - lo < 4 * math.pi):
+                raise RobotError(
+                    str(urdf_path),
+                    f"joint {jname}",
+                    f"needs finite position limits, got [{lo}, {hi}]",
+                )
+            if not (np.isfinite(tau) and tau > 0):
+                raise RobotError(
+                    str(urdf_path), f"joint {jname}", f"needs an effort limit > 0, got {tau}"
+                )
+
+    all_leg_joints = [jn for leg in LEGS for jn in leg_joint_names[leg]]
+    nominal = _nominal_joint_values(cfg.get("nominal"), model, toml_path, all_leg_joints)
+    q = pin.neutral(model)
+    q[:7] = [0, 0, 0, 0, 0, 0, 1]
+    for jname, val in nominal.items():
+        joint = model.joints[model.getJointId(jname)]
+        if joint.nq != 1:
+            raise RobotError(
+                source, "nominal", f"joint {jname!r} has {joint.nq} coordinates, need 1"
+            )
+        q[joint.idx_q] = val
+    for leg in LEGS:
+        q_leg = q[q_index[leg]]
+        bad = (q_leg < lower[leg] - 1e-9) | (q_leg > upper[leg] + 1e-9)
+        if bad.any():
+            k = int(np.argmax(bad))
+            raise RobotError(
+                source,
+                "nominal",
+                f"nominal angle {q_leg[k]} of {leg_joint_names[leg][k]} is outside its URDF "
+                f"limits [{lower[leg][k]}, {upper[leg][k]}]",
+            )
+
+    data = model.createData()
+    # Base at the origin: foot heights give the base height that puts the lowest foot at z = 0.
+    pin.framesForwardKinematics(model, data, q)
+    foot_z = [data.oMf[frame_ids[leg]].translation[2] for leg in LEGS]
+    base_height = -min(foot_z)
+    if base_height <= 0:
+        raise RobotError(source, "nominal", "the feet are not below the base at the nominal pose")
+    q_base_origin = q.copy()
+    q_nominal = q.copy()
+    q_nominal[2] = base_height
+
+    mass = float(pin.computeTotalMass(model))
+    if not mass > 0:
+        raise RobotError(str(urdf_path), "inertial", "total mass is not positive")
+    pin.framesForwardKinematics(model, data, q_nominal)
+    com_world = pin.centerOfMass(model, data, q_nominal).copy()
+    com_offset = com_world - q_nominal[:3]
+    hips = np.array([data.oMi[chains[leg][0]].translation - com_world for leg in LEGS])
+    feet = np.array([data.oMf[frame_ids[leg]].translation - com_world for leg in LEGS])
+    pin.ccrba(model, data, q_nominal, np.zeros(model.nv))
+    inertia = np.array(data.Ig.inertia)
+    jacobians = np.zeros((4, 3, 3))
+    for i, leg in enumerate(LEGS):
+        jac = pin.computeFrameJacobian(
+            model, data, q_nominal, frame_ids[leg], pin.LOCAL_WORLD_ALIGNED
+        )
+        jacobians[i] = jac[:3, v_index[leg]]
+    com_height = float(com_world[2])
+
+    for i, leg in enumerate(LEGS):
+        sx, sy = _LEG_SIGNS[leg]
+        for what, pos in (("hip", hips[i]), ("foot", feet[i])):
+            if not (sx * pos[0] > 0 and sy * pos[1] > 0):
+                raise RobotError(
+                    source,
+                    f"feet.{leg}",
+                    f"the {what} of frame {foot_frames[leg]!r} is at x={pos[0]:+.3f}, "
+                    f"y={pos[1]:+.3f} m from the CoM, but {leg} must be {_LEG_WORDS[leg]}; "
+                    "legs are LF RF LH RH = left-front, right-front, left-hind, right-hind",
+                )
+
+    kin = _LegKinematics(
+        model=model,
+        frame_ids=frame_ids,
+        q_index=q_index,
+        v_index=v_index,
+        q_base_origin=q_base_origin,
+        com_offset_m=com_offset.copy(),
+        lower_rad=lower,
+        upper_rad=upper,
+        q_leg_nominal={leg: q[q_index[leg]].copy() for leg in LEGS},
+    )
+    x_split = 0.5 * (feet[[0, 1], 0].mean() + feet[[2, 3], 0].mean())
+    boxes = [
+        _reach_box(kin, leg, feet[i], com_offset, x_split, com_height, source)
+        for i, leg in enumerate(LEGS)
+    ]
+    return Robot(
+        name=name,
+        description=description,
+        urdf_path=urdf_path,
+        model=model,
+        foot_frames=foot_frames,
+        leg_joint_names=leg_joint_names,
+        leg_q_index=q_index,
+        leg_v_index=v_index,
+        q_nominal=_readonly(q_nominal),
+        mass_kg=mass,
+        inertia_kgm2=_readonly(inertia),
+        com_offset_m=_readonly(com_offset),
+        com_height_m=com_height,
+        hip_positions_m=_readonly(hips),
+        nominal_feet_m=_readonly(feet),
+        reach_lower_m=_readonly(np.array([b[0] for b in boxes])),
+        reach_upper_m=_readonly(np.array([b[1] for b in boxes])),
+        foot_jacobians=_readonly(jacobians),
+        torque_limits_nm=_readonly(np.array([effort[leg] for leg in LEGS])),
+        joint_lower_rad=_readonly(np.array([lower[leg] for leg in LEGS])),
+        joint_upper_rad=_readonly(np.array([upper[leg] for leg in LEGS])),
+        _kin=kin,
+    )
+
+
+@functools.lru_cache(maxsize=32)
+def _load_cached(toml_path: str, mtime_ns: int) -> Robot:
+    del mtime_ns  # part of the cache key only: an edited file is reloaded
+    return _load(Path(toml_path))
+
+
+def load_robot(name_or_path: str | os.PathLike[str]) -> Robot:
+    """Load a bundled robot by name (``"hyq"``, ``"go1"``) or a robot TOML file by path.
+
+    A plain name (no path separator, no ``.toml``) is looked up among
+    :func:`bundled_robots`; anything else is a path. Results are cached per
+    resolved file (and its modification time), since loading samples IK.
+
+    Raises:
+        RobotError: unknown name, unreadable or invalid TOML, missing or
+            unparsable URDF/SRDF, unknown foot frame or joint, a leg without
+            exactly 3 revolute joints, and similar problems, with a message
+            ``<file>: <field>: <reason>``.
+    """
+    text = os.fspath(name_or_path)
+    is_name = (
+        isinstance(name_or_path, str)
+        and "/" not in text
+        and os.sep not in text
+        and not text.endswith(".toml")
+    )
+    if is_name:
+        path = _ROBOTS_DIR / f"{text}.toml"
+        if not text or not path.is_file():
+            raise RobotError(
+                repr(text),
+                "robot",
+                f"unknown robot name; bundled robots: {', '.join(bundled_robots())} "
+                "(or give the path of a robot .toml file)",
+            )
+    else:
+        path = Path(text).expanduser()
+        if not path.is_file():
+            raise RobotError(text, "", "robot file not found")
+    path = path.resolve()
+    return _load_cached(str(path), path.stat().st_mtime_ns)

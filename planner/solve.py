@@ -1,0 +1,368 @@
+"""The planner: ``plan(problem) -> Plan``, in two stages, then verification.
+
+1. Pre-checks (:mod:`planner.diagnose`): unreachable goals and gaps come back
+   ``infeasible`` with a reason in milliseconds.
+2. Stage 1, HiGHS MILP on a coarse grid (``milp_swing_knots`` knots per
+   swing): gait matrix (free gait), surface assignment and yaw segments are
+   chosen with linear dynamics, the inscribed friction pyramid and L1 costs.
+3. Stage 2, Clarabel on the fine grid (``dt``): every integer fixed, exact
+   friction cones, quadratic costs, and the bilinear angular dynamics by
+   sequential linearization until the exact residual is below tolerance.
+4. The plan is extracted (swing arcs drawn between footholds) and, unless
+   disabled, checked by the independent verifier. A plan that fails a hard
+   check is never returned as optimal or feasible.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import replace
+from typing import Any
+
+import cvxpy as cp
+import numpy as np
+
+from . import diagnose
+from .model import dynamics
+from .model.assemble import Model, build_model, count, reach_estimates, setup
+from .model.context import Fixed, ModelContext
+from .model.gait import build_schedule, default_durations, make_timing, pattern_string, slot_count
+from .model.swing import swing_height, swing_positions
+from .plan import LEGS, Footstep, Plan, Trajectory
+from .problem import Problem
+
+RESIDUAL_TOL_FRACTION = 1e-3  # SCP stops when |k̇ − Σ(p−r)×λ| < this × m·g·h (N·m)
+
+
+def _durations(problem: Problem) -> tuple[float, float, float]:
+    o = problem.options
+    sw, sh = default_durations(problem.robot.com_height_m, problem.gait)
+    swing_s = o.swing_duration_s or sw
+    shift_s = o.shift_duration_s or sh
+    final_s = o.final_duration_s or max(shift_s, 2 * o.dt)
+    dt = o.dt
+
+    def snap(t: float) -> float:
+        return max(dt, round(t / dt) * dt)
+
+    return snap(swing_s), snap(shift_s), snap(final_s)
+
+
+def choose_footsteps(problem: Problem) -> int:
+    """Footsteps N_f: the option, the task, or an estimate from distance and reach."""
+    if problem.options.footsteps:
+        return int(problem.options.footsteps)
+    rob = problem.robot
+    ext = float(np.min(np.asarray(rob.reach_upper_m)[:, 0] - np.asarray(rob.reach_lower_m)[:, 0]))
+    dist = float(np.linalg.norm(np.asarray(problem.goal.xy) - np.asarray(problem.start.xy)))
+    turn = abs(problem.goal.yaw - problem.start.yaw)
+    per_leg = max(1, math.ceil(dist / (0.55 * ext) + turn / (math.pi / 8)))
+    multiple = 2 if problem.gait == "trot" else 4
+    n = 4 * per_leg
+    return int(math.ceil(n / multiple) * multiple)
+
+
+def _empty_plan(problem: Problem, status: str, message: str, footsteps: int,
+                stats: dict[str, Any]) -> Plan:
+    return Plan(status=status, message=message, robot_name=problem.robot.name,
+                robot_mass_kg=float(problem.robot.mass_kg), gait=problem.gait,
+                terrain=problem.terrain.name, dt=problem.options.dt, footsteps=(), trajectory=None,
+                stats={**stats, "footsteps": footsteps},
+                start={"xy": list(problem.start.xy), "yaw": problem.start.yaw},
+                goal={"xy": list(problem.goal.xy), "yaw": problem.goal.yaw})
+
+
+def _solve_milp(model: Model, problem: Problem) -> tuple[str, float, float, float]:
+    """(status, objective, mip_gap, solve_s) of the MILP stage."""
+    o = problem.options
+    prob = model.problem
+    t0 = time.perf_counter()
+    try:
+        prob.solve(solver="HIGHS", time_limit=float(o.time_limit_s), mip_rel_gap=float(o.mip_gap),
+                   threads=int(o.threads), presolve="on", output_flag=False)
+    except cp.error.SolverError as exc:
+        return f"error: {exc}", math.nan, math.nan, time.perf_counter() - t0
+    wall = time.perf_counter() - t0
+    info = prob.solver_stats.extra_stats if prob.solver_stats else None
+    gap = float(getattr(info, "mip_gap", 0.0)) if info is not None else math.nan
+    has_sol = info is not None and int(getattr(info, "primal_solution_status", 0)) == 2
+    if prob.status == cp.OPTIMAL:
+        return "optimal", float(prob.value), (gap if math.isfinite(gap) else 0.0), wall
+    if prob.status == cp.USER_LIMIT:
+        return ("timeout_with_plan" if has_sol else "timeout"), float(prob.value) if has_sol else math.nan, gap, wall
+    if prob.status in (cp.INFEASIBLE, "infeasible_or_unbounded"):
+        return "infeasible", math.nan, math.nan, wall
+    return f"error: solver status {prob.status}", math.nan, math.nan, wall
+
+
+def _values(ctx: ModelContext) -> dict[str, np.ndarray]:
+    feet = [np.asarray(ctx.feet(leg).value) for leg in range(4)]
+    return {
+        "com": np.asarray(ctx.com.value), "vel": np.asarray(ctx.vel.value), "acc": np.asarray(ctx.acc.value),
+        "forces": np.stack([np.asarray(f.value) for f in ctx.forces]),
+        "feet": np.stack(feet), "margin": np.asarray(ctx.margin.value),
+        "footholds": np.asarray(ctx.footholds.value),
+        "yaw_nodes": np.asarray(ctx.yaw_nodes.value),
+    }
+
+
+def _fixed_from_milp(ctx: ModelContext) -> Fixed:
+    sch = ctx.schedule
+    swing = (np.round(np.asarray(ctx.swing.value)).astype(float) if ctx.is_free()
+             else np.asarray(sch.swing_const, float))
+    cand = ctx.extra["candidates"]
+    if ctx.region_choice is not None:
+        h = np.asarray(ctx.region_choice.value)
+        var_surf = np.array([c[int(np.argmax(h[i, c]))] for i, c in enumerate(cand)], dtype=int)
+    else:
+        var_surf = np.array([c[0] for c in cand], dtype=int)
+    fh = np.asarray(ctx.footholds.value)
+    # map MILP footholds (per step, or per leg and slot in the free gait) to the stage-2 steps
+    surf2, fh2 = [], []
+    for j in range(sch.n_slots):
+        for leg in range(4):
+            if swing[j, leg] > 0.5:
+                idx = int(sch.after[j + 1, leg])
+                surf2.append(var_surf[idx - 4])
+                fh2.append(fh[idx])
+    segs = None
+    if ctx.yaw_segment_choice is not None:
+        segs = np.argmax(np.asarray(ctx.yaw_segment_choice.value), axis=1)
+    return Fixed(swing=swing, surfaces=np.array(surf2, dtype=int), yaw_segments=segs,
+                 footholds=np.array(fh2).reshape(-1, 3), com=np.asarray(ctx.com.value),
+                 time=sch.time.copy(), forces=np.stack([np.asarray(f.value) for f in ctx.forces]),
+                 yaw=np.asarray(ctx.yaw_nodes.value))
+
+
+def _interp(t_new: np.ndarray, t_old: np.ndarray, values: np.ndarray) -> np.ndarray:
+    return np.column_stack([np.interp(t_new, t_old, values[:, i]) for i in range(values.shape[1])])
+
+
+def _scp(model: Model, fixed: Fixed, problem: Problem) -> tuple[str, int, float, float, str]:
+    """Sequential linearization of the angular dynamics on Clarabel.
+
+    Returns (status, iterations, worst exact residual N·m, solve seconds, message).
+    """
+    ctx = model.ctx
+    sch = ctx.schedule
+    o = problem.options
+    m = ctx.mass
+    tol = RESIDUAL_TOL_FRACTION * m * 9.81 * problem.robot.com_height_m
+    com0 = _interp(sch.time, fixed.time, fixed.com)
+    contact = np.asarray(ctx.contact)
+    forces0 = [(_interp(sch.time, fixed.time, fixed.forces[leg]) * contact[:, leg:leg + 1]) for leg in range(4)]
+    fh_all = np.vstack([ctx.initial_feet, fixed.footholds])
+    feet0 = [fh_all[sch.foothold_at[leg]] for leg in range(4)]
+    dynamics.set_linearization(ctx, feet0, com0, forces0, fixed.footholds)
+    solve_s = 0.0
+    worst = math.inf
+    best_worst = math.inf
+    message = ""
+    it = 0
+    for it in range(1, o.scp_iterations + 1):
+        t0 = time.perf_counter()
+        try:
+            model.problem.solve(solver="CLARABEL")
+        except cp.error.SolverError as exc:
+            solve_s += time.perf_counter() - t0
+            return "error", it, worst, solve_s, f"Clarabel failed: {exc}"
+        solve_s += time.perf_counter() - t0
+        if model.problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+            return model.problem.status, it, worst, solve_s, (
+                f"conic stage (Clarabel) status {model.problem.status} at linearization {it}")
+        vals = _values(ctx)
+        feet = [vals["feet"][leg] for leg in range(4)]
+        forces = [vals["forces"][leg] for leg in range(4)]
+        exact = dynamics.exact_rate(feet, vals["com"], forces)
+        worst = float(np.max(np.abs(np.asarray(ctx.ang_rate.value) - exact)))
+        if worst < tol:
+            return "optimal", it, worst, solve_s, message
+        rho = ctx.params["trust_radius"]
+        if worst > 0.7 * best_worst:
+            rho.value = max(0.005, float(rho.value) * 0.5)
+        best_worst = min(best_worst, worst)
+        var_fh = vals["footholds"][4:]
+        dynamics.set_linearization(ctx, feet, vals["com"], forces, var_fh)
+    return "not_converged", it, worst, solve_s, (
+        f"angular dynamics did not converge in {it} linearizations (residual {worst:.3g} N·m, "
+        f"tolerance {tol:.3g} N·m)")
+
+
+def _extract(problem: Problem, ctx: ModelContext, status: str, message: str, stats: dict[str, Any]) -> Plan:
+    sch = ctx.schedule
+    v = _values(ctx)
+    k = sch.n_knots
+    t = sch.time
+    h_sw = swing_height(ctx)
+    feet = v["feet"].copy()
+    contact = np.asarray(ctx.contact) > 0.5
+    fh = v["footholds"]
+    for leg in range(4):
+        rows = np.nonzero(sch.target_foothold[leg] >= 0)[0]
+        groups: dict[int, list[int]] = {}
+        for kk in rows:
+            groups.setdefault(int(sch.target_foothold[leg, kk]), []).append(int(kk))
+        for tgt, ks in groups.items():
+            p0 = fh[sch.foothold_at[leg, ks[0]]]
+            p1 = fh[tgt]
+            n = len(ks)
+            path_top = _path_height(problem, p0, p1)
+            apex = max(max(p0[2], p1[2]) + h_sw, path_top + 0.5 * h_sw)
+            feet[leg, ks] = swing_positions(p0, p1, np.arange(n) / n, apex)
+    forces = v["forces"].copy()
+    forces[~contact.T] = 0.0  # exact zeros where the model fixed them to zero
+    # yaw at knots
+    w = ctx.extra["yaw_interp"]
+    yaw_k = w @ v["yaw_nodes"]
+    # exact margin per knot: min over stance legs of n·λ − ‖λ_t‖/μ (N)
+    margin = np.full(k, np.inf)
+    for leg in range(4):
+        surf_idx = _surface_index_per_knot(ctx, leg)
+        for kk in np.nonzero(contact[:, leg])[0]:
+            s = ctx.surfaces[surf_idx[kk]]
+            f = forces[leg, kk]
+            fn = float(f @ s.normal)
+            ft = float(np.linalg.norm(f - fn * s.normal))
+            margin[kk] = min(margin[kk], fn - ft / s.friction)
+    margin[~np.isfinite(margin)] = 0.0
+    steps = _footsteps(ctx, fh, yaw_k)
+    traj = Trajectory(
+        time=t.copy(), com=v["com"], com_velocity=v["vel"], com_acceleration=v["acc"], yaw=yaw_k,
+        angular_momentum=np.asarray(ctx.ang_mom.value) if ctx.ang_mom is not None else np.zeros((k, 3)),
+        angular_momentum_rate=np.asarray(ctx.ang_rate.value) if ctx.ang_rate is not None else np.zeros((k, 3)),
+        feet={LEGS[leg]: feet[leg] for leg in range(4)},
+        contact={LEGS[leg]: contact[:, leg].copy() for leg in range(4)},
+        forces={LEGS[leg]: forces[leg] for leg in range(4)},
+        margin=margin,
+    )
+    swing = np.asarray(ctx.swing)
+    return Plan(status=status, message=message, robot_name=problem.robot.name,
+                robot_mass_kg=float(problem.robot.mass_kg), gait=problem.gait, terrain=problem.terrain.name,
+                dt=problem.options.dt, footsteps=tuple(steps), trajectory=traj, stats=stats,
+                gait_pattern=pattern_string(swing),
+                start={"xy": list(problem.start.xy), "yaw": problem.start.yaw},
+                goal={"xy": list(problem.goal.xy), "yaw": problem.goal.yaw})
+
+
+def _path_height(problem: Problem, p0: np.ndarray, p1: np.ndarray) -> float:
+    top = -math.inf
+    for s in np.linspace(0.0, 1.0, 9):
+        x, y = (1 - s) * p0[:2] + s * p1[:2]
+        h = problem.terrain.height_at(float(x), float(y))
+        if h is not None:
+            top = max(top, h)
+    return top if math.isfinite(top) else max(p0[2], p1[2])
+
+
+def _surface_index_per_knot(ctx: ModelContext, leg: int) -> np.ndarray:
+    sch = ctx.schedule
+    assert ctx.fixed is not None and ctx.initial_surface is not None
+    surf_of = np.concatenate([ctx.initial_surface, ctx.fixed.surfaces])
+    return surf_of[sch.foothold_at[leg]]
+
+
+def _footsteps(ctx: ModelContext, fh: np.ndarray, yaw_k: np.ndarray) -> list[Footstep]:
+    sch = ctx.schedule
+    assert ctx.fixed is not None and ctx.initial_surface is not None
+    surf_of = np.concatenate([ctx.initial_surface, ctx.fixed.surfaces])
+    t = sch.time
+    steps = []
+    for leg in range(4):
+        seq = [int(i) for i in sch.after[:, leg]]
+        uniq: list[int] = []
+        for i in seq:
+            if not uniq or uniq[-1] != i:
+                uniq.append(i)
+        for n, i in enumerate(uniq):
+            # touchdown: first knot standing on it; liftoff: first swing knot leaving it
+            on = np.nonzero((sch.foothold_at[leg] == i) & (np.asarray(ctx.contact)[:, leg] > 0.5))[0]
+            td = 0.0 if n == 0 else float(t[on[0]])
+            lifts = np.nonzero((sch.foothold_at[leg] == i) & (np.asarray(ctx.contact)[:, leg] < 0.5))[0]
+            lo = float(t[lifts[0]]) if len(lifts) else None
+            kk = on[0] if len(on) else 0
+            steps.append(Footstep(leg=LEGS[leg], index=n, position=tuple(float(v) for v in fh[i]),  # type: ignore[arg-type]
+                                  yaw=float(yaw_k[kk]), surface=ctx.surfaces[surf_of[i]].id, touchdown=td,
+                                  liftoff=lo))
+    return steps
+
+
+def plan(problem: Problem) -> Plan:
+    """Plan contacts, gait and motion for ``problem``; the result carries its verification."""
+    t_start = time.perf_counter()
+    o = problem.options
+    footsteps = choose_footsteps(problem)
+    stats: dict[str, Any] = {"footsteps": footsteps}
+    msg = diagnose.start_stance(problem)
+    if msg:
+        return _empty_plan(problem, "infeasible", msg, footsteps, stats)
+    swing_s, shift_s, final_s = _durations(problem)
+    coarse = make_timing(swing_s, shift_s, final_s, o.dt, o.milp_swing_knots)
+    fine = make_timing(swing_s, shift_s, final_s, o.dt, None)
+    sched1 = build_schedule(problem.gait, footsteps, coarse)
+    # pre-checks on a context without building the model
+    probe = ModelContext(problem=problem, schedule=sched1, stage="milp")
+    setup(probe)
+    step, radius = reach_estimates(probe)
+    msg = diagnose.reach_checks(probe, footsteps, step, radius)
+    if msg:
+        stats["total_s"] = time.perf_counter() - t_start
+        return _empty_plan(problem, "infeasible", msg, footsteps, stats)
+
+    m1 = build_model(problem, "milp", sched1)
+    if "no_candidate" in m1.ctx.extra:
+        stats["total_s"] = time.perf_counter() - t_start
+        return _empty_plan(problem, "infeasible", "some footstep has no surface within reach: "
+                           "the terrain has a gap or height change the robot cannot step across", footsteps, stats)
+    nb, nc, ncons = count(m1.problem)
+    st1, obj1, gap, milp_s = _solve_milp(m1, problem)
+    stats.update(build_s=m1.build_s, milp_s=milp_s, mip_gap=gap, binaries=nb, continuous=nc,
+                 constraints=ncons, objective_milp=obj1, slots=slot_count(problem.gait, footsteps))
+    if st1 == "infeasible":
+        stats["total_s"] = time.perf_counter() - t_start
+        return _empty_plan(problem, "infeasible", _infeasible_reason(problem, footsteps), footsteps, stats)
+    if st1 == "timeout":
+        stats["total_s"] = time.perf_counter() - t_start
+        return _empty_plan(problem, "timeout", f"HiGHS found no plan within the {o.time_limit_s:g} s time "
+                           "limit; raise time_limit_s or plan fewer footsteps", footsteps, stats)
+    if st1.startswith("error"):
+        stats["total_s"] = time.perf_counter() - t_start
+        return _empty_plan(problem, "infeasible", f"MILP stage failed: {st1}", footsteps, stats)
+    fixed = _fixed_from_milp(m1.ctx)
+    sched2 = build_schedule(problem.gait, footsteps, fine, swing_matrix=fixed.swing)
+    m2 = build_model(problem, "conic", sched2, fixed)
+    st2, iters, residual, conic_s, msg2 = _scp(m2, fixed, problem)
+    stats.update(conic_build_s=m2.build_s, conic_s=conic_s, scp_iterations=iters,
+                 angular_residual_max_nm=residual)
+    if st2 != "optimal":
+        stats["total_s"] = time.perf_counter() - t_start
+        return _empty_plan(problem, "infeasible", f"stage 2 failed after the MILP found contacts: {msg2}; "
+                           "the MILP plan is not dynamically consistent in rotation, so none is returned",
+                           footsteps, {**stats, "stage": "milp"})
+    stats["objective_conic"] = float(m2.problem.value)
+    stats["objective"] = float(m2.problem.value)
+    status = "optimal" if st1 == "optimal" else "feasible"
+    message = "" if st1 == "optimal" else f"time limit reached: best MILP plan, gap {gap:.3g}"
+    result = _extract(problem, m2.ctx, status, message, stats)
+    stats["plan_s"] = time.perf_counter() - t_start
+    if o.verify:
+        from .verify import verify
+
+        t0 = time.perf_counter()
+        report = verify(result, problem.terrain, problem.robot)
+        stats["verify_s"] = time.perf_counter() - t0
+        if not report.passed:
+            bad = ", ".join(c.name for c in report.failed())
+            result = result.with_verification(report, status="infeasible",
+                                              message=f"the optimizer's plan failed verification ({bad}): "
+                                                      "not executable, so not marked feasible")
+        else:
+            result = result.with_verification(report)
+    stats["total_s"] = time.perf_counter() - t_start
+    return replace(result, stats=stats)
+
+
+def _infeasible_reason(problem: Problem, footsteps: int) -> str:
+    return (f"no plan with {footsteps} footsteps satisfies the kinematic, friction and torque limits "
+            f"on this terrain for {problem.robot.name} ({problem.gait} gait); try more footsteps, "
+            "another gait, or check that consecutive surfaces are within one step")
