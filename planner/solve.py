@@ -57,7 +57,7 @@ def choose_footsteps(problem: Problem) -> int:
     ext = float(np.min(np.asarray(rob.reach_upper_m)[:, 0] - np.asarray(rob.reach_lower_m)[:, 0]))
     dist = float(np.linalg.norm(np.asarray(problem.goal.xy) - np.asarray(problem.start.xy)))
     turn = abs(problem.goal.yaw - problem.start.yaw)
-    per_leg = max(1, math.ceil(dist / (0.55 * ext) + turn / (math.pi / 8)))
+    per_leg = max(1, math.ceil(dist / (0.8 * ext) + turn / (math.pi / 8)))
     multiple = 2 if problem.gait == "trot" else 4
     n = 4 * per_leg
     return int(math.ceil(n / multiple) * multiple)
@@ -163,7 +163,7 @@ def _scp(model: Model, fixed: Fixed, problem: Problem) -> tuple[str, int, float,
     for it in range(1, o.scp_iterations + 1):
         t0 = time.perf_counter()
         try:
-            model.problem.solve(solver="CLARABEL")
+            model.problem.solve(solver="CLARABEL", ignore_dpp=True)
         except cp.error.SolverError as exc:
             solve_s += time.perf_counter() - t0
             return "error", it, worst, solve_s, f"Clarabel failed: {exc}"
@@ -227,10 +227,17 @@ def _extract(problem: Problem, ctx: ModelContext, status: str, message: str, sta
             margin[kk] = min(margin[kk], fn - ft / s.friction)
     margin[~np.isfinite(margin)] = 0.0
     steps = _footsteps(ctx, fh, yaw_k)
+    # The plan reports the angular momentum its forces really produce: k̇ = Σ (p − r) × λ
+    # evaluated exactly and integrated; the model's linearization error is in the stats.
+    rate = dynamics.exact_rate([feet[leg] for leg in range(4)], v["com"], [forces[leg] for leg in range(4)])
+    ang = np.zeros((k, 3))
+    ang[1:] = np.cumsum(sch.dt[:, None] * rate[:-1], axis=0)
+    stats["angular_momentum_max_nms"] = float(np.max(np.abs(ang)))
+    stats["angular_momentum_bound_nms"] = dynamics.angular_momentum_bound(ctx)
     traj = Trajectory(
         time=t.copy(), com=v["com"], com_velocity=v["vel"], com_acceleration=v["acc"], yaw=yaw_k,
-        angular_momentum=np.asarray(ctx.ang_mom.value) if ctx.ang_mom is not None else np.zeros((k, 3)),
-        angular_momentum_rate=np.asarray(ctx.ang_rate.value) if ctx.ang_rate is not None else np.zeros((k, 3)),
+        angular_momentum=ang,
+        angular_momentum_rate=rate,
         feet={LEGS[leg]: feet[leg] for leg in range(4)},
         contact={LEGS[leg]: contact[:, leg].copy() for leg in range(4)},
         forces={LEGS[leg]: forces[leg] for leg in range(4)},

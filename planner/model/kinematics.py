@@ -87,6 +87,9 @@ def support_point(feet: list, legs: list[int]):  # type: ignore[no-untyped-def, 
 
 
 DIAGONAL_OF = {0: 3, 3: 0, 1: 2, 2: 1}
+# two-leg support: the CoM may leave the support line by about a_max·h/g (inverted pendulum
+# with the lateral acceleration bound); this box half-width is that fraction of h
+TROT_LINE_FRACTION = 0.08
 
 
 def stability_radii(ctx: ModelContext) -> tuple[float, float, float]:
@@ -111,7 +114,7 @@ def stability_radii(ctx: ModelContext) -> tuple[float, float, float]:
         pt = support_point(list(feet), legs)
         r3 = min(r3, edge_distance(feet[legs], pt))
     h = ctx.problem.robot.com_height_m
-    return 0.45 * r4 / math.sqrt(2), 0.6 * r3 / math.sqrt(2), 0.03 * h
+    return 0.45 * r4 / math.sqrt(2), 0.6 * r3 / math.sqrt(2), TROT_LINE_FRACTION * h
 
 
 def add_kinematics(ctx: ModelContext) -> None:
