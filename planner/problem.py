@@ -56,6 +56,9 @@ class Options:
         milp_swing_knots: knots per swing phase in the MILP stage (coarse then fine).
         time_limit_s: wall-clock limit for the MILP solve, seconds.
         mip_gap: relative MIP gap at which HiGHS stops.
+        mip_abs_gap: absolute MIP gap (objective units) at which HiGHS stops; the
+            objective mixes rewards and costs and can be near zero, where a relative
+            gap alone never closes.
         goal_tolerance_m: the final CoM must be within this distance of the goal (x, y).
         max_yaw_step_rad: largest body yaw change per slot, rad.
         swing_height_m: apex of a swing above the higher of lift-off and touch-down
@@ -76,9 +79,10 @@ class Options:
     swing_duration_s: float | None = None
     shift_duration_s: float | None = None
     final_duration_s: float | None = None
-    milp_swing_knots: int = 2
+    milp_swing_knots: int = 1
     time_limit_s: float = 30.0
     mip_gap: float = 1e-2
+    mip_abs_gap: float = 0.1
     goal_tolerance_m: float = 0.03
     max_yaw_step_rad: float = math.pi / 8
     swing_height_m: float | None = None

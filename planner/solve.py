@@ -80,7 +80,8 @@ def _solve_milp(model: Model, problem: Problem) -> tuple[str, float, float, floa
     t0 = time.perf_counter()
     try:
         prob.solve(solver="HIGHS", time_limit=float(o.time_limit_s), mip_rel_gap=float(o.mip_gap),
-                   threads=int(o.threads), presolve="on", output_flag=False)
+                   threads=int(o.threads), presolve="on", output_flag=False,
+                   mip_abs_gap=float(o.mip_abs_gap))
     except cp.error.SolverError as exc:
         return f"error: {exc}", math.nan, math.nan, time.perf_counter() - t0
     wall = time.perf_counter() - t0

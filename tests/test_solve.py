@@ -1,0 +1,133 @@
+"""The planner end to end: plans that the independent verifier accepts, and honest statuses.
+
+Plans are computed once per module (they take seconds) and checked for physics
+and content: every hard verifier check, goal reached, each leg's footsteps in
+order, the gait pattern, forces balancing gravity. Infeasible queries must come
+back ``infeasible`` quickly with a reason naming the cause.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from planner.errors import InvalidInputError
+from planner.plan import LEGS, plan_from_dict
+from planner.problem import make_problem
+from planner.solve import plan
+from planner.terrain import terrain_from_dict
+from planner.verify import verify
+
+G = np.array([0.0, 0.0, -9.81])
+
+
+@pytest.fixture(scope="module")
+def flat_walk():
+    return plan(make_problem("flat", "hyq", gait="walk", footsteps=8, goal=(0.45, 0.0)))
+
+
+@pytest.fixture(scope="module")
+def flat_trot():
+    return plan(make_problem("flat", "hyq", gait="trot", footsteps=8, goal=(0.35, 0.0)))
+
+
+def _physics(p, mass_kg):  # independent of the model: Newton at every knot, zero swing forces
+    tr = p.trajectory
+    total = sum(tr.forces[leg] for leg in LEGS)
+    newton = np.max(np.linalg.norm(mass_kg * (tr.com_acceleration - G) - total, axis=1))
+    swing_force = max(float(np.max(np.linalg.norm(tr.forces[leg][~tr.contact[leg]], axis=1), initial=0.0))
+                      for leg in LEGS)
+    return newton, swing_force
+
+
+@pytest.mark.parametrize("which", ["flat_walk", "flat_trot"])
+def test_plan_is_verified_and_physical(which, request):
+    p = request.getfixturevalue(which)
+    assert p.status in ("optimal", "feasible"), p.message
+    assert p.verification is not None and p.verification.passed, [c for c in p.verification.checks if not c.passed]
+    newton, swing_force = _physics(p, p.robot_mass_kg)
+    assert newton < 1e-3 * p.robot_mass_kg * 9.81
+    assert swing_force < 1e-6
+    # goal reached within the stated tolerance
+    final = p.trajectory.com[-1, :2]
+    assert np.linalg.norm(final - np.asarray(p.goal["xy"])) <= 0.03 + 1e-6
+    # the robot ends at rest
+    assert np.linalg.norm(p.trajectory.com_velocity[-1]) < 1e-6
+    # stance forces in the exact friction cone of the floor (mu 0.7, normal +z)
+    for leg in LEGS:
+        f = p.trajectory.forces[leg][p.trajectory.contact[leg]]
+        assert np.all(np.linalg.norm(f[:, :2], axis=1) <= 0.7 * f[:, 2] + 1e-6)
+
+
+def test_footsteps_in_order_and_walk_pattern(flat_walk):
+    p = flat_walk
+    for leg in LEGS:
+        steps = p.footsteps_of(leg)
+        assert [s.index for s in steps] == list(range(len(steps)))
+        assert steps[0].touchdown == 0.0
+        for a, b in zip(steps, steps[1:], strict=False):
+            assert a.liftoff is not None and b.touchdown > a.liftoff
+            assert b.position[0] >= a.position[0] - 1e-6  # walking forward
+    swing = np.column_stack([~p.trajectory.contact[leg] for leg in LEGS])
+    assert swing.sum(axis=1).max() == 1  # one leg at a time
+    assert p.gait_pattern.split(" | ")[:4] == ["LF", "RH", "RF", "LH"]
+
+
+def test_trot_moves_diagonal_pairs_together(flat_trot):
+    tr = flat_trot.trajectory
+    swing = np.column_stack([~tr.contact[leg] for leg in LEGS])
+    for row in swing[swing.any(axis=1)]:
+        legs = {LEGS[i] for i in np.nonzero(row)[0]}
+        assert legs in ({"LF", "RH"}, {"RF", "LH"})
+
+
+def test_plan_json_round_trip_verifies_the_same(flat_walk):
+    p = flat_walk
+    again = plan_from_dict(p.to_dict())
+    from planner.robot import load_robot
+    from planner.terrain import load_terrain
+
+    v = verify(again, load_terrain("flat"), load_robot("hyq"))
+    assert v.passed
+    assert p.stats["angular_residual_max_nm"] < 1e-3 * p.robot_mass_kg * 9.81 * 0.6
+    assert {"build_s", "milp_s", "conic_s", "total_s", "binaries", "constraints", "objective"} <= set(p.stats)
+
+
+def test_goal_too_far_is_infeasible_fast_with_distance():
+    t0 = time.perf_counter()
+    p = plan(make_problem("flat", "hyq", gait="walk", footsteps=4, goal=(1.4, 0.0)))
+    assert time.perf_counter() - t0 < 5.0
+    assert p.status == "infeasible"
+    assert "away but at most" in p.message and "footsteps" in p.message
+
+
+def test_gap_wider_than_reach_is_infeasible_fast():
+    terrain = terrain_from_dict({
+        "schema_version": "1", "name": "gap_1m",
+        "surfaces": [
+            {"id": "near", "friction": 0.7, "vertices": [[-1, -0.6, 0], [0.6, -0.6, 0], [0.6, 0.6, 0], [-1, 0.6, 0]]},
+            {"id": "far", "friction": 0.7, "vertices": [[1.6, -0.6, 0], [3, -0.6, 0], [3, 0.6, 0], [1.6, 0.6, 0]]},
+        ],
+    })
+    t0 = time.perf_counter()
+    p = plan(make_problem(terrain, "go1", start=(0.0, 0.0), goal=(2.2, 0.0), gait="walk", footsteps=40))
+    assert time.perf_counter() - t0 < 5.0
+    assert p.status == "infeasible"
+    assert "near" in p.message and "far" in p.message
+
+
+def test_start_off_the_terrain_is_infeasible_with_reason():
+    p = plan(make_problem("flat", "hyq", start=(-5.0, 0.0), goal=(-4.6, 0.0), footsteps=4))
+    assert p.status == "infeasible"
+    assert "start stance not on any surface" in p.message
+
+
+def test_bad_options_are_refused():
+    with pytest.raises(InvalidInputError, match="gait"):
+        make_problem("flat", "hyq", gait="hop")
+    with pytest.raises(InvalidInputError, match="footsteps"):
+        make_problem("flat", "hyq", gait="free", footsteps=6)
+    with pytest.raises(InvalidInputError, match="unknown option"):
+        make_problem("flat", "hyq", footstep=8)
