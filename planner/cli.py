@@ -179,7 +179,7 @@ def cmd_robots(args: argparse.Namespace) -> int:
     """Table of the bundled robots, every figure computed from the URDF."""
     from .robot import LEGS, bundled_robots, load_robot
 
-    rows = [["name", "mass kg", "CoM height m", "reach box x*y*z m", "description"]]
+    rows = [["name", "mass kg", "CoM height m", "reach box XxYxZ m", "description"]]
     for name in bundled_robots():
         robot = load_robot(name)
         sizes = [

@@ -69,7 +69,6 @@ class Options:
         payload_kg: extra mass carried at the CoM, kg (changes gravity load and torques).
         scp_iterations: maximum sequential linearizations of the bilinear angular
             dynamics in the conic stage.
-        threads: HiGHS threads.
         verify: run the independent verifier on the result.
         weights: cost weights.
     """
@@ -89,7 +88,6 @@ class Options:
     torque_limit_fraction: float = 0.9
     payload_kg: float = 0.0
     scp_iterations: int = 8
-    threads: int = 1
     verify: bool = True
     weights: Weights = field(default_factory=Weights)
 

@@ -79,8 +79,10 @@ def _solve_milp(model: Model, problem: Problem) -> tuple[str, float, float, floa
     prob = model.problem
     t0 = time.perf_counter()
     try:
+        # no ``threads`` option: HiGHS keeps one process-wide scheduler, and asking a later
+        # instance for a different thread count makes its run fail
         prob.solve(solver="HIGHS", time_limit=float(o.time_limit_s), mip_rel_gap=float(o.mip_gap),
-                   threads=int(o.threads), presolve="on", output_flag=False,
+                   presolve="on", output_flag=False,
                    mip_abs_gap=float(o.mip_abs_gap))
     except cp.error.SolverError as exc:
         return f"error: {exc}", math.nan, math.nan, time.perf_counter() - t0
