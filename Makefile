@@ -3,7 +3,7 @@
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
-DEMO_TERRAIN ?= terrains/exp1_step_up.json
+DEMO_TERRAIN ?= terrains/flat.json
 
 .PHONY: demo test lint install dev clean
 
