@@ -65,7 +65,7 @@ def reach_checks(ctx: ModelContext, footsteps: int, step_reach_m: float, stance_
     polys = [_poly(s) for s in usable]
     z_lo = np.array([np.min(np.asarray(s.vertices)[:, 2]) for s in usable])
     z_hi = np.array([np.max(np.asarray(s.vertices)[:, 2]) for s in usable])
-    z_reach = float(np.max(hi[:, 2] - lo[:, 2])) + 2 * box_r * 0  # no body pitch: front/hind share the CoM height
+    z_reach = float(np.max(hi[:, 2] - lo[:, 2]))  # no body pitch: front and hind feet share the CoM height
     n = len(usable)
     adj = [[] for _ in range(n)]  # type: list[list[int]]
     for i in range(n):

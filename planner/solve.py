@@ -265,17 +265,19 @@ def _path_height(problem: Problem, p0: np.ndarray, p1: np.ndarray) -> float:
     return top if math.isfinite(top) else max(p0[2], p1[2])
 
 
-def _surface_index_per_knot(ctx: ModelContext, leg: int) -> np.ndarray:
-    sch = ctx.schedule
+def _foothold_surfaces(ctx: ModelContext) -> np.ndarray:
+    """Surface index of every foothold (initial stance first)."""
     assert ctx.fixed is not None and ctx.initial_surface is not None
-    surf_of = np.concatenate([ctx.initial_surface, ctx.fixed.surfaces])
-    return surf_of[sch.foothold_at[leg]]
+    return np.concatenate([ctx.initial_surface, ctx.fixed.surfaces])
+
+
+def _surface_index_per_knot(ctx: ModelContext, leg: int) -> np.ndarray:
+    return _foothold_surfaces(ctx)[ctx.schedule.foothold_at[leg]]
 
 
 def _footsteps(ctx: ModelContext, fh: np.ndarray, yaw_k: np.ndarray) -> list[Footstep]:
     sch = ctx.schedule
-    assert ctx.fixed is not None and ctx.initial_surface is not None
-    surf_of = np.concatenate([ctx.initial_surface, ctx.fixed.surfaces])
+    surf_of = _foothold_surfaces(ctx)
     t = sch.time
     steps = []
     for leg in range(4):

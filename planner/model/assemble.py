@@ -76,8 +76,7 @@ def reach_estimates(ctx: ModelContext) -> tuple[float, float]:
     t = ctx.schedule.timing
     cycle = 4 * (t.shift_s + t.swing_s)
     step = float(np.max(np.linalg.norm(ext, axis=1)) + vmax[0] * cycle * 0.25)
-    radius = float(np.max(np.linalg.norm(np.abs(lo[:, :2]) + 0 * hi[:, :2], axis=1)) +
-                   np.max(np.linalg.norm(ext, axis=1)))
+    radius = float(np.max(np.linalg.norm(np.abs(lo[:, :2]), axis=1)) + np.max(np.linalg.norm(ext, axis=1)))
     return step, radius
 
 

@@ -118,8 +118,6 @@ def stability_radii(ctx: ModelContext) -> tuple[float, float, float]:
 
 
 def add_kinematics(ctx: ModelContext) -> None:
-    sch = ctx.schedule
-    k = sch.n_knots
     cons = ctx.constraints
     centre, d = constraint_boxes(ctx)
     rref = rot2(ctx.yaw_ref)
@@ -149,7 +147,6 @@ def add_kinematics(ctx: ModelContext) -> None:
             for e, half in ((ex, d[leg, 0]), (ey, d[leg, 1]), (ez, d[leg, 2])):
                 cons += abs_le(e[rows], half)
     _add_com_box(ctx, big)
-    del k
 
 
 def _add_com_box(ctx: ModelContext, big: float) -> None:
