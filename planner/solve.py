@@ -33,6 +33,9 @@ from .plan import LEGS, Footstep, Plan, Trajectory
 from .problem import Problem
 
 RESIDUAL_TOL_FRACTION = 1e-3  # SCP stops when |k̇ − Σ(p−r)×λ| < this × m·g·h (N·m)
+FIRST_TRUST_RADIUS_M = 0.3  # trust region of footholds and CoM about the MILP motion, first SCP step
+TRUST_RADIUS_M = 0.05  # trust region of the following SCP steps (halved when progress stalls)
+POLISH_BELOW = 30.0  # try the force polish once the SCP residual is below this many tolerances
 
 
 def _durations(problem: Problem) -> tuple[float, float, float]:
@@ -142,10 +145,26 @@ def _interp(t_new: np.ndarray, t_old: np.ndarray, values: np.ndarray) -> np.ndar
     return np.column_stack([np.interp(t_new, t_old, values[:, i]) for i in range(values.shape[1])])
 
 
-def _scp(model: Model, fixed: Fixed, problem: Problem) -> tuple[str, int, float, float, str]:
-    """Sequential linearization of the angular dynamics on Clarabel.
+def _normals_friction(ctx: ModelContext) -> tuple[np.ndarray, np.ndarray]:
+    """(4,K,3) normals and (4,K) friction coefficients of the surface under each foot."""
+    k = ctx.n_knots
+    normals = np.zeros((4, k, 3))
+    mu = np.zeros((4, k))
+    for leg in range(4):
+        idx = _surface_index_per_knot(ctx, leg)
+        normals[leg] = np.array([ctx.surfaces[i].normal for i in idx])
+        mu[leg] = np.array([ctx.surfaces[i].friction for i in idx])
+    return normals, mu
 
-    Returns (status, iterations, worst exact residual N·m, solve seconds, message).
+
+def _scp(model: Model, fixed: Fixed, problem: Problem) -> tuple[str, int, float, float, str, dict[str, Any] | None]:
+    """Sequential linearization of the angular dynamics on Clarabel, then a force polish.
+
+    Returns (status, iterations, worst model residual N·m, solve seconds, message, polished
+    values or None). Once the residual is within ``POLISH_BELOW`` tolerances, the motion is
+    fixed and the forces are re-solved with the then linear, exact angular dynamics
+    (:func:`planner.model.dynamics.polish_forces`); when that succeeds the residual is the
+    solver's precision.
     """
     ctx = model.ctx
     sch = ctx.schedule
@@ -158,10 +177,14 @@ def _scp(model: Model, fixed: Fixed, problem: Problem) -> tuple[str, int, float,
     fh_all = np.vstack([ctx.initial_feet, fixed.footholds])
     feet0 = [fh_all[sch.foothold_at[leg]] for leg in range(4)]
     dynamics.set_linearization(ctx, feet0, com0, forces0, fixed.footholds)
+    rho = ctx.params["trust_radius"]
+    # the first linearization is about the coarse MILP motion, which the fine grid's kinematics
+    # may not admit within the working radius: a wide first step, then the working radius
+    rho.value = FIRST_TRUST_RADIUS_M
+    normals, mu = _normals_friction(ctx)
     solve_s = 0.0
     worst = math.inf
     best_worst = math.inf
-    message = ""
     it = 0
     for it in range(1, o.scp_iterations + 1):
         t0 = time.perf_counter()
@@ -169,32 +192,45 @@ def _scp(model: Model, fixed: Fixed, problem: Problem) -> tuple[str, int, float,
             model.problem.solve(solver="CLARABEL", ignore_dpp=True)
         except cp.error.SolverError as exc:
             solve_s += time.perf_counter() - t0
-            return "error", it, worst, solve_s, f"Clarabel failed: {exc}"
+            return "error", it, worst, solve_s, f"Clarabel failed: {exc}", None
         solve_s += time.perf_counter() - t0
         if model.problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
             return model.problem.status, it, worst, solve_s, (
-                f"conic stage (Clarabel) status {model.problem.status} at linearization {it}")
+                f"conic stage (Clarabel) status {model.problem.status} at linearization {it}"), None
         vals = _values(ctx)
         feet = [vals["feet"][leg] for leg in range(4)]
         forces = [vals["forces"][leg] for leg in range(4)]
         exact = dynamics.exact_rate(feet, vals["com"], forces)
         worst = float(np.max(np.abs(np.asarray(ctx.ang_rate.value) - exact)))
         if worst < tol:
-            return "optimal", it, worst, solve_s, message
-        rho = ctx.params["trust_radius"]
-        if worst > 0.7 * best_worst:
+            return "optimal", it, worst, solve_s, "", None
+        if worst < POLISH_BELOW * tol or it == o.scp_iterations:
+            t0 = time.perf_counter()
+            pol = dynamics.polish_forces(ctx, feet, vals["com"], vals["acc"], normals, mu)
+            solve_s += time.perf_counter() - t0
+            if pol is not None:
+                res = float(np.max(np.abs(pol["rate"] - dynamics.exact_rate(feet, vals["com"], list(pol["forces"])))))
+                return "optimal", it, res, solve_s, "", pol
+        if it == 1:
+            rho.value = TRUST_RADIUS_M
+        elif worst > 0.7 * best_worst:
             rho.value = max(0.005, float(rho.value) * 0.5)
         best_worst = min(best_worst, worst)
-        var_fh = vals["footholds"][4:]
-        dynamics.set_linearization(ctx, feet, vals["com"], forces, var_fh)
+        dynamics.set_linearization(ctx, feet, vals["com"], forces, vals["footholds"][4:])
     return "not_converged", it, worst, solve_s, (
         f"angular dynamics did not converge in {it} linearizations (residual {worst:.3g} N·m, "
-        f"tolerance {tol:.3g} N·m)")
+        f"tolerance {tol:.3g} N·m), and no force distribution with exact angular dynamics exists "
+        "for the last motion"), None
 
 
-def _extract(problem: Problem, ctx: ModelContext, status: str, message: str, stats: dict[str, Any]) -> Plan:
+def _extract(problem: Problem, ctx: ModelContext, status: str, message: str, stats: dict[str, Any],
+             polished: dict[str, Any] | None = None) -> Plan:
     sch = ctx.schedule
     v = _values(ctx)
+    if polished is not None:
+        v["forces"] = polished["forces"]
+    ang_model = np.asarray(polished["ang"] if polished is not None else ctx.ang_mom.value)
+    rate_model = np.asarray(polished["rate"] if polished is not None else ctx.ang_rate.value)
     k = sch.n_knots
     t = sch.time
     h_sw = swing_height(ctx)
@@ -230,11 +266,12 @@ def _extract(problem: Problem, ctx: ModelContext, status: str, message: str, sta
             margin[kk] = min(margin[kk], fn - ft / s.friction)
     margin[~np.isfinite(margin)] = 0.0
     steps = _footsteps(ctx, fh, yaw_k)
-    # The plan reports the angular momentum its forces really produce: k̇ = Σ (p − r) × λ
-    # evaluated exactly and integrated; the model's linearization error is in the stats.
-    rate = dynamics.exact_rate([feet[leg] for leg in range(4)], v["com"], [forces[leg] for leg in range(4)])
-    ang = np.zeros((k, 3))
-    ang[1:] = np.cumsum(sch.dt[:, None] * rate[:-1], axis=0)
+    # The plan reports the model's angular momentum and its rate; the verifier compares the
+    # rate with the exact Σ (p − r) × λ, so a loose relaxation shows as a residual.
+    exact = dynamics.exact_rate([feet[leg] for leg in range(4)], v["com"], [forces[leg] for leg in range(4)])
+    rate = rate_model
+    ang = ang_model
+    stats["angular_residual_max_nm"] = float(np.max(np.linalg.norm(rate - exact, axis=1)))
     stats["angular_momentum_max_nms"] = float(np.max(np.abs(ang)))
     stats["angular_momentum_bound_nms"] = dynamics.angular_momentum_bound(ctx)
     traj = Trajectory(
@@ -343,7 +380,7 @@ def plan(problem: Problem) -> Plan:
     fixed = _fixed_from_milp(m1.ctx)
     sched2 = build_schedule(problem.gait, footsteps, fine, swing_matrix=fixed.swing)
     m2 = build_model(problem, "conic", sched2, fixed)
-    st2, iters, residual, conic_s, msg2 = _scp(m2, fixed, problem)
+    st2, iters, residual, conic_s, msg2, polished = _scp(m2, fixed, problem)
     stats.update(conic_build_s=m2.build_s, conic_s=conic_s, scp_iterations=iters,
                  angular_residual_max_nm=residual)
     if st2 != "optimal":
@@ -355,7 +392,8 @@ def plan(problem: Problem) -> Plan:
     stats["objective"] = float(m2.problem.value)
     status = "optimal" if st1 == "optimal" else "feasible"
     message = "" if st1 == "optimal" else f"time limit reached: best MILP plan, gap {gap:.3g}"
-    result = _extract(problem, m2.ctx, status, message, stats)
+    stats["force_polish"] = polished is not None
+    result = _extract(problem, m2.ctx, status, message, stats, polished)
     stats["plan_s"] = time.perf_counter() - t_start
     if o.verify:
         from .verify import verify

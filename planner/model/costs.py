@@ -14,6 +14,10 @@ import numpy as np
 
 from .context import ModelContext
 
+# penalty per unit of angular-rate slack relative to m·g·h (dimensionless): large against the
+# other terms, so the slack is zero whenever the linearized dynamics can be met
+ANGULAR_SLACK_WEIGHT = 1.0e4
+
 
 def add_costs(ctx: ModelContext) -> cp.Expression:
     w = ctx.problem.options.weights
@@ -40,5 +44,9 @@ def add_costs(ctx: ModelContext) -> cp.Expression:
         terms.append(-w.margin * cp.sum(ctx.margin))
         terms.append(w.goal * cp.sum_squares(ctx.com[k - 1, :2] - goal))
         terms.append(w.goal_yaw * cp.square(ctx.yaw_nodes[-1] - goal_yaw))
+        slack = ctx.extra.get("angular_slack")
+        if slack is not None:  # exact penalty of the elastic angular dynamics, per N·m of slack
+            h = ctx.problem.robot.com_height_m
+            terms.append(ANGULAR_SLACK_WEIGHT / (mg * h) * cp.sum(cp.abs(slack)))
     ctx.costs = terms
     return cp.sum(cp.hstack(terms)) if len(terms) > 1 else terms[0]

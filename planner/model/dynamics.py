@@ -10,8 +10,10 @@ Angular part (conic stage): angular momentum k about the CoM with
 k⁺ = k + Δt k̇, k(0) = 0, k(T) = 0, |k| bounded. The bilinear cross products
 are handled by sequential linearization around the previous iterate (the
 MILP solution first): (p − r) × λ ≈ d⁰ × λ + (p − r) × λ⁰ − d⁰ × λ⁰, inside a
-trust region; the solver driver iterates until the exact residual
-k̇ − Σ (p − r) × λ is below tolerance. The error of one linearization is
+trust region, with an L1-penalized slack on the linearized equation (elastic
+mode, so a far-off starting point never makes an iterate infeasible); the
+solver driver iterates until the exact residual k̇ − Σ (p − r) × λ, slack
+included, is below tolerance. The error of one linearization is
 (δp − δr) × δλ, second order in the step, so a few iterations suffice.
 Cvxpy Parameters hold d⁰, λ⁰ and the trust-region centre: the problem is
 compiled once and re-solved.
@@ -29,6 +31,7 @@ import cvxpy as cp
 import numpy as np
 
 from .context import GRAVITY, ModelContext, abs_le
+from .friction import tangent_basis
 from .kinematics import ref_rotation3
 
 HYQ_COM_HEIGHT_M = 0.527  # the authors' CoM height, the reference for scaling
@@ -114,7 +117,13 @@ def add_angular_dynamics(ctx: ModelContext, trust_region_m: float = 0.05) -> Non
         l0s.append((l0, c0))
         lever = ctx.feet(leg) - ctx.com
         lin = lin + cross(d0, ctx.forces[leg]) + cross(lever, l0) - c0
-    cons.append(rate == lin)
+    # elastic linearization: a slack on the linearized rate keeps every SCP iterate feasible
+    # (the MILP's point can be far from rotational consistency); its exact L1 penalty drives it
+    # to zero, and the driver accepts a plan only when the exact residual, which includes the
+    # slack, is below tolerance
+    slack = cp.Variable((k, 3), name="angular_rate_slack")
+    cons.append(rate == lin + slack)
+    ctx.extra["angular_slack"] = slack
     tr_f = cp.Parameter(ctx.foothold_var.shape, name="foothold0") if ctx.foothold_var.shape[0] else None
     tr_c = cp.Parameter((k, 3), name="com0_lin")
     rho = cp.Parameter(nonneg=True, name="trust_radius", value=trust_region_m)
@@ -141,3 +150,68 @@ def set_linearization(ctx: ModelContext, feet: list[np.ndarray], com: np.ndarray
 def exact_rate(feet: list[np.ndarray], com: np.ndarray, forces: list[np.ndarray]) -> np.ndarray:
     """Σ (p_l − r) × λ_l at every knot, N·m."""
     return sum(cross(feet[leg] - com, forces[leg]) for leg in range(4))  # type: ignore[no-any-return]
+
+
+def polish_forces(ctx: ModelContext, feet: list[np.ndarray], com: np.ndarray, acc: np.ndarray,
+                  normals: np.ndarray, friction: np.ndarray) -> dict[str, np.ndarray] | None:
+    """Forces and angular momentum for a fixed motion, with exact angular dynamics.
+
+    With the feet p_l and the CoM r fixed (the last SCP iterate), k̇ = Σ (p_l − r) × λ_l is
+    linear in the forces, so one conic solve gives forces whose angular dynamics hold to the
+    solver's precision: Σ λ = m (r̈ − g), λ in the exact friction cones with the margin α,
+    the approximate torque limits, k(0) = k(T) = 0 and |k| bounded. Costs as in the conic
+    stage restricted to these variables (force magnitude, angular momentum, −α).
+
+    Args:
+        feet: per leg (K,3) foot positions (m); com, acc: (K,3) CoM position (m) and acceleration (m/s²).
+        normals: (4,K,3) unit normal of the surface under each stance foot; friction: (4,K) μ.
+
+    Returns None when the fixed motion admits no such forces (the SCP iterate is kept then).
+    """
+    sch = ctx.schedule
+    k = sch.n_knots
+    m = ctx.mass
+    w = ctx.problem.options.weights
+    rob = ctx.problem.robot
+    contact = np.asarray(ctx.contact) > 0.5
+    forces = [cp.Variable((k, 3), name=f"polish_force_{leg}") for leg in range(4)]
+    margin = cp.Variable(k, name="polish_margin")
+    ang = cp.Variable((k, 3), name="polish_angular_momentum")
+    cons: list = [margin >= 0, margin <= m * 9.81]  # type: ignore[type-arg]
+    cons.append(sum(forces) == m * (acc - GRAVITY[None, :]))  # type: ignore[arg-type]
+    rate = sum(cross(feet[leg] - com, forces[leg]) for leg in range(4))
+    dt = sch.dt[:, None]
+    bound = angular_momentum_bound(ctx)
+    cons += [ang[1:] == ang[:-1] + cp.multiply(dt, rate[:-1]), ang[0] == 0, ang[k - 1] == 0]  # type: ignore[index]
+    cons += abs_le(ang, bound)
+    r3 = ref_rotation3(ctx.yaw_ref)
+    frac = ctx.problem.options.torque_limit_fraction
+    for leg in range(4):
+        f = forces[leg]
+        swing = np.nonzero(~contact[:, leg])[0]
+        if len(swing):
+            cons.append(f[swing] == 0)
+        tau_max = frac * np.asarray(rob.torque_limits_nm[leg])
+        cons += abs_le(f @ (r3 @ np.asarray(rob.foot_jacobians[leg])), np.tile(tau_max, (k, 1)))
+        rows = np.nonzero(contact[:, leg])[0]
+        keys = {tuple(np.round(normals[leg, kk], 9)) + (round(float(friction[leg, kk]), 9),) for kk in rows}
+        for key in keys:
+            n, mu = np.asarray(key[:3]), key[3]
+            use = rows[np.all(np.isclose(normals[leg, rows], n, atol=1e-8), axis=1)
+                       & np.isclose(friction[leg, rows], mu)]
+            t1, t2 = tangent_basis(n)
+            fr = f[use]
+            cons.append(cp.norm(cp.vstack([fr @ t1, fr @ t2]).T, 2, axis=1) <= mu * (fr @ n - margin[use]))
+    mg = m * 9.81
+    objective = (w.force / mg * sum(cp.sum_squares(f) for f in forces) + w.angular_momentum * cp.sum_squares(ang)
+                 - w.margin * cp.sum(margin))
+    prob = cp.Problem(cp.Minimize(objective), cons)
+    try:
+        prob.solve(solver="CLARABEL")
+    except cp.error.SolverError:
+        return None
+    if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+        return None
+    rate_v = exact_rate(feet, com, [np.asarray(f.value) for f in forces])
+    return {"forces": np.stack([np.asarray(f.value) for f in forces]), "margin": np.asarray(margin.value),
+            "ang": np.asarray(ang.value), "rate": rate_v}

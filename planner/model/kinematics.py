@@ -146,7 +146,8 @@ def add_kinematics(ctx: ModelContext) -> None:
             rows = np.nonzero(ctx.contact[:, leg] > 0.5)[0]
             for e, half in ((ex, d[leg, 0]), (ey, d[leg, 1]), (ez, d[leg, 2])):
                 cons += abs_le(e[rows], half)
-    _add_com_box(ctx, big)
+    if ctx.stage == "milp":
+        _add_com_box(ctx, big)
 
 
 def _add_com_box(ctx: ModelContext, big: float) -> None:
