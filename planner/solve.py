@@ -27,6 +27,8 @@ from . import diagnose
 from .model import dynamics
 from .model.assemble import Model, build_model, count, reach_estimates, setup
 from .model.context import Fixed, ModelContext
+from .highs_milp import solve_milp
+from .model.rounding import mip_start
 from .model.gait import build_schedule, default_durations, make_timing, pattern_string, slot_count
 from .model.swing import swing_height, swing_positions
 from .plan import LEGS, Footstep, Plan, Trajectory
@@ -76,30 +78,14 @@ def _empty_plan(problem: Problem, status: str, message: str, footsteps: int,
                 goal={"xy": list(problem.goal.xy), "yaw": problem.goal.yaw})
 
 
-def _solve_milp(model: Model, problem: Problem) -> tuple[str, float, float, float]:
-    """(status, objective, mip_gap, solve_s) of the MILP stage."""
+def _solve_milp(model: Model, problem: Problem) -> tuple[str, float, float, float, dict[str, Any]]:
+    """(status, objective, mip_gap, stage seconds, profile) of the MILP stage."""
     o = problem.options
-    prob = model.problem
-    t0 = time.perf_counter()
-    try:
-        # no ``threads`` option: HiGHS keeps one process-wide scheduler, and asking a later
-        # instance for a different thread count makes its run fail
-        prob.solve(solver="HIGHS", time_limit=float(o.time_limit_s), mip_rel_gap=float(o.mip_gap),
-                   presolve="on", output_flag=False,
-                   mip_abs_gap=float(o.mip_abs_gap))
-    except cp.error.SolverError as exc:
-        return f"error: {exc}", math.nan, math.nan, time.perf_counter() - t0
-    wall = time.perf_counter() - t0
-    info = prob.solver_stats.extra_stats if prob.solver_stats else None
-    gap = float(getattr(info, "mip_gap", 0.0)) if info is not None else math.nan
-    has_sol = info is not None and int(getattr(info, "primal_solution_status", 0)) == 2
-    if prob.status == cp.OPTIMAL:
-        return "optimal", float(prob.value), (gap if math.isfinite(gap) else 0.0), wall
-    if prob.status == cp.USER_LIMIT:
-        return ("timeout_with_plan" if has_sol else "timeout"), float(prob.value) if has_sol else math.nan, gap, wall
-    if prob.status in (cp.INFEASIBLE, "infeasible_or_unbounded"):
-        return "infeasible", math.nan, math.nan, wall
-    return f"error: solver status {prob.status}", math.nan, math.nan, wall
+    res = solve_milp(model.problem, time_limit_s=float(o.time_limit_s), mip_rel_gap=float(o.mip_gap),
+                     mip_abs_gap=float(o.mip_abs_gap), rounding=mip_start(model.ctx))
+    profile = {"milp_compile_s": res.compile_s, "milp_start_s": res.start_s, "milp_solve_s": res.solve_s,
+               "milp_nodes": res.nodes, "objective_mip_start": res.start_objective}
+    return res.status, res.objective, res.mip_gap, res.compile_s + res.start_s + res.solve_s, profile
 
 
 def _values(ctx: ModelContext) -> dict[str, np.ndarray]:
@@ -364,7 +350,8 @@ def plan(problem: Problem) -> Plan:
         return _empty_plan(problem, "infeasible", "some footstep has no surface within reach: "
                            "the terrain has a gap or height change the robot cannot step across", footsteps, stats)
     nb, nc, ncons = count(m1.problem)
-    st1, obj1, gap, milp_s = _solve_milp(m1, problem)
+    st1, obj1, gap, milp_s, profile = _solve_milp(m1, problem)
+    stats.update(profile)
     stats.update(build_s=m1.build_s, milp_s=milp_s, mip_gap=gap, binaries=nb, continuous=nc,
                  constraints=ncons, objective_milp=obj1, slots=slot_count(problem.gait, footsteps))
     if st1 == "infeasible":

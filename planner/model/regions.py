@@ -125,7 +125,47 @@ def add_regions(ctx: ModelContext, cand: list[list[int]] | None = None) -> None:
         cons.append(cp.sum(hv, axis=1) == 1)
         cons.append(hv <= mask)
         h = hv
-    for r in range(n_r):
+    if not isinstance(h, np.ndarray) and REGION_FORMULATION == "hull":
+        _add_hull(ctx, f, h, mask)
+    else:
+        _add_big_m(ctx, f, h, mask, lo, hi)
+    var_class = h @ class_map
+    ctx.foothold_class = cp.vstack([init_class, var_class]) if not isinstance(h, np.ndarray) \
+        else np.vstack([init_class, var_class])
+
+
+REGION_FORMULATION = "hull"  # "hull" (convex-hull, tight LP relaxation) or "bigm" (per-row big-M)
+
+
+def _add_hull(ctx: ModelContext, f, h, mask: np.ndarray) -> None:  # type: ignore[no-untyped-def]
+    """Convex-hull (perspective) formulation of "foothold on one of its candidate surfaces".
+
+    f_i = Σ_r z_ir with A_r z_ir ≤ b_r h_ir and n_r·z_ir = d_r h_ir: for h_ir = 0 the bounded
+    polygon forces z_ir = 0, for h_ir = 1 z_ir = f_i lies on surface r. Its LP relaxation is
+    the convex hull of the candidate polygons (Balas), much tighter than big-M.
+    """
+    cons = ctx.constraints
+    n_var = f.shape[0]
+    total = 0
+    for r, s in enumerate(ctx.surfaces):
+        rows = np.nonzero(mask[:, r])[0]
+        if len(rows) == 0:
+            continue
+        z = cp.Variable((len(rows), 3), name=f"foothold_on_{r}")
+        hr = h[rows, r]
+        cons.append(z @ s.inset_A.T <= cp.reshape(hr, (len(rows), 1), order="C") @ s.inset_b[None, :])
+        cons.append(z @ s.normal == s.offset * hr)
+        sel = np.zeros((n_var, len(rows)))
+        sel[rows, np.arange(len(rows))] = 1.0
+        total = total + sel @ z
+    cons.append(f == total)
+
+
+def _add_big_m(ctx: ModelContext, f, h, mask: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:  # type: ignore[no-untyped-def]
+    """Per-row big-M implications H_ir ⇒ A_r f_i ≤ b_r, n_r·f_i = d_r (M from the foothold's box)."""
+    cons = ctx.constraints
+    surfaces = ctx.surfaces
+    for r in range(len(surfaces)):
         rows = np.nonzero(mask[:, r])[0]
         if len(rows) == 0:
             continue
@@ -146,6 +186,3 @@ def add_regions(ctx: ModelContext, cand: list[list[int]] | None = None) -> None:
                     <= cp.multiply(np.maximum(m_rows, 0), cp.reshape(relax, (len(rows), 1), order="C")))
         cons.append(f[rows] @ n - s.offset <= cp.multiply(np.maximum(m_plane, 0), relax))
         cons.append(s.offset - f[rows] @ n <= cp.multiply(np.maximum(m_plane_neg, 0), relax))
-    var_class = h @ class_map
-    ctx.foothold_class = cp.vstack([init_class, var_class]) if not isinstance(h, np.ndarray) \
-        else np.vstack([init_class, var_class])

@@ -103,6 +103,7 @@ def add_yaw(ctx: ModelContext) -> None:
     ctx.cos_nodes = cp.hstack([c0, c])
     ctx.sin_nodes = cp.hstack([s0, s])
     ctx.extra["yaw_breaks"] = breaks
+    ctx.extra["yaw_var"] = psi
     ctx.extra["yaw_interp"] = interpolation_matrix(ctx)
 
 

@@ -1,0 +1,187 @@
+"""The MILP stage's HiGHS driver: cvxpy canonicalizes, highspy solves, with a MIP start.
+
+cvxpy's own HiGHS call cannot take a MIP start from anything but a previous solve
+of the same problem. This driver takes cvxpy's problem data, hands it to highspy,
+and before the branch and bound builds an incumbent by relax-and-round:
+
+1. the LP relaxation is solved;
+2. ``rounding`` (a callback of the model) maps the relaxed values to a 0/1 value
+   for every binary (the planner rounds each foothold to the nearest candidate
+   surface and each yaw node to its segment);
+3. the LP with those binaries fixed gives a complete feasible point, passed to
+   HiGHS with ``setSolution``.
+
+A good incumbent lets HiGHS stop at the requested gap without waiting for its own
+heuristics. The solution goes back into the cvxpy variables through cvxpy's own
+``unpack_results``, so the rest of the planner reads ``variable.value`` as usual.
+
+HiGHS keeps one scheduler per process: no ``threads`` option is ever set here.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import cvxpy as cp
+import highspy
+import numpy as np
+from cvxpy.settings import PARAM_PROB
+
+Rounding = Callable[[Callable[[cp.Variable], np.ndarray]], dict[cp.Variable, np.ndarray] | None]
+
+
+@dataclass
+class MilpResult:
+    """Outcome of one MILP solve; times in seconds."""
+
+    status: str  # optimal | timeout_with_plan | timeout | infeasible | error: ...
+    objective: float
+    mip_gap: float
+    compile_s: float
+    start_s: float  # relax-and-round MIP start (both LPs)
+    solve_s: float  # HiGHS branch and bound
+    start_objective: float = float("nan")  # objective of the MIP start (nan: none)
+    nodes: int = 0
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+def _lp_from_data(data: dict[str, Any]) -> tuple[highspy.HighsLp, np.ndarray]:
+    """HighsLp of cvxpy's HIGHS data (min cᵀx, equality rows first, then ≤ rows)."""
+    inf = highspy.kHighsInf
+    a = data["A"].tocsc()
+    b = np.asarray(data["b"], float)
+    c = np.asarray(data["c"], float)
+    n_eq = int(data["dims"].zero)
+    n = a.shape[1]
+    lp = highspy.HighsLp()
+    lp.num_col_ = n
+    lp.num_row_ = a.shape[0]
+    lp.offset_ = 0.0
+    lp.col_cost_ = c
+    lp.row_lower_ = np.concatenate([b[:n_eq], np.full(len(b) - n_eq, -inf)])
+    lp.row_upper_ = b
+    lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
+    lp.a_matrix_.start_ = a.indptr
+    lp.a_matrix_.index_ = a.indices
+    lp.a_matrix_.value_ = a.data
+    lb = data.get("lower_bounds")
+    ub = data.get("upper_bounds")
+    col_lower = np.full(n, -inf) if lb is None else np.asarray(lb, float).copy()
+    col_upper = np.full(n, inf) if ub is None else np.asarray(ub, float).copy()
+    ints = np.array(list(data["bool_vars_idx"]) + list(data["int_vars_idx"]), dtype=int)
+    bools = np.array(data["bool_vars_idx"], dtype=int)
+    if len(bools):
+        col_lower[bools] = np.maximum(col_lower[bools], 0.0)
+        col_upper[bools] = np.minimum(col_upper[bools], 1.0)
+    lp.col_lower_ = col_lower
+    lp.col_upper_ = col_upper
+    return lp, ints
+
+
+def _highs(options: dict[str, Any]) -> highspy.Highs:
+    h = highspy.Highs()
+    h.setOptionValue("output_flag", False)
+    for name, value in options.items():
+        h.setOptionValue(name, value)
+    return h
+
+
+def _relax_and_round(lp: highspy.HighsLp, ints: np.ndarray, offsets: dict[int, int],
+                     rounding: Rounding, time_limit_s: float) -> tuple[np.ndarray | None, float]:
+    """(complete feasible point or None, its objective) by relax-and-round."""
+    h = _highs({"time_limit": time_limit_s})
+    h.passModel(lp)
+    h.run()
+    if h.getModelStatus() != highspy.HighsModelStatus.kOptimal:
+        return None, float("nan")
+    x = np.asarray(h.getSolution().col_value)
+
+    def value(var: cp.Variable) -> np.ndarray:
+        off = offsets[var.id]
+        return x[off:off + int(np.prod(var.shape))].reshape(var.shape, order="F")
+
+    fixed = rounding(value)
+    if fixed is None:
+        return None, float("nan")
+    lower = np.asarray(lp.col_lower_).copy()
+    upper = np.asarray(lp.col_upper_).copy()
+    covered = np.zeros(lp.num_col_, dtype=bool)
+    for var, vals in fixed.items():
+        off = offsets[var.id]
+        cols = off + np.arange(int(np.prod(var.shape)))
+        flat = np.asarray(vals, float).reshape(-1, order="F")
+        lower[cols] = upper[cols] = flat
+        covered[cols] = True
+    if len(ints) and not np.all(covered[ints]):
+        return None, float("nan")  # some binary has no rounding rule: no start
+    h2 = _highs({"time_limit": time_limit_s})
+    h2.passModel(lp)
+    h2.changeColsBounds(lp.num_col_, np.arange(lp.num_col_, dtype=np.int32), lower, upper)
+    h2.run()
+    if h2.getModelStatus() != highspy.HighsModelStatus.kOptimal:
+        return None, float("nan")
+    return np.asarray(h2.getSolution().col_value), float(h2.getInfo().objective_function_value)
+
+
+def solve_milp(prob: cp.Problem, *, time_limit_s: float, mip_rel_gap: float, mip_abs_gap: float,
+               rounding: Rounding | None = None) -> MilpResult:
+    """Solve the cvxpy MILP ``prob`` with HiGHS; variable values are set on success."""
+    t0 = time.perf_counter()
+    data, chain, inverse = prob.get_problem_data("HIGHS")
+    lp, ints = _lp_from_data(data)
+    compile_s = time.perf_counter() - t0
+    offsets = dict(data[PARAM_PROB].var_id_to_col)
+    start = None
+    start_obj = float("nan")
+    t1 = time.perf_counter()
+    if rounding is not None and len(ints):
+        start, start_obj = _relax_and_round(lp, ints, offsets, rounding, max(1.0, 0.25 * time_limit_s))
+    start_s = time.perf_counter() - t1
+    if len(ints):
+        integrality = [highspy.HighsVarType.kContinuous] * lp.num_col_
+        for i in ints:
+            integrality[int(i)] = highspy.HighsVarType.kInteger
+        lp.integrality_ = integrality
+    remaining = max(0.1, time_limit_s - start_s)
+    h = _highs({"time_limit": remaining, "mip_rel_gap": mip_rel_gap, "mip_abs_gap": mip_abs_gap,
+                "presolve": "on"})
+    h.passModel(lp)
+    if start is not None:
+        sol = highspy.HighsSolution()
+        sol.col_value = list(start)
+        sol.value_valid = True
+        h.setSolution(sol)
+    t2 = time.perf_counter()
+    try:
+        h.run()
+    except Exception as exc:  # highspy raises on internal errors
+        return MilpResult(f"error: {exc}", float("nan"), float("nan"), compile_s, start_s,
+                          time.perf_counter() - t2, start_obj)
+    solve_s = time.perf_counter() - t2
+    status = h.getModelStatus()
+    info = h.getInfo()
+    results = {"solution": h.getSolution(), "basis": h.getBasis(), "info": info,
+               "model_status": status.name, "run_time": h.getRunTime()}
+    if status == highspy.HighsModelStatus.kInfeasible:
+        results["dual_ray"] = (False, None, np.zeros(lp.num_row_))
+    has_solution = int(info.primal_solution_status) == 2
+    nodes = int(getattr(info, "mip_node_count", 0))
+    if status == highspy.HighsModelStatus.kOptimal:
+        prob.unpack_results(results, chain, inverse)
+        gap = float(info.mip_gap) if np.isfinite(info.mip_gap) else 0.0
+        return MilpResult("optimal", float(prob.value), gap, compile_s, start_s, solve_s, start_obj, nodes)
+    if status in (highspy.HighsModelStatus.kTimeLimit, highspy.HighsModelStatus.kInterrupt,
+                  highspy.HighsModelStatus.kIterationLimit, highspy.HighsModelStatus.kSolutionLimit):
+        if has_solution:
+            results["model_status"] = "kOptimal"  # unpack the incumbent
+            prob.unpack_results(results, chain, inverse)
+            return MilpResult("timeout_with_plan", float(prob.value), float(info.mip_gap), compile_s, start_s,
+                              solve_s, start_obj, nodes)
+        return MilpResult("timeout", float("nan"), float("nan"), compile_s, start_s, solve_s, start_obj, nodes)
+    if status in (highspy.HighsModelStatus.kInfeasible, highspy.HighsModelStatus.kUnboundedOrInfeasible):
+        return MilpResult("infeasible", float("nan"), float("nan"), compile_s, start_s, solve_s, start_obj, nodes)
+    return MilpResult(f"error: HiGHS status {status.name}", float("nan"), float("nan"), compile_s, start_s,
+                      solve_s, start_obj, nodes)

@@ -1,0 +1,54 @@
+"""Relax-and-round MIP start of the MILP stage (see :mod:`planner.highs_milp`).
+
+From the LP relaxation's values: each variable foothold goes to the candidate
+surface nearest to its relaxed position (horizontal distance to the inset
+polygon plus the distance to the plane), each yaw node to the segment that
+contains its relaxed yaw, and the free gait's matrix to the walk's crawl order
+(walk is a special case of the free gait, so this start is always admissible
+for the gait rules).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import cvxpy as cp
+import numpy as np
+
+from .context import ModelContext
+from .gait import fixed_gait_matrix
+
+
+def mip_start(ctx: ModelContext) -> Callable[[Callable[[cp.Variable], np.ndarray]], dict[cp.Variable, np.ndarray]]:
+    """The rounding callback for ``planner.highs_milp.solve_milp`` of this model."""
+    from shapely.geometry import Point, Polygon
+
+    polygons = [Polygon(np.asarray(s.inset_vertices)[:, :2]) if s.inset_vertices is not None else None
+                for s in ctx.surfaces]
+
+    def rounding(value: Callable[[cp.Variable], np.ndarray]) -> dict[cp.Variable, np.ndarray]:
+        out: dict[cp.Variable, np.ndarray] = {}
+        if ctx.region_choice is not None:
+            f = value(ctx.foothold_var)
+            h = np.zeros(ctx.region_choice.shape)
+            for i, cand in enumerate(ctx.extra["candidates"]):
+                def dist(r: int, p: np.ndarray = f[i]) -> float:
+                    s = ctx.surfaces[r]
+                    poly = polygons[r]
+                    planar = poly.distance(Point(float(p[0]), float(p[1]))) if poly is not None else np.inf
+                    return float(planar + abs(float(s.normal @ p) - s.offset))
+                h[i, min(cand, key=dist)] = 1.0
+            out[ctx.region_choice] = h
+        if ctx.yaw_segment_choice is not None:
+            psi = value(ctx.extra["yaw_var"])
+            breaks = ctx.extra["yaw_breaks"]
+            n_seg = len(breaks) - 1
+            seg = np.clip(np.searchsorted(breaks, psi) - 1, 0, n_seg - 1)
+            z = np.zeros((len(psi), n_seg))
+            z[np.arange(len(psi)), seg] = 1.0
+            out[ctx.yaw_segment_choice] = z
+        if ctx.is_free():
+            out[ctx.swing] = fixed_gait_matrix("walk", ctx.schedule.n_slots)
+        return out
+
+    return rounding
