@@ -37,7 +37,7 @@ from .problem import Problem
 RESIDUAL_TOL_FRACTION = 1e-3  # SCP stops when |k̇ − Σ(p−r)×λ| < this × m·g·h (N·m)
 FIRST_TRUST_RADIUS_M = 0.3  # trust region of footholds and CoM about the MILP motion, first SCP step
 TRUST_RADIUS_M = 0.05  # trust region of the following SCP steps (halved when progress stalls)
-POLISH_BELOW = 30.0  # try the force polish once the SCP residual is below this many tolerances
+POLISH_BELOW = math.inf  # try the force polish once the SCP residual is below this many tolerances
 
 
 def _durations(problem: Problem) -> tuple[float, float, float]:

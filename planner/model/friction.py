@@ -54,7 +54,8 @@ def add_forces(ctx: ModelContext) -> None:
             cons += abs_le(f, fmax * cp.vstack([ctx.contact[:, leg]] * 3).T)
         else:
             swing = np.nonzero(ctx.contact[:, leg] < 0.5)[0]
-            cons += abs_le(f, fmax)
+            if ctx.stage != "conic":  # the conic stage's exact cones and Newton's law bound the forces
+                cons += abs_le(f, fmax)
             if len(swing):
                 cons.append(f[swing] == 0)
 

@@ -158,9 +158,15 @@ def _add_com_box(ctx: ModelContext, big: float) -> None:
     rref = rot2(ctx.yaw_ref)
     feet = [ctx.feet(leg)[:, :2] for leg in range(4)]
     com = ctx.com[:, :2]
+    # the boxes are centred where the CoM sits over that support in the nominal stance (the CoM
+    # of a real robot is not at the centre of its hips: Go1's is several cm off)
+    nominal = [np.asarray(ctx.problem.robot.nominal_feet_m[leg][:2], float) for leg in range(4)]
 
-    def box(err_xy, half, relax=None):  # type: ignore[no-untyped-def]
-        e = err_xy @ rref  # ref-frame components
+    def offset(legs: list[int]) -> np.ndarray:
+        return -np.asarray(support_point(nominal, legs), float)  # CoM minus support point, base axes
+
+    def box(err_xy, half, relax=None, legs=(0, 1, 2, 3)):  # type: ignore[no-untyped-def]
+        e = err_xy @ rref - offset(list(legs))[None, :]  # ref-frame components
         rhs = half if relax is None else half + relax
         cons.extend(abs_le(e[:, 0], rhs))
         cons.extend(abs_le(e[:, 1], rhs))
@@ -179,7 +185,7 @@ def _add_com_box(ctx: ModelContext, big: float) -> None:
             rows_a = np.array(rows)
             cen = support_point(feet, legs)
             radius = {4: r4, 3: r3, 2: r2}.get(len(legs), r2)
-            box((com - cen)[rows_a], radius)
+            box((com - cen)[rows_a], radius, legs=legs)
         return
     # free gait: which support applies at a swing knot depends on the gait binaries
     s_knot = sch.swing_of_knot(ctx.swing)[swing_rows]  # (S,4) expression
@@ -193,10 +199,10 @@ def _add_com_box(ctx: ModelContext, big: float) -> None:
         others = [o for o in range(4) if o != leg]
         cen = support_point(feet, others)
         single = s_knot[:, leg] - pair[pair_of[leg]]
-        box((com - cen)[swing_rows], r3, big * (1 - single))
+        box((com - cen)[swing_rows], r3, big * (1 - single), legs=others)
     for p, (a, b) in enumerate(TROT_PAIRS):
         others = [o for o in range(4) if o not in (a, b)]
         cen = sum(feet[o] for o in others) / 2
-        box((com - cen)[swing_rows], r2, big * (1 - pair[p]))
+        box((com - cen)[swing_rows], r2, big * (1 - pair[p]), legs=others)
     none = 1 - cp.sum(s_knot, axis=1) + pair[0] + pair[1]
     box((com - centroid4)[swing_rows], r4, big * (1 - none))

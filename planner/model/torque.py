@@ -28,4 +28,9 @@ def add_torque_limits(ctx: ModelContext) -> None:
         tau_max = frac * np.asarray(rob.torque_limits_nm[leg])
         # torque rows: (J^T R^T λ)^T = λ^T R J
         tau = ctx.forces[leg] @ (r3 @ jac)
-        ctx.constraints += abs_le(tau, np.tile(tau_max, (k, 1)))
+        if isinstance(ctx.contact, np.ndarray):  # fixed gait: swing forces are zero, stance rows only
+            rows = np.nonzero(ctx.contact[:, leg] > 0.5)[0]
+            if len(rows):
+                ctx.constraints += abs_le(tau[rows], np.tile(tau_max, (len(rows), 1)))
+        else:
+            ctx.constraints += abs_le(tau, np.tile(tau_max, (k, 1)))
