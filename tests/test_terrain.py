@@ -848,7 +848,10 @@ def test_bundled_terrain_shapes() -> None:
         stairs = load_terrain(f"stairs_{riser}cm")
         heights = [s.vertices[0, 2] for s in stairs.surfaces]
         assert heights == pytest.approx([0, riser / 100, 2 * riser / 100, 3 * riser / 100])
-        assert [s.area_m2 for s in stairs.surfaces[1:3]] == pytest.approx([0.35 * 1.2] * 2)
+        # 10 cm: treads longer than HyQ's hip spacing (a level body spans one riser at a time);
+        # 20 and 30 cm: 0.35 m treads, risers beyond the legs' vertical reach (infeasibility cases)
+        tread = 0.80 if riser == 10 else 0.35
+        assert [s.area_m2 for s in stairs.surfaces[1:3]] == pytest.approx([tread * 1.2] * 2)
     assert slopes_deg("slope") == [0.0, 15.0, 0.0]
     roof = load_terrain("roof")
     assert slopes_deg("roof")[1:] == [20.0, 20.0]
