@@ -104,3 +104,60 @@ def reach_checks(ctx: ModelContext, footsteps: int, step_reach_m: float, stance_
                     f"{usable[nxt].id!r} is {why}")
         return "the goal cannot be reached from the start over the terrain's surfaces"
     return None
+
+
+def _max_vertical_load_n(jac: np.ndarray, tau_max: np.ndarray, mu: float) -> tuple[float, int]:
+    """(largest vertical force N one leg can push with, index of the joint that limits it).
+
+    LP over the foot force f (N, base axes): maximize f_z subject to |J*ᵀ f| ≤ τ_max and
+    |f_x|, |f_y| ≤ μ f_z (a square pyramid that contains the friction cone, so the bound
+    is optimistic and the check never rejects a feasible problem).
+    """
+    from scipy.optimize import linprog
+
+    a_tau = np.vstack([jac.T, -jac.T])
+    b_tau = np.concatenate([tau_max, tau_max])
+    a_fric = np.array([[1, 0, -mu], [-1, 0, -mu], [0, 1, -mu], [0, -1, -mu]], float)
+    res = linprog(c=[0, 0, -1], A_ub=np.vstack([a_tau, a_fric]), b_ub=np.concatenate([b_tau, np.zeros(4)]),
+                  bounds=[(None, None)] * 3, method="highs")
+    if not res.success:
+        return math.inf, -1
+    f = res.x
+    joint = int(np.argmax(np.abs(jac.T @ f) / np.maximum(tau_max, 1e-12)))
+    return float(-res.fun), joint
+
+
+def torque_capacity(problem) -> str | None:  # type: ignore[no-untyped-def]
+    """Can the legs carry the robot (plus payload) in every support the gait uses?
+
+    Quasi-static: the stance legs of the leanest support of the gait (walk: three legs,
+    trot: a diagonal pair, free: a diagonal pair at worst) must together push at least
+    the weight m·g upwards within the approximate torque limits the planner uses
+    (J*ᵀ λ ≤ fraction·τ_max at the nominal configuration).
+    """
+    rob = problem.robot
+    frac = problem.options.torque_limit_fraction
+    mu = max(s.friction for s in problem.terrain.surfaces)
+    loads, joints = [], []
+    for leg in range(4):
+        load, joint = _max_vertical_load_n(np.asarray(rob.foot_jacobians[leg]),
+                                           frac * np.asarray(rob.torque_limits_nm[leg]), mu)
+        loads.append(load)
+        joints.append(joint)
+    mass = float(rob.mass_kg + problem.options.payload_kg)
+    weight = mass * 9.81
+    if problem.gait == "walk":
+        supports = [[leg for leg in range(4) if leg != swing] for swing in range(4)]
+    else:  # trot, and the free gait, which may swing a diagonal pair
+        supports = [[0, 3], [1, 2]]
+    for legs in supports:
+        capacity = sum(loads[leg] for leg in legs)
+        if capacity < weight:
+            limiting = min(legs, key=lambda leg: loads[leg])
+            joint = rob.leg_joint_names[LEGS[limiting]][joints[limiting]] if joints[limiting] >= 0 else "?"
+            names = "+".join(LEGS[leg] for leg in legs)
+            payload = (f" with a {problem.options.payload_kg:g} kg payload" if problem.options.payload_kg else "")
+            return (f"joint torque limits: the robot weighs {weight:.0f} N{payload}, but in {problem.gait} "
+                    f"the stance legs {names} can push at most {capacity:.0f} N within "
+                    f"{frac:g} x the URDF torque limits (joint {joint} limits first); lighten the payload")
+    return None

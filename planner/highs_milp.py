@@ -30,6 +30,8 @@ import highspy
 import numpy as np
 from cvxpy.settings import PARAM_PROB
 
+TINY_COEFFICIENT = 1e-11  # matrix entries below this magnitude are dropped before HiGHS sees them
+
 Rounding = Callable[[Callable[[cp.Variable], np.ndarray]], dict[cp.Variable, np.ndarray] | None]
 
 
@@ -51,7 +53,11 @@ class MilpResult:
 def _lp_from_data(data: dict[str, Any]) -> tuple[highspy.HighsLp, np.ndarray]:
     """HighsLp of cvxpy's HIGHS data (min cᵀx, equality rows first, then ≤ rows)."""
     inf = highspy.kHighsInf
-    a = data["A"].tocsc()
+    a = data["A"].tocsc(copy=True)
+    # entries like 4.5e-13 are rounding noise of the model's trigonometry (cos 90° and the
+    # like); HiGHS would treat them as structure and scale badly
+    a.data[np.abs(a.data) < TINY_COEFFICIENT] = 0.0
+    a.eliminate_zeros()
     b = np.asarray(data["b"], float)
     c = np.asarray(data["c"], float)
     n_eq = int(data["dims"].zero)

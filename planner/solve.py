@@ -328,7 +328,7 @@ def plan(problem: Problem) -> Plan:
     o = problem.options
     footsteps = choose_footsteps(problem)
     stats: dict[str, Any] = {"footsteps": footsteps}
-    msg = diagnose.start_stance(problem)
+    msg = diagnose.start_stance(problem) or diagnose.torque_capacity(problem)
     if msg:
         return _empty_plan(problem, "infeasible", msg, footsteps, stats)
     swing_s, shift_s, final_s = _durations(problem)

@@ -131,3 +131,26 @@ def test_bad_options_are_refused():
         make_problem("flat", "hyq", gait="free", footsteps=6)
     with pytest.raises(InvalidInputError, match="unknown option"):
         make_problem("flat", "hyq", footstep=8)
+
+
+def test_plan_respects_the_approximate_torque_limits(flat_trot):
+    # recomputed here at the nominal Jacobian (the planner's J*), in the reference-yaw frame (yaw 0)
+    from planner.robot import load_robot
+
+    rob = load_robot("hyq")
+    from planner.problem import Options
+
+    frac = Options().torque_limit_fraction
+    for i, leg in enumerate(LEGS):
+        tau = flat_trot.trajectory.forces[leg] @ np.asarray(rob.foot_jacobians[i])
+        assert np.all(np.abs(tau) <= frac * np.asarray(rob.torque_limits_nm[i]) + 1e-6)
+
+
+@pytest.mark.parametrize(("robot", "gait", "payload"), [("hyq", "trot", 120.0), ("go1", "walk", 60.0)])
+def test_payload_beyond_the_torque_limits_is_infeasible_naming_torque(robot, gait, payload):
+    p = plan(make_problem("flat", robot, gait=gait, payload_kg=payload))
+    assert p.status == "infeasible" and p.trajectory is None
+    assert "torque" in p.message and f"{payload:g} kg payload" in p.message
+    assert "binaries" not in p.stats  # decided by the pre-check, before any model was built
+    # the same robot without the payload plans the same gait
+    assert plan(make_problem("flat", robot, gait=gait, footsteps=4, goal=(0.1, 0.0))).status in ("optimal", "feasible")

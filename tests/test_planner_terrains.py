@@ -1,0 +1,44 @@
+"""Every bundled terrain, for HyQ and Go1, walking and trotting.
+
+Each case either plans, passes the verifier and the model-independent checks of
+``tests/plan_checks.py``, or, where the robot physically cannot do it with a
+level body, comes back ``infeasible`` with a reason. The infeasible cases and
+why are listed below; everything else must plan.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from planner.problem import make_problem
+from planner.solve import plan
+from planner.terrain import bundled_terrains
+
+from plan_checks import check_plan
+
+# (terrain, robot) -> why no plan exists: risers and gaps beyond the legs' reach
+# (reach boxes from the URDF: HyQ 0.34 x 0.18 x 0.17 m, Go1 0.19 x 0.12 x 0.11 m)
+OUT_OF_REACH = {
+    ("stairs_20cm", "hyq"): "0.20 m risers against 0.17 m of vertical reach",
+    ("stairs_30cm", "hyq"): "0.30 m risers against 0.17 m of vertical reach",
+    ("stairs_20cm", "go1"): "0.20 m risers against 0.11 m of vertical reach",
+    ("stairs_30cm", "go1"): "0.30 m risers against 0.11 m of vertical reach",
+    ("gap_30cm", "go1"): "0.36 m between the insets, more than one Go1 step",
+    ("exp2_gap_and_step", "go1"): "0.26 m between the insets of the gap, more than one Go1 step",
+    ("roof", "go1"): "the roof planes start 0.17 m above the pad where Go1's feet are: 0.11 m of vertical reach",
+}
+
+CASES = [(t, r, g) for t in bundled_terrains() for r in ("hyq", "go1") for g in ("walk", "trot")]
+
+
+@pytest.mark.parametrize(("terrain", "robot", "gait"), CASES, ids=["-".join(c) for c in CASES])
+def test_bundled_terrain_plans(terrain: str, robot: str, gait: str) -> None:
+    p = plan(make_problem(terrain, robot, gait=gait))
+    if (terrain, robot) in OUT_OF_REACH:
+        assert p.status == "infeasible", f"expected no plan ({OUT_OF_REACH[terrain, robot]}), got {p.status}"
+        assert p.trajectory is None and len(p.message) > 20
+        return
+    assert p.status in ("optimal", "feasible"), p.message
+    assert p.verification is not None and p.verification.passed, [
+        (c.name, c.worst, c.detail) for c in p.verification.checks if not c.passed]
+    assert check_plan(p, terrain) == []
