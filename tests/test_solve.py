@@ -154,3 +154,20 @@ def test_payload_beyond_the_torque_limits_is_infeasible_naming_torque(robot, gai
     assert "binaries" not in p.stats  # decided by the pre-check, before any model was built
     # the same robot without the payload plans the same gait
     assert plan(make_problem("flat", robot, gait=gait, footsteps=4, goal=(0.1, 0.0))).status in ("optimal", "feasible")
+
+
+def test_free_gait_is_never_worse_than_walk():
+    # walk is a special case of the free gait (same slots, one leg per slot, front leg first)
+    kw = dict(footsteps=4, goal=(0.15, 0.0))
+    walk = plan(make_problem("flat", "hyq", gait="walk", **kw))
+    free = plan(make_problem("flat", "hyq", gait="free", **kw))
+    assert walk.status == "optimal" and free.status == "optimal", (walk.message, free.message)
+    assert free.verification is not None and free.verification.passed
+    tol = (walk.stats["mip_gap"] + free.stats["mip_gap"]) * abs(walk.stats["objective_milp"]) + 0.1
+    assert free.stats["objective_milp"] <= walk.stats["objective_milp"] + tol
+    # the free plan's legs never leave the rules: at most two in the air, and then a diagonal pair
+    swing = np.column_stack([~free.trajectory.contact[leg] for leg in LEGS])
+    assert swing.sum(axis=1).max() <= 2
+    for row in swing[swing.sum(axis=1) == 2]:
+        assert tuple(row) in ((True, False, False, True), (False, True, True, False))
+    assert free.gait_pattern and len(free.gait_pattern.split(" | ")) == 4

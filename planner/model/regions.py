@@ -114,6 +114,7 @@ def add_regions(ctx: ModelContext, cand: list[list[int]] | None = None) -> None:
         pts = np.vstack([surfaces[r].inset_vertices for r in c])
         lo[i], hi[i] = pts.min(axis=0), pts.max(axis=0)
     cons += [f >= lo, f <= hi]
+    ctx.extra["foothold_box"] = (lo, hi)
     single = mask.sum(axis=1) == 1
     n_free = int(np.sum(mask[~single]))
     ctx.binaries += n_free

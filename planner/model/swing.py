@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 
+import cvxpy as cp
 import numpy as np
 
 from ..plan import LEGS
@@ -54,7 +55,8 @@ _LIFT_CACHE: dict[int, np.ndarray] = {}
 
 def add_swing(ctx: ModelContext) -> None:
     if ctx.is_free():
-        return  # free gait MILP: enforced in the conic stage, where the gait matrix is fixed
+        _stay_put_free(ctx)  # the swing-height bound: in the conic stage, where the gait matrix is fixed
+        return
     sch = ctx.schedule
     centre, d = constraint_boxes(ctx)
     h_sw = swing_height(ctx)
@@ -97,3 +99,23 @@ def swing_positions(p0: np.ndarray, p1: np.ndarray, phase: np.ndarray, apex_z: f
     bump = np.sin(math.pi * s)
     z = np.where(s <= 0.5, p0[2] + (apex_z - p0[2]) * bump, p1[2] + (apex_z - p1[2]) * bump)
     return np.column_stack([xy, z])
+
+
+def _stay_put_free(ctx: ModelContext) -> None:
+    """Eq. 14 for the free gait: a leg that does not step in slot j keeps its foothold.
+
+    The free gait has a foothold variable per leg and slot; ``|f(l, j) − f(l, j−1)| ≤ M·T_jl``
+    with M per coordinate from the footholds' bounding boxes (the initial foot is a point).
+    """
+    sch = ctx.schedule
+    lo_v, hi_v = ctx.extra["foothold_box"]
+    init = np.asarray(ctx.initial_feet)
+    lo = np.vstack([init, lo_v])
+    hi = np.vstack([init, hi_v])
+    cur = sch.after[1:, :].ravel()
+    prev = sch.after[:-1, :].ravel()
+    big = np.maximum(hi[cur] - lo[prev], hi[prev] - lo[cur])  # (n, 3) largest possible |difference|
+    big = np.maximum(big, 0.0)
+    moved = cp.reshape(ctx.swing, (len(cur), 1), order="C")
+    diff = ctx.footholds[cur] - ctx.footholds[prev]
+    ctx.constraints += abs_le(diff, cp.multiply(big, moved @ np.ones((1, 3))))
