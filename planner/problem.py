@@ -69,6 +69,10 @@ class Options:
         payload_kg: extra mass carried at the CoM, kg (changes gravity load and torques).
         scp_iterations: maximum sequential linearizations of the bilinear angular
             dynamics in the conic stage.
+        milp_angular: angular dynamics in the MILP stage: "none" (left to the conic
+            stage, the default: measured faster at equal plan quality, see the README)
+            or "mccormick" (McCormick envelopes of every lever × force product, bounds
+            from the kinematic boxes and the force limits; fixed gaits only).
         verify: run the independent verifier on the result.
         weights: cost weights.
     """
@@ -88,6 +92,7 @@ class Options:
     torque_limit_fraction: float = 0.9
     payload_kg: float = 0.0
     scp_iterations: int = 8
+    milp_angular: str = "none"
     verify: bool = True
     weights: Weights = field(default_factory=Weights)
 
@@ -211,6 +216,10 @@ def _check_options(o: Options, gait: str) -> None:
         bad("mip_gap", f"must be in [0, 1), got {o.mip_gap}")
     if o.milp_swing_knots < 1:
         bad("milp_swing_knots", "must be at least 1")
+    if o.milp_angular not in ("none", "mccormick"):
+        bad("milp_angular", f"must be 'none' or 'mccormick', got {o.milp_angular!r}")
+    if o.milp_angular == "mccormick" and gait == "free":
+        bad("milp_angular", "McCormick angular dynamics are built for fixed gaits (walk, trot) only")
     if o.payload_kg < 0 or not math.isfinite(o.payload_kg):
         bad("payload_kg", f"must be >= 0, got {o.payload_kg}")
     for name in ("swing_duration_s", "shift_duration_s", "final_duration_s", "swing_height_m"):

@@ -12,7 +12,10 @@
          |J*ᵀ λ| ≤ τ_max                                     (G)       torque
 
 Stage "milp" builds the mixed-integer linear model (HiGHS); stage "conic"
-builds the continuous model with every integer fixed (Clarabel).
+builds the continuous model with every integer fixed (Clarabel); stage
+"misocp" builds the whole model as one mixed-integer conic program (exact
+cones, quadratic costs, McCormick angular dynamics) for the SCIP reference of
+:mod:`planner.reference`.
 """
 
 from __future__ import annotations
@@ -117,6 +120,8 @@ def build_model(problem: Problem, stage: str, schedule: Schedule, fixed: Fixed |
     # (9)-(10) angular dynamics (conic stage)
     if stage == "conic":
         dynamics.add_angular_dynamics(ctx)
+    elif problem.options.milp_angular == "mccormick" or stage == "misocp":
+        dynamics.add_angular_mccormick(ctx)
     objective = costs.add_costs(ctx)
     prob = cp.Problem(cp.Minimize(objective), ctx.constraints)
     return Model(ctx=ctx, problem=prob, build_s=time.perf_counter() - t0)

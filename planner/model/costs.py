@@ -40,7 +40,9 @@ def add_costs(ctx: ModelContext) -> cp.Expression:
     else:
         terms.append(w.com_acceleration * cp.sum_squares(ctx.acc))
         terms.append(w.force / mg * sum(cp.sum_squares(f) for f in ctx.forces))
-        terms.append(w.angular_momentum * cp.sum_squares(ctx.ang_mom))
+        ang = ctx.ang_mom if ctx.ang_mom is not None else ctx.extra.get("milp_angular_momentum")
+        if ang is not None:
+            terms.append(w.angular_momentum * cp.sum_squares(ang))
         terms.append(-w.margin * cp.sum(ctx.margin))
         terms.append(w.goal * cp.sum_squares(ctx.com[k - 1, :2] - goal))
         terms.append(w.goal_yaw * cp.square(ctx.yaw_nodes[-1] - goal_yaw))

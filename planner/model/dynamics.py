@@ -215,3 +215,68 @@ def polish_forces(ctx: ModelContext, feet: list[np.ndarray], com: np.ndarray, ac
     rate_v = exact_rate(feet, com, [np.asarray(f.value) for f in forces])
     return {"forces": np.stack([np.asarray(f.value) for f in forces]), "margin": np.asarray(margin.value),
             "ang": np.asarray(ang.value), "rate": rate_v}
+
+
+def _mccormick(cons: list, a, b, lo_a: np.ndarray, hi_a: np.ndarray,  # type: ignore[no-untyped-def, type-arg]
+               lo_b: float, hi_b: float, name: str) -> cp.Variable:
+    """w ≈ a·b by its McCormick envelope (a ∈ [lo_a, hi_a] per row, b ∈ [lo_b, hi_b])."""
+    w = cp.Variable(a.shape[0], name=name)
+    cons += [
+        w >= cp.multiply(lo_a, b) + a * lo_b - lo_a * lo_b,
+        w >= cp.multiply(hi_a, b) + a * hi_b - hi_a * hi_b,
+        w <= cp.multiply(hi_a, b) + a * lo_b - hi_a * lo_b,
+        w <= cp.multiply(lo_a, b) + a * hi_b - lo_a * hi_b,
+    ]
+    return w
+
+
+def add_angular_mccormick(ctx: ModelContext) -> None:
+    """MILP-stage relaxation of k̇ = Σ (p − r) × λ with McCormick envelopes.
+
+    In the reference-yaw frame (cross products commute with rotations), the lever
+    p − r of a stance foot lies in its kinematic box (centre ± half-width, widened by
+    the yaw range) and each force component in [−f_max, f_max] (vertical [0, f_max]);
+    each of the six lever × force products per stance foot and knot gets the four
+    McCormick inequalities. k integrates k̇, starts and ends at zero and is bounded as
+    in the conic stage. Fixed gaits only.
+    """
+    from .friction import force_bound
+    from .kinematics import constraint_boxes
+
+    sch = ctx.schedule
+    k = sch.n_knots
+    cons = ctx.constraints
+    centre, half = constraint_boxes(ctx)
+    ylo, yhi = ctx.yaw_range
+    delta = max(abs(ylo - ctx.yaw_ref), abs(yhi - ctx.yaw_ref))
+    r3 = ref_rotation3(ctx.yaw_ref)
+    fmax = force_bound(ctx)
+    contact = np.asarray(ctx.contact) > 0.5
+    rate_terms: list = [0, 0, 0]  # type: ignore[type-arg]
+    for leg in range(4):
+        rows = np.nonzero(contact[:, leg])[0]
+        if len(rows) == 0:
+            continue
+        lever = ((ctx.feet(leg) - ctx.com) @ r3)[rows]  # ref-frame components
+        force = (ctx.forces[leg] @ r3)[rows]
+        widen = np.linalg.norm(centre[leg, :2]) * math.sin(delta) + 1e-3
+        lo_d = centre[leg] - half[leg] - np.array([widen, widen, 0.0])
+        hi_d = centre[leg] + half[leg] + np.array([widen, widen, 0.0])
+        f_lo = [-fmax, -fmax, 0.0]
+        n = len(rows)
+
+        def w(i: int, j: int) -> cp.Variable:
+            return _mccormick(cons, lever[:, i], force[:, j], np.full(n, lo_d[i]), np.full(n, hi_d[i]),
+                              f_lo[j], fmax, f"lever{i}_force{j}_{leg}")
+
+        sel = np.zeros((k, n))
+        sel[rows, np.arange(n)] = 1.0
+        rate_terms[0] = rate_terms[0] + sel @ (w(1, 2) - w(2, 1))
+        rate_terms[1] = rate_terms[1] + sel @ (w(2, 0) - w(0, 2))
+        rate_terms[2] = rate_terms[2] + sel @ (w(0, 1) - w(1, 0))
+    ang = cp.Variable((k, 3), name="angular_momentum_milp")
+    rate = cp.vstack(rate_terms).T  # ref frame
+    dt = sch.dt[:, None]
+    cons.append(ang[1:] == ang[:-1] + cp.multiply(dt, rate[:-1]))
+    cons += [ang[0] == 0, ang[k - 1] == 0] + abs_le(ang, angular_momentum_bound(ctx))
+    ctx.extra["milp_angular_momentum"] = ang

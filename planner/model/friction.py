@@ -66,7 +66,7 @@ def add_friction(ctx: ModelContext) -> None:
     cons = ctx.constraints
     fmax = force_bound(ctx)
     alpha_max = ctx.mass * 9.81
-    conic = ctx.stage == "conic"
+    conic = ctx.stage in ("conic", "misocp")  # exact second-order cones
     n_cls = len(ctx.cone_classes)
     for leg in range(4):
         f = ctx.forces[leg]
@@ -97,8 +97,11 @@ def add_friction(ctx: ModelContext) -> None:
                 tang = cp.vstack([fr @ t1, fr @ t2]).T
                 if isinstance(relax, int) and relax == 0:
                     cons.append(cp.norm(tang, 2, axis=1) <= mu * fn)
-                else:  # the conic stage has fixed integers; a relaxed cone never occurs there
-                    raise AssertionError("conic stage with undecided cone class")
+                else:  # only the one-model MISOCP reference has undecided cone classes
+                    assert ctx.stage == "misocp", "conic stage with undecided cone class"
+                    big = (1 + mu) * fmax * math.sqrt(3) + alpha_max * (1 + mu)
+                    cons.append(cp.norm(tang, 2, axis=1) <= mu * fn + big * relax)
+                    cons.append(-fn <= big * relax)
                 continue
             mu_p = mu / math.sqrt(2)
             big = (1 + mu_p) * fmax * math.sqrt(3) + alpha_max * (1 + mu_p)
