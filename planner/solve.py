@@ -37,6 +37,8 @@ from .problem import Problem
 RESIDUAL_TOL_FRACTION = 1e-3  # SCP stops when |k̇ − Σ(p−r)×λ| < this × m·g·h (N·m)
 FIRST_TRUST_RADIUS_M = 0.3  # trust region of footholds and CoM about the MILP motion, first SCP step
 TRUST_RADIUS_M = 0.05  # trust region of the following SCP steps (halved when progress stalls)
+SWING_MIN_CLEARANCE_M = 0.03  # a lowered swing apex stays this far above the terrain under the step
+SWING_IK_TOL_M = 1e-3  # swing knots must be reachable by IK within this distance
 POLISH_BELOW = math.inf  # try the force polish once the SCP residual is below this many tolerances
 
 
@@ -222,6 +224,7 @@ def _extract(problem: Problem, ctx: ModelContext, status: str, message: str, sta
     h_sw = swing_height(ctx)
     feet = v["feet"].copy()
     contact = np.asarray(ctx.contact) > 0.5
+    yaw_of_knot = ctx.extra["yaw_interp"] @ v["yaw_nodes"]
     fh = v["footholds"]
     for leg in range(4):
         rows = np.nonzero(sch.target_foothold[leg] >= 0)[0]
@@ -234,7 +237,8 @@ def _extract(problem: Problem, ctx: ModelContext, status: str, message: str, sta
             n = len(ks)
             path_top = _path_height(problem, p0, p1)
             apex = max(max(p0[2], p1[2]) + h_sw, path_top + 0.5 * h_sw)
-            feet[leg, ks] = swing_positions(p0, p1, np.arange(n) / n, apex)
+            feet[leg, ks] = _reachable_arc(problem, leg, p0, p1, n, apex, max(p0[2], p1[2], path_top) + SWING_MIN_CLEARANCE_M,
+                                           v["com"][ks], yaw_of_knot[ks])
     forces = v["forces"].copy()
     forces[~contact.T] = 0.0  # exact zeros where the model fixed them to zero
     # yaw at knots
@@ -276,6 +280,32 @@ def _extract(problem: Problem, ctx: ModelContext, status: str, message: str, sta
                 gait_pattern=pattern_string(swing),
                 start={"xy": list(problem.start.xy), "yaw": problem.start.yaw},
                 goal={"xy": list(problem.goal.xy), "yaw": problem.goal.yaw})
+
+
+def _reachable_arc(problem: Problem, leg: int, p0: np.ndarray, p1: np.ndarray, n: int, apex: float,
+                   lowest: float, com: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+    """Swing positions (n,3) from p0 to p1; the apex is lowered (not below ``lowest``) until IK reaches every knot.
+
+    The model bounds the apex over the step's midpoint only; near the edge of the reach box a
+    high arc can leave the leg's workspace at other knots, which the verifier's IK would reject.
+    """
+    phase = np.arange(n) / n
+    robot = problem.robot
+    best = swing_positions(p0, p1, phase, apex)
+    for a in np.linspace(apex, max(lowest, min(apex, lowest)), 6):
+        arc = swing_positions(p0, p1, phase, float(a))
+        ok = True
+        for i in range(n):
+            c, s_ = math.cos(float(yaw[i])), math.sin(float(yaw[i]))
+            d = arc[i] - com[i]
+            rel = np.array([c * d[0] + s_ * d[1], -s_ * d[0] + c * d[1], d[2]])
+            if robot.leg_ik(LEGS[leg], rel)[1] > SWING_IK_TOL_M:
+                ok = False
+                break
+        if ok:
+            return arc
+        best = arc
+    return best
 
 
 def _path_height(problem: Problem, p0: np.ndarray, p1: np.ndarray) -> float:
