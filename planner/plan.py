@@ -365,5 +365,6 @@ def load_plan(path: str | Path) -> Plan:
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
-        raise PlanFileError(str(path), "", f"not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})") from None
+        where = f"line {exc.lineno}, column {exc.colno}"
+        raise PlanFileError(str(path), "", f"not valid JSON ({where}: {exc.msg})") from None
     return plan_from_dict(data, source=str(path))

@@ -205,7 +205,8 @@ def _check_options(o: Options, gait: str) -> None:
         if gait == "trot" and o.footsteps % 2:
             bad("footsteps", f"trot moves legs in pairs: use an even number, got {o.footsteps}")
         if gait == "free" and o.footsteps % 4:
-            bad("footsteps", f"free gait plans the same number of steps per leg: use a multiple of 4, got {o.footsteps}")
+            bad("footsteps", "free gait plans the same number of steps per leg: "
+                f"use a multiple of 4, got {o.footsteps}")
     for name in ("dt", "time_limit_s", "goal_tolerance_m", "max_yaw_step_rad", "torque_limit_fraction"):
         v = getattr(o, name)
         if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):

@@ -24,12 +24,12 @@ import cvxpy as cp
 import numpy as np
 
 from . import diagnose
+from .highs_milp import solve_milp
 from .model import dynamics
 from .model.assemble import Model, build_model, count, reach_estimates, setup
 from .model.context import Fixed, ModelContext
-from .highs_milp import solve_milp
-from .model.rounding import mip_start
 from .model.gait import build_schedule, default_durations, make_timing, pattern_string, slot_count
+from .model.rounding import mip_start
 from .model.swing import swing_height, swing_positions
 from .plan import LEGS, Footstep, Plan, Trajectory
 from .problem import Problem
@@ -237,8 +237,8 @@ def _extract(problem: Problem, ctx: ModelContext, status: str, message: str, sta
             n = len(ks)
             path_top = _path_height(problem, p0, p1)
             apex = max(max(p0[2], p1[2]) + h_sw, path_top + 0.5 * h_sw)
-            feet[leg, ks] = _reachable_arc(problem, leg, p0, p1, n, apex, max(p0[2], p1[2], path_top) + SWING_MIN_CLEARANCE_M,
-                                           v["com"][ks], yaw_of_knot[ks])
+            lowest = max(p0[2], p1[2], path_top) + SWING_MIN_CLEARANCE_M
+            feet[leg, ks] = _reachable_arc(problem, leg, p0, p1, n, apex, lowest, v["com"][ks], yaw_of_knot[ks])
     forces = v["forces"].copy()
     forces[~contact.T] = 0.0  # exact zeros where the model fixed them to zero
     # yaw at knots

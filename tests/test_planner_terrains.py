@@ -9,12 +9,11 @@ why are listed below; everything else must plan.
 from __future__ import annotations
 
 import pytest
+from plan_checks import check_plan
 
 from planner.problem import make_problem
 from planner.solve import plan
 from planner.terrain import bundled_terrains
-
-from plan_checks import check_plan
 
 # (terrain, robot) -> why no plan exists: risers and gaps beyond the legs' reach
 # (reach boxes from the URDF: HyQ 0.34 x 0.18 x 0.17 m, Go1 0.19 x 0.12 x 0.11 m)

@@ -265,15 +265,14 @@ def add_angular_mccormick(ctx: ModelContext) -> None:
         f_lo = [-fmax, -fmax, 0.0]
         n = len(rows)
 
-        def w(i: int, j: int) -> cp.Variable:
-            return _mccormick(cons, lever[:, i], force[:, j], np.full(n, lo_d[i]), np.full(n, hi_d[i]),
-                              f_lo[j], fmax, f"lever{i}_force{j}_{leg}")
-
+        prod = {(i, j): _mccormick(cons, lever[:, i], force[:, j], np.full(n, lo_d[i]), np.full(n, hi_d[i]),
+                                   f_lo[j], fmax, f"lever{i}_force{j}_{leg}")
+                for i, j in ((1, 2), (2, 1), (2, 0), (0, 2), (0, 1), (1, 0))}
         sel = np.zeros((k, n))
         sel[rows, np.arange(n)] = 1.0
-        rate_terms[0] = rate_terms[0] + sel @ (w(1, 2) - w(2, 1))
-        rate_terms[1] = rate_terms[1] + sel @ (w(2, 0) - w(0, 2))
-        rate_terms[2] = rate_terms[2] + sel @ (w(0, 1) - w(1, 0))
+        rate_terms[0] = rate_terms[0] + sel @ (prod[1, 2] - prod[2, 1])
+        rate_terms[1] = rate_terms[1] + sel @ (prod[2, 0] - prod[0, 2])
+        rate_terms[2] = rate_terms[2] + sel @ (prod[0, 1] - prod[1, 0])
     ang = cp.Variable((k, 3), name="angular_momentum_milp")
     rate = cp.vstack(rate_terms).T  # ref frame
     dt = sch.dt[:, None]
