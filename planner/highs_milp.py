@@ -30,6 +30,7 @@ import highspy
 import numpy as np
 from cvxpy.settings import PARAM_PROB
 
+DIVE_ROUNDS = 4  # relax-and-round rounds of the MIP start (each: two LPs)
 TINY_COEFFICIENT = 1e-11  # matrix entries below this magnitude are dropped before HiGHS sees them
 
 Rounding = Callable[[Callable[[cp.Variable], np.ndarray]], dict[cp.Variable, np.ndarray] | None]
@@ -39,7 +40,7 @@ Rounding = Callable[[Callable[[cp.Variable], np.ndarray]], dict[cp.Variable, np.
 class MilpResult:
     """Outcome of one MILP solve; times in seconds."""
 
-    status: str  # optimal | timeout_with_plan | timeout | infeasible | error: ...
+    status: str  # optimal | improve_limit | timeout_with_plan | timeout | infeasible | error: ...
     objective: float
     mip_gap: float
     compile_s: float
@@ -97,44 +98,69 @@ def _highs(options: dict[str, Any]) -> highspy.Highs:
 
 def _relax_and_round(lp: highspy.HighsLp, ints: np.ndarray, offsets: dict[int, int],
                      rounding: Rounding, time_limit_s: float) -> tuple[np.ndarray | None, float]:
-    """(complete feasible point or None, its objective) by relax-and-round."""
-    h = _highs({"time_limit": time_limit_s})
-    h.passModel(lp)
-    h.run()
-    if h.getModelStatus() != highspy.HighsModelStatus.kOptimal:
-        return None, float("nan")
-    x = np.asarray(h.getSolution().col_value)
+    """(complete feasible point or None, its objective) by relax-and-round with diving.
 
-    def value(var: cp.Variable) -> np.ndarray:
-        off = offsets[var.id]
-        return x[off:off + int(np.prod(var.shape))].reshape(var.shape, order="F")
+    Each round solves the LP relaxation (with the binaries fixed so far), rounds every
+    binary with ``rounding`` and solves the LP with all of them fixed; if that LP is
+    infeasible, the binaries the relaxation already sets to (nearly) one are fixed to one
+    and the next round starts from the new relaxation.
+    """
+    t_end = time.perf_counter() + time_limit_s
+    lower0 = np.asarray(lp.col_lower_).copy()
+    upper0 = np.asarray(lp.col_upper_).copy()
+    dive_lower = lower0.copy()
+    all_cols = np.arange(lp.num_col_, dtype=np.int32)
+    for _ in range(DIVE_ROUNDS):
+        remaining = t_end - time.perf_counter()
+        if remaining <= 0:
+            break
+        h = _highs({"time_limit": remaining})
+        h.passModel(lp)
+        h.changeColsBounds(lp.num_col_, all_cols, dive_lower, upper0)
+        h.run()
+        if h.getModelStatus() != highspy.HighsModelStatus.kOptimal:
+            return None, float("nan")
+        x = np.asarray(h.getSolution().col_value)
 
-    fixed = rounding(value)
-    if fixed is None:
-        return None, float("nan")
-    lower = np.asarray(lp.col_lower_).copy()
-    upper = np.asarray(lp.col_upper_).copy()
-    covered = np.zeros(lp.num_col_, dtype=bool)
-    for var, vals in fixed.items():
-        off = offsets[var.id]
-        cols = off + np.arange(int(np.prod(var.shape)))
-        flat = np.asarray(vals, float).reshape(-1, order="F")
-        lower[cols] = upper[cols] = flat
-        covered[cols] = True
-    if len(ints) and not np.all(covered[ints]):
-        return None, float("nan")  # some binary has no rounding rule: no start
-    h2 = _highs({"time_limit": time_limit_s})
-    h2.passModel(lp)
-    h2.changeColsBounds(lp.num_col_, np.arange(lp.num_col_, dtype=np.int32), lower, upper)
-    h2.run()
-    if h2.getModelStatus() != highspy.HighsModelStatus.kOptimal:
-        return None, float("nan")
-    return np.asarray(h2.getSolution().col_value), float(h2.getInfo().objective_function_value)
+        def value(var: cp.Variable, x: np.ndarray = x) -> np.ndarray:
+            off = offsets[var.id]
+            return x[off:off + int(np.prod(var.shape))].reshape(var.shape, order="F")
+
+        fixed = rounding(value)
+        if fixed is None:
+            return None, float("nan")
+        lower = dive_lower.copy()
+        upper = upper0.copy()
+        covered = np.zeros(lp.num_col_, dtype=bool)
+        for var, vals in fixed.items():
+            off = offsets[var.id]
+            cols = off + np.arange(int(np.prod(var.shape)))
+            flat = np.asarray(vals, float).reshape(-1, order="F")
+            lower[cols] = upper[cols] = flat
+            covered[cols] = True
+        if len(ints) and not np.all(covered[ints]):
+            return None, float("nan")  # some binary has no rounding rule: no start
+        h2 = _highs({"time_limit": max(0.1, t_end - time.perf_counter())})
+        h2.passModel(lp)
+        h2.changeColsBounds(lp.num_col_, all_cols, lower, upper)
+        h2.run()
+        if h2.getModelStatus() == highspy.HighsModelStatus.kOptimal:
+            return np.asarray(h2.getSolution().col_value), float(h2.getInfo().objective_function_value)
+        confident = ints[(x[ints] > 0.9) & (dive_lower[ints] < 0.5)]
+        if len(confident) == 0:
+            break
+        dive_lower[confident] = 1.0
+    return None, float("nan")
 
 
 def solve_milp(prob: cp.Problem, *, time_limit_s: float, mip_rel_gap: float, mip_abs_gap: float,
-               rounding: Rounding | None = None) -> MilpResult:
-    """Solve the cvxpy MILP ``prob`` with HiGHS; variable values are set on success."""
+               rounding: Rounding | None = None, improve_limit_s: float | None = None) -> MilpResult:
+    """Solve the cvxpy MILP ``prob`` with HiGHS; variable values are set on success.
+
+    With a MIP start, HiGHS gets at most ``improve_limit_s`` seconds to improve it or prove
+    the gap (within ``time_limit_s`` overall); the status is then ``improve_limit`` with
+    the incumbent. Without a start the whole ``time_limit_s`` goes to the search.
+    """
     t0 = time.perf_counter()
     data, chain, inverse = prob.get_problem_data("HIGHS")
     lp, ints = _lp_from_data(data)
@@ -152,6 +178,9 @@ def solve_milp(prob: cp.Problem, *, time_limit_s: float, mip_rel_gap: float, mip
             integrality[int(i)] = highspy.HighsVarType.kInteger
         lp.integrality_ = integrality
     remaining = max(0.1, time_limit_s - start_s)
+    capped = start is not None and improve_limit_s is not None and improve_limit_s < remaining
+    if capped:
+        remaining = float(improve_limit_s)  # type: ignore[arg-type]
     h = _highs({"time_limit": remaining, "mip_rel_gap": mip_rel_gap, "mip_abs_gap": mip_abs_gap,
                 "presolve": "on"})
     h.passModel(lp)
@@ -184,7 +213,8 @@ def solve_milp(prob: cp.Problem, *, time_limit_s: float, mip_rel_gap: float, mip
         if has_solution:
             results["model_status"] = "kOptimal"  # unpack the incumbent
             prob.unpack_results(results, chain, inverse)
-            return MilpResult("timeout_with_plan", float(prob.value), float(info.mip_gap), compile_s, start_s,
+            status_name = "improve_limit" if capped else "timeout_with_plan"
+            return MilpResult(status_name, float(prob.value), float(info.mip_gap), compile_s, start_s,
                               solve_s, start_obj, nodes)
         return MilpResult("timeout", float("nan"), float("nan"), compile_s, start_s, solve_s, start_obj, nodes)
     if status in (highspy.HighsModelStatus.kInfeasible, highspy.HighsModelStatus.kUnboundedOrInfeasible):

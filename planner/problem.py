@@ -55,6 +55,10 @@ class Options:
         final_duration_s: standing phase at the end, seconds (None: shift duration).
         milp_swing_knots: knots per swing phase in the MILP stage (coarse then fine).
         time_limit_s: wall-clock limit for the MILP solve, seconds.
+        milp_improve_s: once the MILP has a plan (the relax-and-round start), at most
+            this many more seconds to improve it or prove ``mip_gap``, seconds; None:
+            up to ``time_limit_s``. The two-stage plan re-optimizes every continuous
+            variable afterwards, so the MILP's job is mainly the integer choices.
         mip_gap: relative MIP gap at which HiGHS stops.
         mip_abs_gap: absolute MIP gap (objective units) at which HiGHS stops; the
             objective mixes rewards and costs and can be near zero, where a relative
@@ -84,6 +88,7 @@ class Options:
     final_duration_s: float | None = None
     milp_swing_knots: int = 1
     time_limit_s: float = 30.0
+    milp_improve_s: float | None = 3.0
     mip_gap: float = 1e-2
     mip_abs_gap: float = 0.1
     goal_tolerance_m: float = 0.03
@@ -217,6 +222,8 @@ def _check_options(o: Options, gait: str) -> None:
         bad("mip_gap", f"must be in [0, 1), got {o.mip_gap}")
     if o.milp_swing_knots < 1:
         bad("milp_swing_knots", "must be at least 1")
+    if o.milp_improve_s is not None and not (math.isfinite(o.milp_improve_s) and o.milp_improve_s > 0):
+        bad("milp_improve_s", f"must be a positive number of seconds or None, got {o.milp_improve_s!r}")
     if o.milp_angular not in ("none", "mccormick"):
         bad("milp_angular", f"must be 'none' or 'mccormick', got {o.milp_angular!r}")
     if o.milp_angular == "mccormick" and gait == "free":

@@ -84,7 +84,8 @@ def _solve_milp(model: Model, problem: Problem) -> tuple[str, float, float, floa
     """(status, objective, mip_gap, stage seconds, profile) of the MILP stage."""
     o = problem.options
     res = solve_milp(model.problem, time_limit_s=float(o.time_limit_s), mip_rel_gap=float(o.mip_gap),
-                     mip_abs_gap=float(o.mip_abs_gap), rounding=mip_start(model.ctx))
+                     mip_abs_gap=float(o.mip_abs_gap), rounding=mip_start(model.ctx),
+                     improve_limit_s=o.milp_improve_s)
     profile = {"milp_compile_s": res.compile_s, "milp_start_s": res.start_s, "milp_solve_s": res.solve_s,
                "milp_nodes": res.nodes, "objective_mip_start": res.start_objective}
     return res.status, res.objective, res.mip_gap, res.compile_s + res.start_s + res.solve_s, profile
@@ -408,7 +409,13 @@ def plan(problem: Problem) -> Plan:
     stats["objective_conic"] = float(m2.problem.value)
     stats["objective"] = float(m2.problem.value)
     status = "optimal" if st1 == "optimal" else "feasible"
-    message = "" if st1 == "optimal" else f"time limit reached: best MILP plan, gap {gap:.3g}"
+    if st1 == "optimal":
+        message = ""
+    elif st1 == "improve_limit":
+        message = (f"MILP stopped {o.milp_improve_s:g} s after its first plan (milp_improve_s) with a relative "
+                   f"gap of {gap:.3g}: feasible, possibly not optimal")
+    else:
+        message = f"time limit reached: best MILP plan, gap {gap:.3g}"
     stats["force_polish"] = polished is not None
     result = _extract(problem, m2.ctx, status, message, stats, polished)
     stats["plan_s"] = time.perf_counter() - t_start
