@@ -375,37 +375,53 @@ def plan(problem: Problem) -> Plan:
         stats["total_s"] = time.perf_counter() - t_start
         return _empty_plan(problem, "infeasible", msg, footsteps, stats)
 
-    m1 = build_model(problem, "milp", sched1)
-    if "no_candidate" in m1.ctx.extra:
+    # stage 1 on the coarse grid, then stage 2 on the fine grid; when the fine grid cannot
+    # follow the coarse plan, stage 1 runs once more with one more knot per swing phase
+    attempts = (o.milp_swing_knots, o.milp_swing_knots + 1)
+    spent = {"build_s": 0.0, "milp_s": 0.0, "conic_build_s": 0.0, "conic_s": 0.0}
+    for attempt, knots in enumerate(attempts):
+        if attempt:
+            sched1 = build_schedule(problem.gait, footsteps, make_timing(swing_s, shift_s, final_s, o.dt, knots))
+        m1 = build_model(problem, "milp", sched1)
+        if "no_candidate" in m1.ctx.extra:
+            stats["total_s"] = time.perf_counter() - t_start
+            return _empty_plan(problem, "infeasible", "some footstep has no surface within reach: the terrain "
+                               "has a gap or height change the robot cannot step across", footsteps, stats)
+        nb, nc, ncons = count(m1.problem)
+        st1, obj1, gap, milp_s, profile = _solve_milp(m1, problem)
+        spent["build_s"] += m1.build_s
+        spent["milp_s"] += milp_s
+        stats.update(profile)
+        stats.update(build_s=spent["build_s"], milp_s=spent["milp_s"], mip_gap=gap, binaries=nb, continuous=nc,
+                     constraints=ncons, objective_milp=obj1, slots=slot_count(problem.gait, footsteps),
+                     milp_swing_knots=knots)
+        if st1 == "infeasible":
+            stats["total_s"] = time.perf_counter() - t_start
+            return _empty_plan(problem, "infeasible", _infeasible_reason(problem, footsteps), footsteps, stats)
+        if st1 == "timeout":
+            stats["total_s"] = time.perf_counter() - t_start
+            return _empty_plan(problem, "timeout", f"HiGHS found no plan within the {o.time_limit_s:g} s time "
+                               "limit; raise time_limit_s or plan fewer footsteps", footsteps, stats)
+        if st1.startswith("error"):
+            stats["total_s"] = time.perf_counter() - t_start
+            return _empty_plan(problem, "infeasible", f"MILP stage failed: {st1}", footsteps, stats)
+        fixed = _fixed_from_milp(m1.ctx)
+        sched2 = build_schedule(problem.gait, footsteps, fine, swing_matrix=fixed.swing)
+        m2 = build_model(problem, "conic", sched2, fixed)
+        st2, iters, residual, conic_s, msg2, polished = _scp(m2, fixed, problem)
+        spent["conic_build_s"] += m2.build_s
+        spent["conic_s"] += conic_s
+        stats.update(conic_build_s=spent["conic_build_s"], conic_s=spent["conic_s"], scp_iterations=iters,
+                     angular_residual_max_nm=residual)
+        if st2 == "optimal":
+            break
+        if attempt + 1 < len(attempts):
+            stats["stage2_retry"] = f"with {knots} MILP knot(s) per swing: {msg2}"
+            continue
         stats["total_s"] = time.perf_counter() - t_start
-        return _empty_plan(problem, "infeasible", "some footstep has no surface within reach: "
-                           "the terrain has a gap or height change the robot cannot step across", footsteps, stats)
-    nb, nc, ncons = count(m1.problem)
-    st1, obj1, gap, milp_s, profile = _solve_milp(m1, problem)
-    stats.update(profile)
-    stats.update(build_s=m1.build_s, milp_s=milp_s, mip_gap=gap, binaries=nb, continuous=nc,
-                 constraints=ncons, objective_milp=obj1, slots=slot_count(problem.gait, footsteps))
-    if st1 == "infeasible":
-        stats["total_s"] = time.perf_counter() - t_start
-        return _empty_plan(problem, "infeasible", _infeasible_reason(problem, footsteps), footsteps, stats)
-    if st1 == "timeout":
-        stats["total_s"] = time.perf_counter() - t_start
-        return _empty_plan(problem, "timeout", f"HiGHS found no plan within the {o.time_limit_s:g} s time "
-                           "limit; raise time_limit_s or plan fewer footsteps", footsteps, stats)
-    if st1.startswith("error"):
-        stats["total_s"] = time.perf_counter() - t_start
-        return _empty_plan(problem, "infeasible", f"MILP stage failed: {st1}", footsteps, stats)
-    fixed = _fixed_from_milp(m1.ctx)
-    sched2 = build_schedule(problem.gait, footsteps, fine, swing_matrix=fixed.swing)
-    m2 = build_model(problem, "conic", sched2, fixed)
-    st2, iters, residual, conic_s, msg2, polished = _scp(m2, fixed, problem)
-    stats.update(conic_build_s=m2.build_s, conic_s=conic_s, scp_iterations=iters,
-                 angular_residual_max_nm=residual)
-    if st2 != "optimal":
-        stats["total_s"] = time.perf_counter() - t_start
-        return _empty_plan(problem, "infeasible", f"stage 2 failed after the MILP found contacts: {msg2}; "
-                           "the MILP plan is not dynamically consistent in rotation, so none is returned",
-                           footsteps, {**stats, "stage": "milp"})
+        return _empty_plan(problem, "infeasible", f"stage 2 failed after the MILP found contacts: {msg2} "
+                           f"(tried {', '.join(str(k) for k in attempts)} MILP knots per swing); the MILP plan "
+                           "is not dynamically consistent, so none is returned", footsteps, {**stats, "stage": "milp"})
     stats["objective_conic"] = float(m2.problem.value)
     stats["objective"] = float(m2.problem.value)
     status = "optimal" if st1 == "optimal" else "feasible"
