@@ -26,6 +26,9 @@ class Weights:
         com_acceleration: per (m/s²) in the MILP (L1), per (m/s²)² in the conic stage.
         force: per N (L1) / per N² (quadratic), applied to the tangential and normal force.
         margin: reward per N of friction-cone margin α at each knot (enters with a minus sign).
+        min_margin: conic stage: reward per N of the smallest α over the plan (the
+            robustness of the weakest knot; without it the optimizer lets one stance
+            leg go unloaded in walk's three-leg phases, α = 0 there).
         time: per slot index of each step (free gait: finishing early is better).
         goal: per m (L1) / per m² (quadratic) of final CoM distance to the goal.
         goal_yaw: per rad (L1) / rad² of final yaw error.
@@ -35,6 +38,7 @@ class Weights:
     com_acceleration: float = 1.0
     force: float = 1e-4
     margin: float = 2e-3
+    min_margin: float = 0.1
     time: float = 0.05
     goal: float = 200.0
     goal_yaw: float = 20.0

@@ -44,7 +44,7 @@ def conic_objective(plan: Plan, problem: Problem) -> float:
     final = np.asarray(tr.com)[-1, :2]
     yaw_t = float(np.asarray(tr.yaw)[-1]) if tr.yaw is not None else problem.start.yaw
     return float(w.com_acceleration * np.sum(acc**2) + w.force / mg * np.sum(forces**2)
-                 + w.angular_momentum * np.sum(ang**2) - w.margin * np.sum(margin)
+                 + w.angular_momentum * np.sum(ang**2) - w.margin * np.sum(margin) - w.min_margin * np.min(margin)
                  + w.goal * np.sum((final - goal) ** 2) + w.goal_yaw * (yaw_t - problem.goal.yaw) ** 2)
 
 

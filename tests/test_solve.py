@@ -53,6 +53,8 @@ def test_plan_is_verified_and_physical(which, request):
     # goal reached within the stated tolerance
     final = p.trajectory.com[-1, :2]
     assert np.linalg.norm(final - np.asarray(p.goal["xy"])) <= 0.03 + 1e-6
+    # robust: every knot keeps a friction margin (no stance leg left unloaded in the 3-leg phases)
+    assert p.min_margin > 0.05 * p.robot_mass_kg * 9.81
     # the robot ends at rest
     assert np.linalg.norm(p.trajectory.com_velocity[-1]) < 1e-6
     # stance forces in the exact friction cone of the floor (mu 0.7, normal +z)

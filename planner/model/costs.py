@@ -44,6 +44,8 @@ def add_costs(ctx: ModelContext) -> cp.Expression:
         if ang is not None:
             terms.append(w.angular_momentum * cp.sum_squares(ang))
         terms.append(-w.margin * cp.sum(ctx.margin))
+        if w.min_margin:
+            terms.append(-w.min_margin * cp.min(ctx.margin))
         terms.append(w.goal * cp.sum_squares(ctx.com[k - 1, :2] - goal))
         terms.append(w.goal_yaw * cp.square(ctx.yaw_nodes[-1] - goal_yaw))
         slack = ctx.extra.get("angular_slack")

@@ -204,7 +204,7 @@ def polish_forces(ctx: ModelContext, feet: list[np.ndarray], com: np.ndarray, ac
             cons.append(cp.norm(cp.vstack([fr @ t1, fr @ t2]).T, 2, axis=1) <= mu * (fr @ n - margin[use]))
     mg = m * 9.81
     objective = (w.force / mg * sum(cp.sum_squares(f) for f in forces) + w.angular_momentum * cp.sum_squares(ang)
-                 - w.margin * cp.sum(margin))
+                 - w.margin * cp.sum(margin) - w.min_margin * cp.min(margin))
     prob = cp.Problem(cp.Minimize(objective), cons)
     try:
         prob.solve(solver="CLARABEL")
