@@ -183,6 +183,10 @@ def _scp(model: Model, fixed: Fixed, problem: Problem) -> tuple[str, int, float,
             solve_s += time.perf_counter() - t0
             return "error", it, worst, solve_s, f"Clarabel failed: {exc}", None
         solve_s += time.perf_counter() - t0
+        prof = ctx.extra.setdefault("conic_profile", {"compile_s": 0.0, "solver_s": 0.0, "polish_s": 0.0})
+        prof["compile_s"] += float(getattr(model.problem, "compilation_time", None) or 0.0)
+        if model.problem.solver_stats is not None and model.problem.solver_stats.solve_time is not None:
+            prof["solver_s"] += float(model.problem.solver_stats.solve_time)
         if model.problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
             return model.problem.status, it, worst, solve_s, (
                 f"conic stage (Clarabel) status {model.problem.status} at linearization {it}"), None
@@ -197,6 +201,7 @@ def _scp(model: Model, fixed: Fixed, problem: Problem) -> tuple[str, int, float,
             t0 = time.perf_counter()
             pol = dynamics.polish_forces(ctx, feet, vals["com"], vals["acc"], normals, mu)
             solve_s += time.perf_counter() - t0
+            ctx.extra["conic_profile"]["polish_s"] += time.perf_counter() - t0
             if pol is not None:
                 res = float(np.max(np.abs(pol["rate"] - dynamics.exact_rate(feet, vals["com"], list(pol["forces"])))))
                 return "optimal", it, res, solve_s, "", pol
@@ -433,7 +438,12 @@ def plan(problem: Problem) -> Plan:
     else:
         message = f"time limit reached: best MILP plan, gap {gap:.3g}"
     stats["force_polish"] = polished is not None
+    prof = m2.ctx.extra.get("conic_profile", {})
+    stats.update(conic_compile_s=prof.get("compile_s"), conic_solve_s=prof.get("solver_s"),
+                 conic_polish_s=prof.get("polish_s"))
+    t_extract = time.perf_counter()
     result = _extract(problem, m2.ctx, status, message, stats, polished)
+    stats["extract_s"] = time.perf_counter() - t_extract
     stats["plan_s"] = time.perf_counter() - t_start
     if o.verify:
         from .verify import verify
