@@ -1,20 +1,19 @@
-"""Time the planner on the bundled terrains and print a Markdown table.
+"""Time the planner on the bundled terrains and print a Markdown table (a wrapper of ``gaitplan bench``).
 
-    .venv/bin/python benchmarks/timing_table.py [--robot hyq] [--gaits walk,trot] [TERRAIN ...]
+    .venv/bin/python benchmarks/timing_table.py [--robot hyq] [--gaits walk,trot] [--repeats 1] [TERRAIN ...]
 
-One plan per (terrain, gait), in one process, verification included but timed
-separately. Columns: status, footsteps, binaries, build / MILP / conic /
-verify / total seconds, minimum friction margin, verification result.
+The fixed suites (paper, scaling, replan, robots) are ``gaitplan bench``; this script
+runs the same harness (:mod:`planner.bench`) on any terrains, one row per
+(terrain, gait), with the same columns and per-stage profile.
 """
 
 from __future__ import annotations
 
 import argparse
-import platform
+import sys
 import warnings
 
-from planner.problem import make_problem
-from planner.solve import plan
+from planner import bench
 from planner.terrain import bundled_terrains
 
 
@@ -23,21 +22,20 @@ def main() -> None:
     ap.add_argument("terrains", nargs="*")
     ap.add_argument("--robot", default="hyq")
     ap.add_argument("--gaits", default="walk")
+    ap.add_argument("--repeats", type=int, default=1)
+    ap.add_argument("--warmup", type=int, default=0)
+    ap.add_argument("--json", metavar="OUT.json", help="also write the report with every run's raw stats")
     args = ap.parse_args()
     warnings.filterwarnings("ignore")
-    names = args.terrains or bundled_terrains()
-    print(f"machine: {platform.machine()}, {platform.processor() or platform.system()}, python {platform.python_version()}")
-    print("| terrain | robot | gait | status | footsteps | binaries | build s | MILP s | conic s | verify s | total s | min margin N | verified |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
-    for name in names:
-        for gait in args.gaits.split(","):
-            p = plan(make_problem(name, args.robot, gait=gait))
-            s = p.stats
-            ver = "-" if p.verification is None else ("pass" if p.verification.passed else "FAIL")
-            margin = f"{p.min_margin:.0f}" if p.trajectory is not None else "-"
-            print(f"| {name} | {args.robot} | {gait} | {p.status} | {s.get('footsteps', '-')} | {s.get('binaries', '-')} "
-                  f"| {s.get('build_s', 0) + s.get('conic_build_s', 0):.2f} | {s.get('milp_s', 0):.2f} | {s.get('conic_s', 0):.2f} "
-                  f"| {s.get('verify_s', 0):.2f} | {s.get('total_s', 0):.2f} | {margin} | {ver} |", flush=True)
+    scenarios = bench.terrain_scenarios(args.terrains or bundled_terrains(), args.robot, args.gaits.split(","))
+    rows = bench.run_rows(scenarios, repeats=args.repeats, warmup=args.warmup,
+                          progress=lambda line: print(line, file=sys.stderr, flush=True))
+    report = bench.new_report(["terrains"], repeats=args.repeats, warmup=args.warmup)
+    report["command"] = " ".join(["python benchmarks/timing_table.py", *sys.argv[1:]])
+    report["suites"]["terrains"] = {"rows": rows}
+    print(bench.format_report(report))
+    if args.json:
+        bench.write_json(report, args.json)
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""Command-line interface: ``gaitplan terrains | robots | check | plan | verify``.
+"""Command-line interface: ``gaitplan terrains | robots | check | plan | verify | plot | view``.
 
 A thin shell over the library (:func:`planner.problem.make_problem`,
 :func:`planner.solve.plan`, :func:`planner.verify.verify`). Exit codes, as in
@@ -235,16 +235,22 @@ def cmd_plan(args: argparse.Namespace) -> int:
     except OSError as exc:
         reason = f"cannot create the folder: {exc.strerror}"
         raise InvalidInputError(str(out), "-o", reason) from None
+    if args.plot is not None:
+        _check_figure_path(args.plot, "--plot")
     with _solver_stdout_silenced():
         result = _interruptible(solve_plan, problem)
     try:
         result.write(out)
     except OSError as exc:
         raise InvalidInputError(str(out), "-o", f"cannot write the plan: {exc.strerror}") from None
+    if args.plot is not None:
+        from .plot import save_plot
+
+        save_plot(result, args.plot, terrain)
     if args.json:
         print(result.to_json(indent=1))
     else:
-        print(_plan_summary(result, out))
+        print(_plan_summary(result, out) + (f"; figure written to {args.plot}" if args.plot else ""))
     return EXIT_OK if result.status in ("optimal", "feasible") else EXIT_NO_PLAN
 
 
@@ -290,6 +296,39 @@ def _plan_summary(result: Any, out: Path) -> str:
     return " ".join(parts)
 
 
+def cmd_batch(args: argparse.Namespace) -> int:
+    """Plan every terrain file given, in parallel worker processes; print the summary table."""
+    from .batch import BatchInterrupted, reason_lines, run_batch, table_rows
+
+    interrupted = False
+    try:
+        summary = run_batch(
+            args.paths, args.output, robot=args.robot, gait=args.gait, jobs=args.jobs,
+            time_limit_s=args.time_limit, footsteps=args.footsteps, payload_kg=args.payload,
+            force=args.force, retry_infeasible=args.retry_infeasible,
+            progress="off" if args.quiet else "auto",
+        )
+    except BatchInterrupted as exc:
+        summary, interrupted = exc.summary, True
+    if summary.results:
+        _print_table(table_rows(summary))
+    reasons = reason_lines(summary)
+    if reasons:
+        print("\nwithout a verified plan:")
+        for line in reasons:
+            print(f"  {line}")
+    c = summary.counts
+    print(f"\n{c['terrains']} terrain(s): {c['done']} verified plan(s), {c['infeasible']} infeasible or timeout, "
+          f"{c['failed']} failed, {c['pending']} not done; {c['reused']} kept from an earlier run; "
+          f"{summary.wall_s:.1f} s on {summary.jobs} worker(s)")
+    print(f"summary written to {summary.summary_csv} and {summary.summary_json}")
+    if interrupted:
+        print(f"{PROG}: interrupted: {len(summary.pending)} terrain(s) not done; the plans written are kept "
+              "and the same command resumes", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    return EXIT_OK if summary.all_verified else EXIT_NO_PLAN
+
+
 def cmd_verify(args: argparse.Namespace) -> int:
     """Re-check a plan file against the terrain and the robot's URDF."""
     from .plan import load_plan
@@ -318,6 +357,128 @@ def cmd_verify(args: argparse.Namespace) -> int:
           f"terrain {terrain.name!r}")
     print(format_report(report))
     return EXIT_OK if report.passed else EXIT_NO_PLAN
+
+
+def _check_figure_path(path: str, flag: str) -> None:
+    from .plot import FORMATS
+
+    if Path(path).suffix.lower() not in FORMATS:
+        raise InvalidInputError(path, flag, f"unsupported figure type {Path(path).suffix or '(none)'!r}; "
+                                f"use one of {', '.join(FORMATS)}")
+
+
+def _plan_and_terrain(plan_path: str, terrain_arg: str | None, command: str) -> tuple[Any, Any]:
+    """The plan file and its terrain: TERRAIN if given, else the bundled terrain the plan names."""
+    from .plan import load_plan
+    from .terrain import load_terrain
+
+    try:
+        plan = load_plan(plan_path)
+    except UnicodeDecodeError:
+        raise PlanFileError(plan_path, "", "not a text file (not UTF-8), so not a plan") from None
+    if terrain_arg is not None:
+        terrain = load_terrain(terrain_arg)
+    else:
+        try:
+            terrain = load_terrain(plan.terrain)
+        except InvalidInputError:
+            raise PlanFileError(
+                plan_path, "terrain",
+                f"{plan.terrain!r} is not a bundled terrain; give the terrain file: "
+                f"{PROG} {command} {plan_path} TERRAIN.json",
+            ) from None
+    known = {s.id for s in terrain.surfaces}
+    unknown = sorted({f.surface for f in plan.footsteps} - known)
+    if unknown:
+        print(f"{PROG}: warning: {plan_path}: footholds on surfaces {', '.join(map(repr, unknown))} that terrain "
+              f"{terrain.name!r} does not have: is it the terrain the plan was made on?", file=sys.stderr)
+    return plan, terrain
+
+
+def _default_output(plan_path: str, suffix: str) -> Path:
+    path = Path(plan_path)
+    return path.with_suffix(suffix) if path.suffix.lower() == ".json" else path.with_name(path.name + suffix)
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    """Draw a plan file: top view, side view, gait diagram, contact forces, margin."""
+    from .plot import save_plot
+
+    out = str(args.output) if args.output else str(_default_output(args.plan, ".png"))
+    _check_figure_path(out, "-o")
+    if not 10 <= args.dpi <= 1200:
+        raise _UsageError(f"argument --dpi: {args.dpi} is not in 10..1200")
+    plan, terrain = _plan_and_terrain(args.plan, args.terrain, "plot")
+    save_plot(plan, out, terrain, dpi=args.dpi)
+    return _report_written(args.plan, plan, "figure", out)
+
+
+def _report_written(plan_path: str, plan: Any, what: str, out: Any, hint: str = "") -> int:
+    """Say what was written; exit 1 (no plan) unless the plan is optimal or feasible, as ``plan`` does."""
+    if plan.trajectory is None:
+        print(f"{plan_path}: status {plan.status}, no motion: {what} of the terrain and the reason written to {out}")
+    elif plan.status not in ("optimal", "feasible"):
+        print(f"{plan_path}: status {plan.status}: {what} of the rejected motion written to {out}")
+    else:
+        print(f"{what} written to {out}{hint}")
+    return EXIT_OK if plan.status in ("optimal", "feasible") else EXIT_NO_PLAN
+
+
+def cmd_view(args: argparse.Namespace) -> int:
+    """Write a standalone 3D HTML page of a plan file (opens offline)."""
+    from .viewer import write_html
+
+    out = Path(args.output) if args.output else _default_output(args.plan, ".html")
+    plan, terrain = _plan_and_terrain(args.plan, args.terrain, "view")
+    write_html(plan, terrain, out)
+    return _report_written(args.plan, plan, "3D view", out, " (open it in a browser; it works offline)")
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    """Run the benchmark suites: a Markdown table on stdout, every run's raw stats in a JSON file."""
+    from . import bench
+
+    suites = [s.strip() for s in args.suite.split(",") if s.strip()]
+    for s in suites:
+        if s not in (*bench.SUITES, "all"):
+            raise _UsageError(f"argument --suite: {s!r} is not one of {', '.join(bench.SUITES)}, all")
+    if args.repeats < 1 or args.warmup < 0:
+        raise _UsageError("argument --repeats must be >= 1 and --warmup >= 0")
+    out = Path(args.json)
+    try:  # fail now, not after the runs, if the report cannot be written there
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InvalidInputError(str(out), "--json", f"cannot create the folder: {exc.strerror}") from None
+
+    def call(problem: Any) -> Any:
+        from .solve import plan as solve_plan
+
+        with _solver_stdout_silenced():
+            return _interruptible(solve_plan, problem)
+
+    report = bench.run_bench(
+        suites, repeats=args.repeats, warmup=args.warmup, quick=args.quick, time_limit_s=args.time_limit,
+        only=[o for o in (args.only or "").split(",") if o], call=call,
+        progress=lambda line: print(line, file=sys.stderr, flush=True),
+    )
+    report["command"] = " ".join(
+        [PROG, "bench", "--suite", args.suite, "--repeats", str(args.repeats), "--warmup", str(args.warmup)]
+        + (["--time-limit", f"{args.time_limit:g}"] if args.time_limit is not None else [])
+        + (["--only", args.only] if args.only else []) + ["--json", args.json] + (["--quick"] if args.quick else []))
+    try:
+        bench.write_json(report, out)
+    except OSError as exc:
+        raise InvalidInputError(str(out), "--json", f"cannot write the report: {exc.strerror}") from None
+    print(bench.format_report(report))
+    print(f"report written to {out}")
+    return EXIT_OK
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    """Run the HTTP planning service (the ``api`` package; settings from GAITPLAN_* variables)."""
+    from api.server import serve
+
+    return serve(host=args.host, port=args.port, workers=args.workers, db=args.db)
 
 
 # --------------------------------------------------------------------------- parser and main
@@ -365,7 +526,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", metavar="PLAN.json",
                    help="output file (default: out/<terrain>_<robot>_<gait>.json)")
     p.add_argument("--json", action="store_true", help="print the plan JSON instead of a summary")
+    p.add_argument("--plot", metavar="PLAN.png",
+                   help="also draw the plan's figure (as 'gaitplan plot'; .png, .pdf or .svg)")
     p.set_defaults(func=cmd_plan)
+
+    p = sub.add_parser(
+        "batch",
+        help="plan every terrain file of folders or globs, in parallel, with a summary",
+        description="Plan every terrain file given (a folder gives its *.json files, patterns expand like "
+        "a shell glob, bundled names work too) in parallel worker processes. Writes one plan JSON per "
+        "terrain into OUTDIR (<stem>_<robot>_<gait>.json), summary.csv and summary.json, and prints the "
+        "summary table. Resumable: a rerun keeps plans already written for the same inputs. Exit code 0 "
+        "only when every terrain got a verified plan; 1 otherwise; 2 invalid arguments; 130 on Ctrl-C.",
+    )
+    p.add_argument("paths", metavar="PATH", nargs="+", help="terrain file, folder, glob pattern or bundled name")
+    p.add_argument("-o", "--output", metavar="OUTDIR", required=True, help="output folder (created if needed)")
+    p.add_argument("--robot", metavar="ROBOT", help="hyq, go1 or a robot TOML file (default: each task's robot)")
+    p.add_argument("--gait", choices=("walk", "trot", "free"), help="default: each task's gait, else walk")
+    p.add_argument("--jobs", "-j", type=int, metavar="N", help="worker processes (default: the CPUs available)")
+    p.add_argument("--time-limit", type=float, metavar="S", help="MILP time limit per terrain, seconds")
+    p.add_argument("--footsteps", type=int, metavar="N", help="footsteps per plan (default: task's or estimated)")
+    p.add_argument("--payload", type=float, metavar="KG", help="extra mass at the CoM, kg")
+    p.add_argument("--force", action="store_true", help="re-plan every terrain, also those already planned")
+    p.add_argument("--retry-infeasible", action="store_true",
+                   help="re-plan terrains whose earlier result is infeasible (timeouts are always retried)")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress display on stderr")
+    p.set_defaults(func=cmd_batch)
 
     p = sub.add_parser("verify", help="check a plan file against exact physics")
     p.add_argument("plan", metavar="PLAN.json")
@@ -374,6 +560,65 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--robot", metavar="ROBOT",
                    help="hyq, go1 or a robot TOML file (default: the plan's robot)")
     p.set_defaults(func=cmd_verify)
+
+    p = sub.add_parser(
+        "plot",
+        help="draw a plan file (PNG/PDF/SVG): views, gait diagram, forces, margin",
+        description="One figure of a plan: top view (surfaces, footholds per leg numbered in touchdown "
+        "order, CoM path), side view (heights, swing arcs), gait diagram, contact forces per leg and the "
+        "friction-cone margin over time. A plan without motion gives the terrain and the reason (exit 1).",
+    )
+    p.add_argument("plan", metavar="PLAN.json")
+    p.add_argument("terrain", metavar="TERRAIN", nargs="?",
+                   help="terrain JSON file or bundled name (default: the plan's terrain)")
+    p.add_argument("-o", "--output", metavar="PLAN.png",
+                   help="figure file, .png, .pdf or .svg (default: the plan's path with .png)")
+    p.add_argument("--dpi", type=int, default=110, help="resolution of a PNG (default: 110)")
+    p.set_defaults(func=cmd_plot)
+
+    p = sub.add_parser(
+        "view",
+        help="write a standalone 3D HTML view of a plan file (works offline)",
+        description="One self-contained HTML page (no network needed): the terrain in 3D, the footholds, "
+        "the CoM path and an animation of the feet and the CoM with play/pause and a time slider.",
+    )
+    p.add_argument("plan", metavar="PLAN.json")
+    p.add_argument("terrain", metavar="TERRAIN", nargs="?",
+                   help="terrain JSON file or bundled name (default: the plan's terrain)")
+    p.add_argument("-o", "--output", metavar="PLAN.html",
+                   help="page file (default: the plan's path with .html)")
+    p.set_defaults(func=cmd_view)
+
+    p = sub.add_parser(
+        "bench",
+        help="time the planner on fixed benchmark suites",
+        description="Run fixed benchmark suites (seeds fixed): a Markdown table on stdout, every run's "
+        "raw stats, the machine and the date in a JSON file. Times exclude verification.",
+    )
+    p.add_argument("--suite", default="paper", metavar="SUITE",
+                   help="paper, scaling, replan, robots or all (comma-separated; default: paper)")
+    p.add_argument("--repeats", type=int, default=3, metavar="N",
+                   help="timed plans per row (replan: plans after the cold one); default 3")
+    p.add_argument("--warmup", type=int, default=1, metavar="N", help="untimed plans per row first; default 1")
+    p.add_argument("--time-limit", type=float, metavar="S", help="MILP time limit per plan, seconds")
+    p.add_argument("--only", metavar="TEXT", help="keep rows whose label or terrain contains TEXT (comma-separated)")
+    p.add_argument("--json", default="out/bench.json", metavar="OUT.json",
+                   help="report file (default: out/bench.json; the folder is created)")
+    p.add_argument("--quick", action="store_true",
+                   help="one small row per suite, 1 repeat, no warm-up (a smoke test)")
+    p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser(
+        "serve",
+        help="run the HTTP planning service",
+        description="Serve the HTTP JSON API (see README, 'HTTP service'). Flags override the GAITPLAN_HOST, "
+        "GAITPLAN_PORT, GAITPLAN_WORKERS and GAITPLAN_DB environment variables.",
+    )
+    p.add_argument("--host", metavar="HOST", help="address to listen on (default 127.0.0.1)")
+    p.add_argument("--port", type=int, metavar="PORT", help="port (default 8000)")
+    p.add_argument("--workers", type=int, metavar="N", help="solver worker processes (default: cores - 1)")
+    p.add_argument("--db", metavar="PATH", help="SQLite file of the durable jobs")
+    p.set_defaults(func=cmd_serve)
     return parser
 
 

@@ -1,0 +1,117 @@
+"""The service behind the routes: settings, worker pool, job store, in one object.
+
+:class:`Service` is created by the app's lifespan and handed to routes as a
+FastAPI dependency. It validates a request in the web process (the same
+:func:`api.translate.build_problem` the worker runs, so bad input is a 422
+before any work is accepted), runs synchronous solves on the pool and
+delegates jobs to :class:`api.jobs.JobService`.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import uuid
+from typing import Any
+
+from planner.errors import InvalidInputError
+
+from .jobs import JobService, outcome_problem
+from .pool import Outcome, Pool, QueueFull
+from .problems import ApiProblem
+from .schemas import PlanRequest
+from .settings import Settings
+from .store import JobStore
+from .translate import input_problem, to_payload
+
+log = logging.getLogger("gaitplan.api")
+
+
+class Service:
+    """Everything a route needs; ``start()`` and ``stop()`` bracket the app's life."""
+
+    def __init__(self, settings: Settings) -> None:
+        self.settings = settings
+        self.store: JobStore | None = None
+        self.pool = Pool(settings.workers, settings.queue_size, settings.retry_after_s)
+        self.jobs: JobService | None = None
+        self._warm: asyncio.Task[None] | None = None
+
+    async def start(self) -> None:
+        self.store = JobStore(self.settings.db)
+        await self.pool.start()
+        self.jobs = JobService(self.store, self.pool, self.settings)
+        await self.jobs.start()
+        self._warm = asyncio.create_task(asyncio.to_thread(_warm_up))  # not awaited: start answering now
+        log.info("service started", extra={"workers": self.settings.workers, "db": str(self.store.path),
+                                           "queue_size": self.settings.queue_size,
+                                           "job_queue_size": self.settings.job_queue_size})
+
+    async def stop(self) -> None:
+        await self.pool.close()
+        if self._warm is not None:
+            await asyncio.gather(self._warm, return_exceptions=True)
+        if self.jobs is not None:
+            await self.jobs.close()
+        if self.store is not None:
+            self.store.close()
+        log.info("service stopped")
+
+    # ---------------------------------------------------------------- requests
+    async def payload(self, req: PlanRequest) -> dict[str, Any]:
+        """The canonical payload of a request, validated like the worker will (422 otherwise)."""
+        payload = to_payload(req, self.settings)
+        from .translate import build_problem
+
+        try:
+            await asyncio.to_thread(build_problem, payload)
+        except InvalidInputError as exc:
+            raise input_problem(exc, payload) from None
+        return payload
+
+    async def solve(self, payload: dict[str, Any], request_id: str) -> str:
+        """Solve on the pool; returns the plan JSON text, or raises ApiProblem."""
+        limit = float(payload["options"]["time_limit_s"])
+        task = self.pool.new_task(uuid.uuid4().hex, payload, limit + self.settings.solve_grace_s, "request",
+                                  request_id=request_id)
+        try:
+            self.pool.submit_request(task)
+        except QueueFull as exc:
+            raise queue_full(exc) from None
+        try:
+            outcome: Outcome = await asyncio.shield(task.future)
+        except asyncio.CancelledError:  # the client went away: free the worker
+            self.pool.cancel(task.id)
+            raise
+        if outcome.kind == "plan" and outcome.plan_json is not None:
+            return outcome.plan_json
+        status, slug, detail = outcome_problem(outcome)
+        info = outcome.info or {}
+        raise ApiProblem(status, slug, detail, field=info.get("field"), pointer=info.get("pointer"),
+                         source=info.get("source"))
+
+    def readiness(self) -> dict[str, Any]:
+        ready, why = self.pool.ready()
+        database = self.store.ping() if self.store is not None else "not open"
+        if database != "ok":
+            ready, why = False, f"database {database}"
+        return {"ready": ready, "detail": why, "workers": self.pool.workers(), "running": self.pool.running,
+                "waiting_requests": self.pool.waiting_requests, "queued_jobs": self.pool.waiting_jobs,
+                "database": database}
+
+
+def queue_full(exc: QueueFull) -> ApiProblem:
+    return ApiProblem(503, "queue-full", f"the server is at capacity ({exc.what}); retry in "
+                      f"{exc.retry_after_s} s", headers={"Retry-After": str(exc.retry_after_s)},
+                      retry_after_s=exc.retry_after_s)
+
+
+def _warm_up() -> None:
+    """Load the bundled robots once, so the first request's validation is not slow."""
+    from planner.robot import bundled_robots, load_robot
+
+    for name in bundled_robots():
+        try:
+            load_robot(name)
+        except InvalidInputError:
+            log.exception("bundled robot does not load", extra={"robot": name})

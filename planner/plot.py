@@ -1,0 +1,361 @@
+"""Static figures of a plan: top view, side view, gait diagram, contact forces, margin.
+
+:func:`plot_plan` returns one matplotlib :class:`~matplotlib.figure.Figure` with
+
+* a **top view** (x–y, metres): the terrain surfaces (shaded by height, the
+  inset polygons the planner uses dashed), the footholds coloured per leg and
+  numbered in touchdown order (hollow markers: the initial stance), the CoM
+  path, the start and the goal;
+* a **side view** (x–z, metres): the surfaces seen from the side, the CoM
+  height, the feet's swing arcs and the footholds;
+* the **gait diagram**: the contact schedule of each leg over time, a bar while
+  the foot is in stance (as in the gait figures of Aceituno-Cabezas et al.);
+* the **contact forces** per leg (newtons, ground on robot, world frame):
+  one panel per leg with the normal-ish vertical component and the two
+  horizontal ones;
+* the **friction-cone margin** α over time (newtons).
+
+A plan without a trajectory (status ``infeasible`` or ``timeout``) gives a
+figure with the top view of the terrain, the start and the goal, and the
+planner's reason in large type: it says there is no motion rather than
+failing.
+
+matplotlib is imported lazily; figures are bare ``Figure`` objects rendered by
+Agg, never pyplot windows, so no display is needed. Artists carry ``gid`` values so callers and tests can find them:
+``foothold:<leg>:<index>``, ``surface:<id>``, ``com-path``, ``swing:<leg>``,
+``stance:<leg>``, ``force:<leg>:<x|y|z>``, ``margin``; the axes carry the
+``label`` ``top``, ``side``, ``gait``, ``force:<leg>`` and ``margin``.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from .errors import InvalidInputError
+from .plan import LEGS, Footstep, Plan
+
+if TYPE_CHECKING:  # matplotlib is imported lazily at run time
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
+    from .terrain import Terrain
+
+LEG_COLORS: dict[str, str] = {"LF": "#1f77b4", "RF": "#d62728", "LH": "#2ca02c", "RH": "#ff7f0e"}
+"""One colour per leg, shared by the figure and the 3D viewer."""
+
+LEG_NAMES: dict[str, str] = {"LF": "left front", "RF": "right front", "LH": "left hind", "RH": "right hind"}
+
+FORMATS = (".png", ".pdf", ".svg")
+"""File types :func:`save_plot` writes (chosen by the file's suffix)."""
+
+_FIG_SIZE_IN = (16.0, 10.5)
+_NO_PLAN_FIG_SIZE_IN = (11.0, 7.0)
+_DPI = 110
+
+
+def _require_matplotlib() -> None:
+    """Import matplotlib on first use (``import planner.plot`` stays cheap)."""
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError as exc:  # pragma: no cover - a dependency of the package
+        raise ImportError("gaitplan's plots need matplotlib: pip install 'matplotlib>=3.9'") from exc
+
+
+def _figure(figsize: tuple[float, float]) -> Figure:
+    # A bare Figure, not pyplot.figure(): pyplot's global state does not keep it
+    # (no leak when many plans are plotted in one process) and no GUI backend is
+    # involved at all; savefig renders with Agg, so it works headless.
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=figsize, dpi=_DPI, layout="constrained")
+
+
+def step_order(plan: Plan) -> list[Footstep]:
+    """Footholds after the initial stance in touchdown order (ties: LF, RF, LH, RH)."""
+    moved = [f for f in plan.footsteps if f.index > 0]
+    return sorted(moved, key=lambda f: (f.touchdown, LEGS.index(f.leg), f.index))
+
+
+# --------------------------------------------------------------------------- public API
+
+
+def plot_plan(plan: Plan, terrain: Terrain | None = None) -> Figure:
+    """One figure of ``plan`` (see the module docstring); ``terrain`` adds the surfaces.
+
+    Returns a :class:`matplotlib.figure.Figure` not registered with pyplot; save
+    it with ``fig.savefig(path)`` or use :func:`save_plot`.
+    """
+    _require_matplotlib()
+    if plan.trajectory is None:
+        return _plot_no_motion(plan, terrain)
+    fig = _figure(_FIG_SIZE_IN)
+    # two columns laid out independently: the views (left) and the time series (right)
+    views, series = fig.subfigures(1, 2, width_ratios=(1.35, 1.0))
+    top, side = views.subplots(2, 1, height_ratios=(1.45, 1.0))
+    top.set_label("top")
+    side.set_label("side")
+    grid = series.add_gridspec(6, 1, height_ratios=(1.1, 1, 1, 1, 1, 1.25))
+    gait = series.add_subplot(grid[0], label="gait")
+    forces = [series.add_subplot(grid[1 + i], sharex=gait, label=f"force:{leg}") for i, leg in enumerate(LEGS)]
+    margin = series.add_subplot(grid[5], sharex=gait, label="margin")
+
+    _draw_top(top, plan, terrain)
+    _draw_side(side, plan, terrain)
+    _draw_gait(gait, plan)
+    _draw_forces(forces, plan)
+    _draw_margin(margin, plan)
+    fig.suptitle(_headline(plan), fontsize=12)
+    return fig
+
+
+def save_plot(plan: Plan, path: str | Path, terrain: Terrain | None = None, dpi: int = _DPI) -> Path:
+    """Draw ``plan`` with :func:`plot_plan` and write it to ``path`` (.png, .pdf or .svg).
+
+    The file is written to a temporary name and renamed, so a reader never sees
+    half a PNG. Raises :class:`~planner.errors.InvalidInputError` for another
+    suffix or a folder that cannot be written.
+    """
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in FORMATS:
+        raise InvalidInputError(str(path), "-o", f"unsupported figure type {path.suffix or '(none)'!r}; "
+                                f"use one of {', '.join(FORMATS)}")
+    fig = plot_plan(plan, terrain)
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(tmp, dpi=dpi, format=suffix[1:])
+        tmp.replace(path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise InvalidInputError(str(path), "-o", f"cannot write the figure: {exc.strerror or exc}") from None
+    return path
+
+
+# --------------------------------------------------------------------------- panels
+
+
+def _headline(plan: Plan) -> str:
+    text = f"{plan.terrain} — {plan.robot_name} ({plan.robot_mass_kg:.1f} kg), {plan.gait} gait — {plan.status}"
+    if plan.trajectory is not None:
+        n = len(step_order(plan))
+        text += f": {n} footsteps, {plan.duration_s:.2f} s, min margin α {plan.min_margin:.1f} N"
+        if plan.verification is not None:
+            text += ", verified" if plan.verification.passed else ", VERIFICATION FAILED"
+    return text
+
+
+def _draw_surfaces_top(ax: Axes, terrain: Terrain) -> None:
+    from matplotlib.patches import Polygon
+
+    heights = [float(s.centroid[2]) for s in terrain.surfaces]
+    lo, hi = min(heights), max(heights)
+    for s, z in zip(terrain.surfaces, heights, strict=True):
+        shade = 0.88 - (0.38 * (z - lo) / (hi - lo) if hi > lo else 0.0)  # higher = darker
+        ax.add_patch(Polygon(s.vertices[:, :2], closed=True, facecolor=(shade, shade, shade * 0.97),
+                             edgecolor="0.35", linewidth=0.8, zorder=1, gid=f"surface:{s.id}"))
+        if s.inset_vertices is not None:
+            ax.add_patch(Polygon(s.inset_vertices[:, :2], closed=True, fill=False, edgecolor="0.45",
+                                 linestyle=(0, (3, 3)), linewidth=0.6, zorder=1.5))
+        # the id (and height) just inside the polygon's lowest edge, away from the CoM path
+        label = s.id if abs(z) < 5e-4 else f"{s.id}, z {z:.2f} m"
+        ax.annotate(label, (float(s.centroid[0]), float(np.min(s.vertices[:, 1]))), xytext=(0, 3),
+                    textcoords="offset points", fontsize=6.5, color="0.25", ha="center", va="bottom",
+                    zorder=1.6, annotation_clip=True, gid=f"surface-label:{s.id}")
+
+
+def _pose_xy(pose: dict[str, Any]) -> tuple[float, float, float] | None:
+    try:
+        x, y = (float(v) for v in pose["xy"])
+        return x, y, float(pose.get("yaw", 0.0))
+    except (KeyError, TypeError, ValueError):
+        return None
+
+
+def _draw_start_goal(ax: Axes, plan: Plan) -> None:
+    for name, pose, marker in (("start", plan.start, "o"), ("goal", plan.goal, "*")):
+        p = _pose_xy(pose)
+        if p is None:
+            continue
+        x, y, yaw = p
+        ax.plot([x], [y], marker=marker, markersize=13 if marker == "*" else 9, color="black",
+                markerfacecolor="gold" if name == "goal" else "white", linestyle="none", zorder=6,
+                label=name, gid=name)
+        ax.annotate("", xy=(x + 0.12 * math.cos(yaw), y + 0.12 * math.sin(yaw)), xytext=(x, y),
+                    arrowprops={"arrowstyle": "->", "color": "black", "lw": 1.0}, zorder=6)
+
+
+def _draw_top(ax: Axes, plan: Plan, terrain: Terrain | None) -> None:
+    if terrain is not None:
+        _draw_surfaces_top(ax, terrain)
+    traj = plan.trajectory
+    if traj is not None:
+        ax.plot(traj.com[:, 0], traj.com[:, 1], color="black", linewidth=1.6, label="CoM path", zorder=4,
+                gid="com-path")
+        for leg in LEGS:
+            ax.plot(traj.feet[leg][:, 0], traj.feet[leg][:, 1], color=LEG_COLORS[leg], linewidth=0.6,
+                    alpha=0.5, zorder=3, gid=f"foot-path:{leg}")
+    order = {(f.leg, f.index): n for n, f in enumerate(step_order(plan), start=1)}
+    for f in plan.footsteps:
+        color = LEG_COLORS[f.leg]
+        initial = f.index == 0
+        ax.plot([f.position[0]], [f.position[1]], marker="o", markersize=11 if not initial else 9,
+                markerfacecolor="white" if initial else color, markeredgecolor=color, markeredgewidth=1.6,
+                linestyle="none", zorder=5, gid=f"foothold:{f.leg}:{f.index}")
+        if not initial:
+            ax.annotate(str(order[(f.leg, f.index)]), (f.position[0], f.position[1]), fontsize=6.5,
+                        color="white", ha="center", va="center", fontweight="bold", zorder=5.5,
+                        gid=f"foothold-label:{f.leg}:{f.index}")
+    _draw_start_goal(ax, plan)
+    for leg in LEGS if plan.footsteps else ():  # legend entries only
+        ax.plot([], [], marker="o", color=LEG_COLORS[leg], linestyle="none", label=f"{leg} ({LEG_NAMES[leg]})")
+    if plan.footsteps:
+        ax.plot([], [], marker="o", markerfacecolor="white", markeredgecolor="0.3", linestyle="none",
+                label="initial stance")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.autoscale_view()
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title("Top view: footholds numbered in touchdown order, CoM path", fontsize=10)
+    ax.legend(loc="upper left", fontsize=7, ncols=4, framealpha=0.85)
+    ax.grid(True, linewidth=0.3, alpha=0.5)
+
+
+def _draw_side(ax: Axes, plan: Plan, terrain: Terrain | None) -> None:
+    from matplotlib.patches import Polygon
+
+    if terrain is not None:
+        lo = float(terrain.bounds[0][2])
+        for s in terrain.surfaces:
+            xs = s.vertices[:, 0]
+            zs = s.vertices[:, 2]
+            # the surface's x–z silhouette, with the ground below it filled down to the lowest surface
+            i0, i1 = int(np.argmin(xs)), int(np.argmax(xs))
+            top_pts = [(xs[i0], zs[i0]), (xs[i1], zs[i1])]
+            shape = [*top_pts, (xs[i1], lo - 0.02), (xs[i0], lo - 0.02)]
+            ax.add_patch(Polygon(shape, closed=True, facecolor="0.85", edgecolor="none", zorder=0.5))
+            # the surface itself seen from the side: a line when level, a band when it is inclined across
+            ax.add_patch(Polygon(s.vertices[:, [0, 2]], closed=True, facecolor="0.62", edgecolor="0.3",
+                                 linewidth=1.2, zorder=1, gid=f"surface:{s.id}"))
+    traj = plan.trajectory
+    if traj is not None:
+        ax.plot(traj.com[:, 0], traj.com[:, 2], color="black", linewidth=1.6, label="CoM", zorder=4,
+                gid="com-path")
+        for leg in LEGS:
+            ax.plot(traj.feet[leg][:, 0], traj.feet[leg][:, 2], color=LEG_COLORS[leg], linewidth=1.0,
+                    label=f"{leg} foot", zorder=3, gid=f"swing:{leg}")
+    for f in plan.footsteps:
+        color = LEG_COLORS[f.leg]
+        ax.plot([f.position[0]], [f.position[2]], marker="o", markersize=5,
+                markerfacecolor="white" if f.index == 0 else color, markeredgecolor=color, linestyle="none",
+                zorder=5, gid=f"foothold:{f.leg}:{f.index}")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("z (m)")
+    ax.set_title("Side view: CoM height and swing arcs", fontsize=10)
+    ax.legend(loc="center right", fontsize=7, framealpha=0.85)
+    ax.grid(True, linewidth=0.3, alpha=0.5)
+
+
+def _intervals(contact: np.ndarray, time: np.ndarray, dt: float) -> list[tuple[float, float]]:
+    """(start, width) of each run of True in ``contact``, a knot standing for [t - dt/2, t + dt/2]."""
+    runs: list[tuple[float, float]] = []
+    k, n = 0, len(contact)
+    while k < n:
+        if contact[k]:
+            j = k
+            while j + 1 < n and contact[j + 1]:
+                j += 1
+            t0 = max(float(time[0]), float(time[k]) - dt / 2)
+            t1 = min(float(time[-1]), float(time[j]) + dt / 2)
+            runs.append((t0, t1 - t0))
+            k = j + 1
+        else:
+            k += 1
+    return runs
+
+
+def _draw_gait(ax: Axes, plan: Plan) -> None:
+    traj = plan.trajectory
+    assert traj is not None
+    rows = list(reversed(LEGS))  # LF on top
+    for row, leg in enumerate(rows):
+        runs = _intervals(traj.contact[leg], traj.time, plan.dt)
+        ax.broken_barh(runs, (row - 0.35, 0.7), facecolors=LEG_COLORS[leg], edgecolor="none", gid=f"stance:{leg}")
+    order = {(f.leg, f.index): n for n, f in enumerate(step_order(plan), start=1)}
+    for f in plan.footsteps:
+        if f.index > 0:
+            ax.annotate(str(order[(f.leg, f.index)]), (f.touchdown, rows.index(f.leg)), fontsize=6,
+                        color="white", ha="left", va="center", xytext=(2, 0), textcoords="offset points")
+    ax.set_yticks(range(len(rows)), rows)
+    ax.set_ylim(-0.6, len(rows) - 0.4)
+    ax.set_xlim(float(traj.time[0]), float(traj.time[-1]))
+    ax.set_title(f"Gait diagram: stance per leg, {plan.gait} gait ({_short_pattern(plan.gait_pattern)})",
+                 fontsize=10)
+    ax.tick_params(labelbottom=False)
+    ax.grid(True, axis="x", linewidth=0.3, alpha=0.5)
+
+
+def _short_pattern(pattern: str, groups: int = 4) -> str:
+    """The first ``groups`` slots of a gait pattern ``LF | RH | ...``, then an ellipsis."""
+    parts = [p.strip() for p in pattern.split("|") if p.strip()]
+    if not parts:
+        return "no pattern"
+    return " | ".join(parts[:groups]) + (" | …" if len(parts) > groups else "")
+
+
+def _draw_forces(axes: list[Axes], plan: Plan) -> None:
+    traj = plan.trajectory
+    assert traj is not None
+    weight = plan.robot_mass_kg * 9.81
+    top = max(1.0, *(float(np.max(np.abs(traj.forces[leg]))) for leg in LEGS)) * 1.08
+    for ax, leg in zip(axes, LEGS, strict=True):
+        f = traj.forces[leg]
+        color = LEG_COLORS[leg]
+        for run in _intervals(~traj.contact[leg], traj.time, plan.dt):
+            ax.axvspan(run[0], run[0] + run[1], color="0.93", zorder=0, linewidth=0)
+        ax.plot(traj.time, f[:, 2], color=color, linewidth=1.5, label="$f_z$", gid=f"force:{leg}:z")
+        ax.plot(traj.time, f[:, 0], color=color, linewidth=0.9, linestyle="--", label="$f_x$", gid=f"force:{leg}:x")
+        ax.plot(traj.time, f[:, 1], color=color, linewidth=0.9, linestyle=":", label="$f_y$", gid=f"force:{leg}:y")
+        ax.axhline(weight / 4, color="0.6", linewidth=0.6, linestyle="-.", zorder=0.5)
+        ax.set_ylim(-0.25 * top, top)
+        ax.set_ylabel(f"{leg} (N)")
+        ax.tick_params(labelbottom=False)
+        ax.grid(True, linewidth=0.3, alpha=0.5)
+    axes[0].set_title("Contact forces, ground on robot, world frame (grey: swing; dash-dot: mg/4)", fontsize=10)
+    axes[0].legend(loc="upper right", fontsize=7, ncols=3, framealpha=0.85)
+
+
+def _draw_margin(ax: Axes, plan: Plan) -> None:
+    traj = plan.trajectory
+    assert traj is not None
+    ax.plot(traj.time, traj.margin, color="purple", linewidth=1.4, gid="margin", label="α")
+    k = int(np.argmin(traj.margin))
+    ax.plot([traj.time[k]], [traj.margin[k]], marker="v", color="purple", linestyle="none")
+    right_half = traj.time[k] > 0.5 * (traj.time[0] + traj.time[-1])
+    ax.annotate(f"min {traj.margin[k]:.1f} N", (traj.time[k], traj.margin[k]), xytext=(-6 if right_half else 6, -10),
+                textcoords="offset points", fontsize=7, color="purple", ha="right" if right_half else "left")
+    ax.axhline(0.0, color="black", linewidth=0.6)
+    ax.set_ylim(min(0.0, float(np.min(traj.margin))) - 5, float(np.max(traj.margin)) * 1.1 + 5)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("α (N)")
+    ax.set_title("Friction-cone margin α (smallest over the stance feet)", fontsize=10)
+    ax.grid(True, linewidth=0.3, alpha=0.5)
+
+
+def _plot_no_motion(plan: Plan, terrain: Terrain | None) -> Figure:
+    fig = _figure(_NO_PLAN_FIG_SIZE_IN)
+    ax = fig.add_subplot(1, 1, 1, label="top")
+    _draw_top(ax, plan, terrain)
+    reason = plan.message.strip() or "the planner gave no reason"
+    ax.set_title(f"No motion to show: {plan.status}", fontsize=13, color="darkred")
+    import textwrap
+
+    ax.text(0.5, 0.06, "\n".join(textwrap.wrap(reason, 95)), transform=ax.transAxes, ha="center", va="bottom",
+            fontsize=9, color="darkred", bbox={"facecolor": "white", "alpha": 0.9, "edgecolor": "darkred"},
+            gid="no-plan-reason", zorder=10)
+    fig.suptitle(_headline(plan), fontsize=12)
+    return fig
