@@ -38,6 +38,17 @@ def mip_start(ctx: ModelContext) -> Callable[[Callable[[cp.Variable], np.ndarray
                     planar = poly.distance(Point(float(p[0]), float(p[1]))) if poly is not None else np.inf
                     return float(planar + abs(float(s.normal @ p) - s.offset))
                 h[i, min(cand, key=dist)] = 1.0
+            if ctx.is_free():  # the start's gait is the walk: a leg that does not step keeps its surface
+                walk = fixed_gait_matrix("walk", ctx.schedule.n_slots)
+                surface = [int(r) for r in np.asarray(ctx.initial_surface)]
+                for j in range(ctx.schedule.n_slots):
+                    for leg in range(4):
+                        i = 4 * j + leg  # free-gait foothold (leg, slot j), minus the 4 initial ones
+                        if walk[j, leg] > 0.5:
+                            surface[leg] = int(np.argmax(h[i]))
+                        elif surface[leg] in ctx.extra["candidates"][i]:
+                            h[i] = 0.0
+                            h[i, surface[leg]] = 1.0
             out[ctx.region_choice] = h
         if ctx.yaw_segment_choice is not None:
             psi = value(ctx.extra["yaw_var"])
