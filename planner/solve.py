@@ -39,6 +39,8 @@ FIRST_TRUST_RADIUS_M = 0.3  # trust region of footholds and CoM about the MILP m
 TRUST_RADIUS_M = 0.05  # trust region of the following SCP steps (halved when progress stalls)
 SWING_MIN_CLEARANCE_M = 0.03  # a lowered swing apex stays this far above the terrain under the step
 SWING_IK_TOL_M = 1e-3  # swing knots must be reachable by IK within this distance
+TORQUE_REPAIR_ROUNDS = 4  # stage-2 re-solves with tightened joint torque limits after a torque failure
+TORQUE_REPAIR_TARGET = 0.97  # a repaired joint aims at this fraction of its URDF torque limit
 POLISH_BELOW = math.inf  # try the force polish once the SCP residual is below this many tolerances
 
 
@@ -451,6 +453,30 @@ def plan(problem: Problem) -> Plan:
         t0 = time.perf_counter()
         report = verify(result, problem.terrain, problem.robot)
         stats["verify_s"] = time.perf_counter() - t0
+        # torque repair: the model's torque limits use the nominal Jacobian; where the exact
+        # torques at the plan's IK configurations exceed a joint's limit, that joint's model
+        # limit shrinks by the excess and stage 2 runs again with the same integers
+        repairs = 0
+        scale = np.ones((4, 3))
+        while (not report.passed and {c.name for c in report.failed()} == {"joint_torque"}
+               and repairs < TORQUE_REPAIR_ROUNDS):
+            repairs += 1
+            ratios = _exact_torque_ratios(problem, result)
+            scale = scale * np.minimum(1.0, (TORQUE_REPAIR_TARGET / np.maximum(ratios, 1e-9)) ** 2)
+            fixed = replace(fixed, torque_scale=scale)
+            m2 = build_model(problem, "conic", sched2, fixed)
+            st2, iters, residual, conic_s, msg2, polished = _scp(m2, fixed, problem)
+            stats["conic_s"] = stats.get("conic_s", 0.0) + conic_s
+            if st2 != "optimal":
+                break
+            stats.update(objective_conic=float(m2.problem.value), objective=float(m2.problem.value),
+                         scp_iterations=iters, force_polish=polished is not None)
+            result = _extract(problem, m2.ctx, status, message, stats, polished)
+            t0 = time.perf_counter()
+            report = verify(result, problem.terrain, problem.robot)
+            stats["verify_s"] += time.perf_counter() - t0
+        if repairs:
+            stats["torque_repairs"] = repairs
         if not report.passed:
             bad = ", ".join(c.name for c in report.failed())
             result = result.with_verification(report, status="infeasible",
@@ -460,6 +486,27 @@ def plan(problem: Problem) -> Plan:
             result = result.with_verification(report)
     stats["total_s"] = time.perf_counter() - t_start
     return replace(result, stats=stats)
+
+
+def _exact_torque_ratios(problem: Problem, plan_: Plan) -> np.ndarray:
+    """(4, 3) largest |J(q)ᵀ f| / τ_max per leg and joint over the stance knots, q from URDF IK."""
+    rob = problem.robot
+    tr = plan_.trajectory
+    assert tr is not None
+    out = np.zeros((4, 3))
+    yaw = np.asarray(tr.yaw) if tr.yaw is not None else np.zeros(len(tr.time))
+    for leg, name in enumerate(LEGS):
+        tau_max = np.asarray(rob.torque_limits_nm[leg], float)
+        contact = np.asarray(tr.contact[name], bool)
+        feet = np.asarray(tr.feet[name])
+        forces = np.asarray(tr.forces[name])
+        for k in np.nonzero(contact)[0]:
+            c, s_ = math.cos(float(yaw[k])), math.sin(float(yaw[k]))
+            rz_t = np.array([[c, s_, 0.0], [-s_, c, 0.0], [0.0, 0.0, 1.0]])
+            q, _ = rob.leg_ik(name, rz_t @ (feet[k] - np.asarray(tr.com)[k]))
+            tau = rob.leg_jacobian(name, q).T @ (rz_t @ forces[k])
+            out[leg] = np.maximum(out[leg], np.abs(tau) / tau_max)
+    return out
 
 
 def _infeasible_reason(problem: Problem, footsteps: int) -> str:

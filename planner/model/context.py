@@ -49,6 +49,7 @@ class Fixed:
     time: np.ndarray
     forces: np.ndarray  # (4, K_milp, 3)
     yaw: np.ndarray  # (n_slots + 1,)
+    torque_scale: np.ndarray | None = None  # (4, 3) extra factor on each joint's torque limit (torque repair)
 
 
 @dataclass

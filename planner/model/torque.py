@@ -26,6 +26,8 @@ def add_torque_limits(ctx: ModelContext) -> None:
     for leg in range(4):
         jac = np.asarray(rob.foot_jacobians[leg])  # (3,3) base axes
         tau_max = frac * np.asarray(rob.torque_limits_nm[leg])
+        if ctx.fixed is not None and ctx.fixed.torque_scale is not None:
+            tau_max = tau_max * ctx.fixed.torque_scale[leg]
         # torque rows: (J^T R^T λ)^T = λ^T R J
         tau = ctx.forces[leg] @ (r3 @ jac)
         if isinstance(ctx.contact, np.ndarray):  # fixed gait: swing forces are zero, stance rows only
