@@ -130,8 +130,9 @@ def _max_vertical_load_n(jac: np.ndarray, tau_max: np.ndarray, mu: float) -> tup
 def torque_capacity(problem) -> str | None:  # type: ignore[no-untyped-def]
     """Can the legs carry the robot (plus payload) in every support the gait uses?
 
-    Quasi-static: the stance legs of the leanest support of the gait (walk: three legs,
-    trot: a diagonal pair, free: a diagonal pair at worst) must together push at least
+    Quasi-static: the stance legs of the leanest support of the gait (walk and free:
+    three legs, since the free gait may always step one leg at a time; trot: a diagonal
+    pair) must together push at least
     the weight m·g upwards within the approximate torque limits the planner uses
     (J*ᵀ λ ≤ fraction·τ_max at the nominal configuration).
     """
@@ -146,9 +147,9 @@ def torque_capacity(problem) -> str | None:  # type: ignore[no-untyped-def]
         joints.append(joint)
     mass = float(rob.mass_kg + problem.options.payload_kg)
     weight = mass * 9.81
-    if problem.gait == "walk":
+    if problem.gait in ("walk", "free"):
         supports = [[leg for leg in range(4) if leg != swing] for swing in range(4)]
-    else:  # trot, and the free gait, which may swing a diagonal pair
+    else:  # trot: a diagonal pair carries the robot
         supports = [[0, 3], [1, 2]]
     for legs in supports:
         capacity = sum(loads[leg] for leg in legs)

@@ -117,6 +117,12 @@ class Plan:
     start: dict[str, Any] = field(default_factory=dict)
     goal: dict[str, Any] = field(default_factory=dict)
     verification: Verification | None = None
+    payload_kg: float = 0.0  # extra mass carried at the CoM; the dynamics use robot_mass_kg + payload_kg
+
+    @property
+    def total_mass_kg(self) -> float:
+        """Robot mass plus payload, kg: the mass in Newton's law of this plan."""
+        return float(self.robot_mass_kg + self.payload_kg)
 
     @property
     def has_motion(self) -> bool:
@@ -157,7 +163,7 @@ class Plan:
             "schema_version": SCHEMA_VERSION,
             "status": self.status,
             "message": self.message,
-            "robot": {"name": self.robot_name, "mass": self.robot_mass_kg},
+            "robot": {"name": self.robot_name, "mass": self.robot_mass_kg, "payload_kg": self.payload_kg},
             "gait": self.gait,
             "gait_pattern": self.gait_pattern,
             "terrain": self.terrain,
@@ -277,6 +283,12 @@ def plan_from_dict(data: Any, source: str = "<dict>") -> Plan:
         raise PlanFileError(src, "robot.mass / dt", "not numbers") from None
     if not (math.isfinite(dt) and dt > 0):
         raise PlanFileError(src, "dt", f"must be a positive number of seconds, got {dt}")
+    try:
+        payload = float(robot.get("payload_kg", 0.0))
+    except (TypeError, ValueError):
+        raise PlanFileError(src, "robot.payload_kg", "not a number") from None
+    if not (math.isfinite(payload) and payload >= 0):
+        raise PlanFileError(src, "robot.payload_kg", f"must be a non-negative mass in kg, got {payload}")
     steps_in = data.get("footsteps", [])
     if not isinstance(steps_in, list):
         raise PlanFileError(src, "footsteps", "expected a list")
@@ -351,7 +363,7 @@ def plan_from_dict(data: Any, source: str = "<dict>") -> Plan:
         robot_mass_kg=mass, gait=str(data.get("gait", "")), terrain=str(data.get("terrain", "")),
         dt=dt, footsteps=tuple(steps), trajectory=traj, stats=dict(data.get("stats") or {}),
         gait_pattern=str(data.get("gait_pattern", "")), start=dict(data.get("start") or {}),
-        goal=dict(data.get("goal") or {}), verification=ver,
+        goal=dict(data.get("goal") or {}), verification=ver, payload_kg=payload,
     )
 
 

@@ -75,7 +75,8 @@ def choose_footsteps(problem: Problem) -> int:
 def _empty_plan(problem: Problem, status: str, message: str, footsteps: int,
                 stats: dict[str, Any]) -> Plan:
     return Plan(status=status, message=message, robot_name=problem.robot.name,
-                robot_mass_kg=float(problem.robot.mass_kg), gait=problem.gait,
+                robot_mass_kg=float(problem.robot.mass_kg), payload_kg=float(problem.options.payload_kg),
+                gait=problem.gait,
                 terrain=problem.terrain.name, dt=problem.options.dt, footsteps=(), trajectory=None,
                 stats={**stats, "footsteps": footsteps},
                 start={"xy": list(problem.start.xy), "yaw": problem.start.yaw},
@@ -283,7 +284,8 @@ def _extract(problem: Problem, ctx: ModelContext, status: str, message: str, sta
     )
     swing = np.asarray(ctx.swing)
     return Plan(status=status, message=message, robot_name=problem.robot.name,
-                robot_mass_kg=float(problem.robot.mass_kg), gait=problem.gait, terrain=problem.terrain.name,
+                robot_mass_kg=float(problem.robot.mass_kg), payload_kg=float(problem.options.payload_kg),
+                gait=problem.gait, terrain=problem.terrain.name,
                 dt=problem.options.dt, footsteps=tuple(steps), trajectory=traj, stats=stats,
                 gait_pattern=pattern_string(swing),
                 start={"xy": list(problem.start.xy), "yaw": problem.start.yaw},

@@ -11,7 +11,7 @@ Body pose at knot k: CoM ``r = com[k]``, yaw ``ψ = yaw[k]``, roll = pitch = 0;
 a foot relative to the CoM in base axes is ``Rz(ψ)ᵀ (p − r)``.
 
 Checks, one :class:`~planner.plan.Check` each, in this order. ``m`` is the
-robot mass from the URDF, ``g = 9.81 m/s²``, ``ℓ`` the robot's leg length
+robot mass from the URDF plus the plan's ``payload_kg``, ``g = 9.81 m/s²``, ``ℓ`` the robot's leg length
 (``Robot.leg_length_m``, its nominal CoM height). "Hard" checks decide
 :attr:`Verification.passed`; soft ones are reported only.
 
@@ -301,8 +301,9 @@ def _build_ctx(plan: Plan, terrain: Terrain, robot: Robot) -> _Ctx:
         match[li] = np.where(C[li], best, -1)
         fs_surf = np.array([sid.get(f.surface, -1) for f in fs])
         surf[li] = np.where(C[li], fs_surf[best], -1)
-    ctx = _Ctx(plan=plan, terrain=terrain, robot=robot, m=float(robot.mass_kg),
-               mg=float(robot.mass_kg) * GRAVITY_MPS2, dt=float(plan.dt), t=t,
+    mass = float(robot.mass_kg) + float(plan.payload_kg)  # the URDF's mass plus the plan's payload
+    ctx = _Ctx(plan=plan, terrain=terrain, robot=robot, m=mass,
+               mg=mass * GRAVITY_MPS2, dt=float(plan.dt), t=t,
                com=np.asarray(tr.com, dtype=float), vel=np.asarray(tr.com_velocity, dtype=float),
                acc=np.asarray(tr.com_acceleration, dtype=float), yaw=yaw,
                L=np.asarray(tr.angular_momentum, dtype=float),

@@ -48,7 +48,7 @@ def check_plan(plan, terrain_name: str, goal_tolerance_m: float = 0.03) -> list[
     problems: list[str] = []
     surfaces = raw_surfaces(terrain_name)
     tr = plan.trajectory
-    m = plan.robot_mass_kg
+    m = plan.robot_mass_kg + plan.payload_kg
     mg = m * 9.81
     t = np.asarray(tr.time)
     # Newton at every knot

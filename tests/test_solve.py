@@ -8,6 +8,7 @@ back ``infeasible`` quickly with a reason naming the cause.
 
 from __future__ import annotations
 
+import json
 import time
 
 import numpy as np
@@ -16,8 +17,9 @@ import pytest
 from planner.errors import InvalidInputError
 from planner.plan import LEGS, plan_from_dict
 from planner.problem import make_problem
+from planner.robot import load_robot
 from planner.solve import plan
-from planner.terrain import terrain_from_dict
+from planner.terrain import load_terrain, terrain_from_dict
 from planner.verify import verify
 
 G = np.array([0.0, 0.0, -9.81])
@@ -173,3 +175,17 @@ def test_free_gait_is_never_worse_than_walk():
     for row in swing[swing.sum(axis=1) == 2]:
         assert tuple(row) in ((True, False, False, True), (False, True, True, False))
     assert free.gait_pattern and len(free.gait_pattern.split(" | ")) == 4
+
+
+
+def test_payload_enters_the_dynamics_and_the_plan_file(tmp_path):
+    # 20 kg on HyQ: a plan whose forces carry robot + payload, verified against the same total mass
+    p = plan(make_problem("flat", "hyq", gait="trot", footsteps=4, goal=(0.1, 0.0), payload_kg=20.0))
+    assert p.status in ("optimal", "feasible"), p.message
+    assert p.payload_kg == 20.0 and p.verification is not None and p.verification.passed
+    total = sum(p.trajectory.forces[leg] for leg in LEGS)
+    weight = (p.robot_mass_kg + 20.0) * 9.81
+    assert np.allclose(total[0, 2] - p.total_mass_kg * p.trajectory.com_acceleration[0, 2], weight, rtol=1e-3)
+    again = plan_from_dict(json.loads(p.to_json()))
+    assert again.payload_kg == 20.0
+    assert verify(again, load_terrain("flat"), load_robot("hyq")).passed
