@@ -1,4 +1,4 @@
-"""Command-line interface: ``gaitplan terrains | robots | check | plan | verify | plot | view``.
+"""Command-line interface: ``gaitplan terrains | robots | check | plan | verify | plot | view | batch | bench | serve``.
 
 A thin shell over the library (:func:`planner.problem.make_problem`,
 :func:`planner.solve.plan`, :func:`planner.verify.verify`). Exit codes, as in

@@ -12,6 +12,7 @@ import pytest
 from plan_checks import check_plan
 
 from planner.problem import make_problem
+from planner.robot import load_robot
 from planner.solve import plan
 from planner.terrain import bundled_terrains
 
@@ -41,3 +42,6 @@ def test_bundled_terrain_plans(terrain: str, robot: str, gait: str) -> None:
     assert p.verification is not None and p.verification.passed, [
         (c.name, c.worst, c.detail) for c in p.verification.checks if not c.passed]
     assert check_plan(p, terrain) == []
+    # rotation: the model's angular-momentum rate matches Σ (p − r) × λ (seed 003, eq. 9), stated bound
+    mgh = p.total_mass_kg * 9.81 * load_robot(robot).com_height_m
+    assert p.stats["angular_residual_max_nm"] <= 2e-3 * mgh
