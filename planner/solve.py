@@ -427,10 +427,10 @@ def plan(problem: Problem) -> Plan:
         if attempt + 1 < len(attempts):
             stats["stage2_retry"] = f"with {knots} MILP knot(s) per swing: {msg2}"
             continue
-        stats["total_s"] = time.perf_counter() - t_start
-        return _empty_plan(problem, "infeasible", f"stage 2 failed after the MILP found contacts: {msg2} "
-                           f"(tried {', '.join(str(k) for k in attempts)} MILP knots per swing); the MILP plan "
-                           "is not dynamically consistent, so none is returned", footsteps, {**stats, "stage": "milp"})
+        why = (f"stage 2 failed after the MILP found contacts: {msg2} (tried "
+               f"{', '.join(str(k) for k in attempts)} MILP knots per swing); the trajectory is the stage-1 "
+               "(MILP) motion for inspection only: linear dynamics, no angular dynamics, not executable")
+        return _stage1_plan(problem, m1.ctx, m2.ctx, fixed, why, {**stats, "stage": "milp"}, t_start)
     stats["objective_conic"] = float(m2.problem.value)
     stats["objective"] = float(m2.problem.value)
     status = "optimal" if st1 == "optimal" else "feasible"
@@ -486,6 +486,37 @@ def plan(problem: Problem) -> Plan:
                                                       "not executable, so not marked feasible")
         else:
             result = result.with_verification(report)
+    stats["total_s"] = time.perf_counter() - t_start
+    return replace(result, stats=stats)
+
+
+def _stage1_plan(problem: Problem, milp: ModelContext, conic: ModelContext, fixed: Fixed, message: str,
+                 stats: dict[str, Any], t_start: float) -> Plan:
+    """The MILP's motion on the plan's time grid, status ``infeasible``, with its verification report.
+
+    Returned when stage 2 fails, so a user can see which contacts the MILP chose and why the
+    motion is not executable (the verifier's failed checks), never as a plan to run.
+    """
+    sch = conic.schedule
+    t_old = milp.schedule.time
+    conic.com.value = _interp(sch.time, t_old, np.asarray(milp.com.value))
+    conic.vel.value = _interp(sch.time, t_old, np.asarray(milp.vel.value))
+    conic.acc.value = _interp(sch.time, t_old, np.asarray(milp.acc.value))
+    contact = np.asarray(conic.contact)
+    for leg in range(4):
+        conic.forces[leg].value = _interp(sch.time, t_old, fixed.forces[leg]) * contact[:, leg:leg + 1]
+    conic.margin.value = np.zeros(sch.n_knots)
+    if conic.foothold_var.shape[0]:
+        conic.foothold_var.value = fixed.footholds
+    conic.extra["yaw_var"].value = np.asarray(fixed.yaw)[1:]
+    zeros = {"ang": np.zeros((sch.n_knots, 3)), "rate": np.zeros((sch.n_knots, 3)),
+             "forces": np.stack([np.asarray(f.value) for f in conic.forces])}
+    result = _extract(problem, conic, "infeasible", message, stats, zeros)
+    if problem.options.verify:
+        from .verify import verify
+
+        result = result.with_verification(verify(result, problem.terrain, problem.robot),
+                                          status="infeasible", message=message)
     stats["total_s"] = time.perf_counter() - t_start
     return replace(result, stats=stats)
 

@@ -189,3 +189,20 @@ def test_payload_enters_the_dynamics_and_the_plan_file(tmp_path):
     again = plan_from_dict(json.loads(p.to_json()))
     assert again.payload_kg == 20.0
     assert verify(again, load_terrain("flat"), load_robot("hyq")).passed
+
+
+def test_stage2_failure_returns_the_stage1_motion_marked_infeasible(monkeypatch):
+    import planner.solve as solve_module
+
+    def failing_scp(model, fixed, problem):
+        return "infeasible", 1, float("inf"), 0.0, "conic stage (Clarabel) status infeasible (forced)", None
+
+    monkeypatch.setattr(solve_module, "_scp", failing_scp)
+    p = plan(make_problem("flat", "hyq", gait="trot", footsteps=4, goal=(0.1, 0.0)))
+    assert p.status == "infeasible"
+    assert "stage 2 failed" in p.message and "stage-1 (MILP) motion" in p.message and "not executable" in p.message
+    assert p.stats["stage"] == "milp" and p.trajectory is not None
+    # the MILP's contacts are there to inspect: 4 initial footholds plus the 4 planned footsteps
+    assert len(p.footsteps) == 8
+    assert p.verification is not None  # what the verifier thinks of the stage-1 motion is reported
+    assert plan_from_dict(json.loads(p.to_json())).status == "infeasible"
