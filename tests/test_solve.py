@@ -206,3 +206,19 @@ def test_stage2_failure_returns_the_stage1_motion_marked_infeasible(monkeypatch)
     assert len(p.footsteps) == 8
     assert p.verification is not None  # what the verifier thinks of the stage-1 motion is reported
     assert plan_from_dict(json.loads(p.to_json())).status == "infeasible"
+
+
+@pytest.mark.parametrize(("terrain", "kw"), [("flat", dict(footsteps=4, goal=(0.1, 0.0))),
+                                            ("exp3_stones", dict(footsteps=4, goal=(0.2, 0.0)))])
+def test_stage2_never_increases_constraint_violation(monkeypatch, terrain, kw):
+    import planner.solve as solve_module
+
+    final = plan(make_problem(terrain, "hyq", gait="trot", **kw))
+    monkeypatch.setattr(solve_module, "_scp", lambda model, fixed, problem: (
+        "infeasible", 1, float("inf"), 0.0, "stage 2 skipped by the test", None))
+    stage1 = plan(make_problem(terrain, "hyq", gait="trot", **kw))
+    assert final.verification is not None and stage1.verification is not None
+    failed1 = {c.name for c in stage1.verification.failed()}
+    failed2 = {c.name for c in final.verification.failed()}
+    assert failed2 <= failed1 and not failed2
+    assert "angular_momentum_residual" in failed1  # the MILP has no angular dynamics: stage 2 adds them
