@@ -352,6 +352,7 @@ def _row(sc: Scenario, runs: list[dict[str, Any]], terrain: Terrain, warm_runs: 
         "binaries": st.get("binaries"), "continuous": st.get("continuous"), "constraints": st.get("constraints"),
         "status": statuses[0] if len(statuses) == 1 else "/".join(statuses),
         "mip_gap": st.get("mip_gap"),
+        "objective": st.get("objective") if last.get("status") in FEASIBLE else None,
         "min_margin_n": min(margins) if margins else None,
         "verified": verified, "verified_runs": [sum(checked), len(checked)],
         "plan_s": times, "stages": stages,
@@ -675,7 +676,7 @@ def format_report(report: dict[str, Any]) -> str:
              f"MILP time limit {limit_txt}; times in s, median (min–max); 'total s' is plan_s "
              "(verification excluded, it runs and is reported in 'verified')", ""]
     head = ["scenario", "robot", "gait", "surfaces", "footsteps", "binaries", "constraints",
-            "build s", "MILP s", "conic s", "total s", "status", "MIP gap", "min margin N", "verified"]
+            "build s", "MILP s", "conic s", "total s", "status", "MIP gap", "objective", "min margin N", "verified"]
     for suite, data in report["suites"].items():
         rows = data["rows"]
         if not rows:
@@ -700,7 +701,8 @@ def format_report(report: dict[str, Any]) -> str:
                      _time_cell(r["stages"]["conic_s"])]
             if suite == "replan":
                 cells.append(_f(r.get("cold_s")))
-            cells += [_time_cell(r["plan_s"]), r["status"], _gap(r["mip_gap"]), _f(r["min_margin_n"], 0),
+            cells += [_time_cell(r["plan_s"]), r["status"], _gap(r["mip_gap"]), _f(r.get("objective"), 2),
+                      _f(r["min_margin_n"], 0),
                       _verified(r)]
             if "paper s" in cols:
                 x = speedup(r)
