@@ -455,17 +455,19 @@ def plan(problem: Problem) -> Plan:
         t0 = time.perf_counter()
         report = verify(result, problem.terrain, problem.robot)
         stats["verify_s"] = time.perf_counter() - t0
-        # torque repair: the model's torque limits use the nominal Jacobian; where the exact
-        # torques at the plan's IK configurations exceed a joint's limit, that joint's model
-        # limit shrinks by the excess and stage 2 runs again with the same integers
+        # torque repair: the model's torque limits use the nominal Jacobian; when the exact
+        # torques at the plan's IK configurations exceed a limit, stage 2 runs again (same
+        # integers) with each stance knot's Jacobian at the last plan's IK configuration, and
+        # the joints still over their limit get a smaller share of it
         repairs = 0
         scale = np.ones((4, 3))
         while (not report.passed and {c.name for c in report.failed()} == {"joint_torque"}
                and repairs < TORQUE_REPAIR_ROUNDS):
             repairs += 1
-            ratios = _exact_torque_ratios(problem, result)
-            scale = scale * np.minimum(1.0, (TORQUE_REPAIR_TARGET / np.maximum(ratios, 1e-9)) ** 2)
-            fixed = replace(fixed, torque_scale=scale)
+            ratios, jacobians = _exact_torques(problem, result)
+            if repairs > 2:  # the Jacobians alone did not do it: shrink the joints still over
+                scale = scale * np.minimum(1.0, TORQUE_REPAIR_TARGET / np.maximum(ratios, 1e-9))
+            fixed = replace(fixed, torque_scale=scale, torque_jacobians=jacobians)
             m2 = build_model(problem, "conic", sched2, fixed)
             st2, iters, residual, conic_s, msg2, polished = _scp(m2, fixed, problem)
             stats["conic_s"] = stats.get("conic_s", 0.0) + conic_s
@@ -521,25 +523,38 @@ def _stage1_plan(problem: Problem, milp: ModelContext, conic: ModelContext, fixe
     return replace(result, stats=stats)
 
 
-def _exact_torque_ratios(problem: Problem, plan_: Plan) -> np.ndarray:
-    """(4, 3) largest |J(q)ᵀ f| / τ_max per leg and joint over the stance knots, q from URDF IK."""
+def _exact_torques(problem: Problem, plan_: Plan) -> tuple[np.ndarray, np.ndarray]:
+    """Exact joint torques of a plan: ratios and per-knot torque maps.
+
+    Returns ((4, 3) largest |J(q)ᵀ f| / τ_max per leg and joint over the stance knots,
+    (4, K, 3, 3) world-frame maps M_k = Rz(ψ_k) J(q_k) with τ_k = M_kᵀ f_k), q_k from URDF IK
+    of the plan's foot position relative to the CoM in the body's yaw frame.
+    """
     rob = problem.robot
     tr = plan_.trajectory
     assert tr is not None
-    out = np.zeros((4, 3))
-    yaw = np.asarray(tr.yaw) if tr.yaw is not None else np.zeros(len(tr.time))
+    k_total = len(tr.time)
+    ratios = np.zeros((4, 3))
+    maps = np.zeros((4, k_total, 3, 3))
+    yaw = np.asarray(tr.yaw) if tr.yaw is not None else np.zeros(k_total)
+    com = np.asarray(tr.com)
     for leg, name in enumerate(LEGS):
         tau_max = np.asarray(rob.torque_limits_nm[leg], float)
         contact = np.asarray(tr.contact[name], bool)
         feet = np.asarray(tr.feet[name])
         forces = np.asarray(tr.forces[name])
-        for k in np.nonzero(contact)[0]:
+        for k in range(k_total):
             c, s_ = math.cos(float(yaw[k])), math.sin(float(yaw[k]))
-            rz_t = np.array([[c, s_, 0.0], [-s_, c, 0.0], [0.0, 0.0, 1.0]])
-            q, _ = rob.leg_ik(name, rz_t @ (feet[k] - np.asarray(tr.com)[k]))
-            tau = rob.leg_jacobian(name, q).T @ (rz_t @ forces[k])
-            out[leg] = np.maximum(out[leg], np.abs(tau) / tau_max)
-    return out
+            rz = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+            if not contact[k]:
+                maps[leg, k] = rz @ np.asarray(rob.foot_jacobians[leg])
+                continue
+            q, _ = rob.leg_ik(name, rz.T @ (feet[k] - com[k]))
+            jac = rob.leg_jacobian(name, q)
+            maps[leg, k] = rz @ jac
+            tau = jac.T @ (rz.T @ forces[k])
+            ratios[leg] = np.maximum(ratios[leg], np.abs(tau) / tau_max)
+    return ratios, maps
 
 
 def _infeasible_reason(problem: Problem, footsteps: int) -> str:

@@ -222,3 +222,19 @@ def test_stage2_never_increases_constraint_violation(monkeypatch, terrain, kw):
     failed2 = {c.name for c in final.verification.failed()}
     assert failed2 <= failed1 and not failed2
     assert "angular_momentum_residual" in failed1  # the MILP has no angular dynamics: stage 2 adds them
+
+
+def test_free_gait_finds_the_only_feasible_gait():
+    # with 38 kg on Go1 (13 kg) no diagonal pair can carry the robot within the torque limits, three
+    # legs can: trot is infeasible, walk plans, and the free gait must discover a gait without pairs
+    kw = dict(footsteps=4, goal=(0.08, 0.0), payload_kg=38.0)
+    trot = plan(make_problem("flat", "go1", gait="trot", **kw))
+    assert trot.status == "infeasible" and "torque" in trot.message
+    walk = plan(make_problem("flat", "go1", gait="walk", **kw))
+    assert walk.status in ("optimal", "feasible") and walk.verification.passed, walk.message
+    free = plan(make_problem("flat", "go1", gait="free", **kw))
+    assert free.status in ("optimal", "feasible"), free.message
+    assert free.verification is not None and free.verification.passed
+    swing = np.column_stack([~free.trajectory.contact[leg] for leg in LEGS])
+    assert swing.sum(axis=1).max() == 1  # never two legs in the air: no diagonal pair
+    assert "+" not in free.gait_pattern

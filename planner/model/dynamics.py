@@ -30,6 +30,7 @@ import math
 import cvxpy as cp
 import numpy as np
 
+from . import torque
 from .context import GRAVITY, ModelContext, abs_le
 from .friction import tangent_basis
 from .kinematics import ref_rotation3
@@ -172,7 +173,6 @@ def polish_forces(ctx: ModelContext, feet: list[np.ndarray], com: np.ndarray, ac
     k = sch.n_knots
     m = ctx.mass
     w = ctx.problem.options.weights
-    rob = ctx.problem.robot
     contact = np.asarray(ctx.contact) > 0.5
     forces = [cp.Variable((k, 3), name=f"polish_force_{leg}") for leg in range(4)]
     margin = cp.Variable(k, name="polish_margin")
@@ -184,15 +184,13 @@ def polish_forces(ctx: ModelContext, feet: list[np.ndarray], com: np.ndarray, ac
     bound = angular_momentum_bound(ctx)
     cons += [ang[1:] == ang[:-1] + cp.multiply(dt, rate[:-1]), ang[0] == 0, ang[k - 1] == 0]  # type: ignore[index]
     cons += abs_le(ang, bound)
-    r3 = ref_rotation3(ctx.yaw_ref)
-    frac = ctx.problem.options.torque_limit_fraction
     for leg in range(4):
         f = forces[leg]
         swing = np.nonzero(~contact[:, leg])[0]
         if len(swing):
             cons.append(f[swing] == 0)
-        tau_max = frac * np.asarray(rob.torque_limits_nm[leg])
-        cons += abs_le(f @ (r3 @ np.asarray(rob.foot_jacobians[leg])), np.tile(tau_max, (k, 1)))
+        # the same torque limits as the model (nominal Jacobian, or the repair's per-knot ones)
+        cons += abs_le(torque.torque_rows(ctx, leg, f), np.tile(torque.torque_bounds(ctx, leg), (k, 1)))
         rows = np.nonzero(contact[:, leg])[0]
         keys = {tuple(np.round(normals[leg, kk], 9)) + (round(float(friction[leg, kk]), 9),) for kk in rows}
         for key in keys:

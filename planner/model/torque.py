@@ -12,24 +12,43 @@ the exact torques at the IK configurations of the plan.
 
 from __future__ import annotations
 
+import cvxpy as cp
 import numpy as np
 
 from .context import ModelContext, abs_le
 from .kinematics import ref_rotation3
 
 
-def add_torque_limits(ctx: ModelContext) -> None:
+def torque_rows(ctx: ModelContext, leg: int, force):  # type: ignore[no-untyped-def]
+    """(K, 3) joint torques of ``leg`` as a linear expression of its (K, 3) force, N·m.
+
+    Row k is λ_kᵀ M_k with M_k = R J: the nominal Jacobian J* in the reference-yaw frame,
+    or, after a torque repair, the Jacobian at the previous plan's IK configuration of knot k
+    in that knot's yaw frame (``Fixed.torque_jacobians``).
+    """
     rob = ctx.problem.robot
-    frac = ctx.problem.options.torque_limit_fraction
+    fixed = ctx.fixed
+    if fixed is not None and fixed.torque_jacobians is not None:
+        m = fixed.torque_jacobians[leg]  # (K, 3, 3)
+        cols = [sum(cp.multiply(force[:, i], m[:, i, j]) for i in range(3)) for j in range(3)]
+        return cp.vstack(cols).T
     r3 = ref_rotation3(ctx.yaw_ref)
+    return force @ (r3 @ np.asarray(rob.foot_jacobians[leg]))
+
+
+def torque_bounds(ctx: ModelContext, leg: int) -> np.ndarray:
+    """(3,) the model's torque limit per joint of ``leg``: fraction × URDF limit × repair scale, N·m."""
+    tau_max = ctx.problem.options.torque_limit_fraction * np.asarray(ctx.problem.robot.torque_limits_nm[leg])
+    if ctx.fixed is not None and ctx.fixed.torque_scale is not None:
+        tau_max = tau_max * ctx.fixed.torque_scale[leg]
+    return tau_max  # type: ignore[no-any-return]
+
+
+def add_torque_limits(ctx: ModelContext) -> None:
     k = ctx.n_knots
     for leg in range(4):
-        jac = np.asarray(rob.foot_jacobians[leg])  # (3,3) base axes
-        tau_max = frac * np.asarray(rob.torque_limits_nm[leg])
-        if ctx.fixed is not None and ctx.fixed.torque_scale is not None:
-            tau_max = tau_max * ctx.fixed.torque_scale[leg]
-        # torque rows: (J^T R^T λ)^T = λ^T R J
-        tau = ctx.forces[leg] @ (r3 @ jac)
+        tau_max = torque_bounds(ctx, leg)
+        tau = torque_rows(ctx, leg, ctx.forces[leg])
         if isinstance(ctx.contact, np.ndarray):  # fixed gait: swing forces are zero, stance rows only
             rows = np.nonzero(ctx.contact[:, leg] > 0.5)[0]
             if len(rows):
