@@ -260,7 +260,8 @@ def done_in_summary(out: Path) -> int:
 
 def test_ctrl_c_stops_cleanly_and_keeps_what_is_done(tmp_path: Path) -> None:
     inp = tmp_path / "in"
-    for stem in ("t1", "t2", "t3"):
+    stems = [f"t{i:02d}" for i in range(1, 13)]  # enough plans (about 1 s each) that some are still to do
+    for stem in stems:
         write_terrain(inp, stem)
     out = tmp_path / "out"
     env = {k: v for k, v in os.environ.items() if k != "GAITPLAN_TEST_CRASH"}
@@ -284,12 +285,12 @@ def test_ctrl_c_stops_cleanly_and_keeps_what_is_done(tmp_path: Path) -> None:
     assert proc.returncode == 130, stderr
     assert "interrupted" in stderr and "Traceback" not in stderr, stderr
     assert "HiGHS" not in stdout + stderr  # the solver banner stays off the terminal
-    assert "batch [1/3] t1.json: optimal, verified" in stderr  # plain progress lines (stderr is a pipe)
+    assert "batch [1/12] t01.json: optimal, verified" in stderr  # plain progress lines (stderr is a pipe)
     data = json.loads((out / "summary.json").read_text())
     assert data["interrupted"] is True and data["complete"] is False
     done = data["results"]
-    assert done and done[0]["file"].endswith("t1.json") and done[0]["status"] == "optimal"
-    assert data["pending"] and len(done) + len(data["pending"]) == 3
+    assert done and done[0]["file"].endswith("t01.json") and done[0]["status"] == "optimal"
+    assert data["pending"] and len(done) + len(data["pending"]) == len(stems)
     for r in done:
         assert load_plan(out / r["plan"]).status == r["status"]
     assert not list(out.glob("*.tmp")) and not list(out.glob(".*.tmp"))
