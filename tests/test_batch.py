@@ -269,6 +269,9 @@ def test_ctrl_c_stops_cleanly_and_keeps_what_is_done(tmp_path: Path) -> None:
         [sys.executable, "-m", "planner.cli", "batch", str(inp), "-o", str(out), "--jobs", "1",
          "--footsteps", "4"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=tmp_path,
+        # a test runner started in the background inherits SIGINT ignored (POSIX shells do that for
+        # asynchronous commands) and would pass it on: the batch must see Ctrl-C as a terminal sends it
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     try:
         deadline = time.monotonic() + 90

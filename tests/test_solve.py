@@ -165,9 +165,13 @@ def test_free_gait_is_never_worse_than_walk():
     kw = dict(footsteps=4, goal=(0.15, 0.0))
     walk = plan(make_problem("flat", "hyq", gait="walk", **kw))
     free = plan(make_problem("flat", "hyq", gait="free", **kw))
-    assert walk.status == "optimal" and free.status == "optimal", (walk.message, free.message)
+    # walk on flat ground has no binaries: its MILP is an LP, solved to optimality
+    assert walk.status == "optimal", walk.message
+    # the free gait starts from the walk pattern (its MIP start) and can only improve on it, also when
+    # its search stops at milp_improve_s without proving optimality (status feasible)
+    assert free.status in ("optimal", "feasible"), free.message
     assert free.verification is not None and free.verification.passed
-    tol = (walk.stats["mip_gap"] + free.stats["mip_gap"]) * abs(walk.stats["objective_milp"]) + 0.1
+    tol = 1e-4 * abs(walk.stats["objective_milp"]) + 1e-6
     assert free.stats["objective_milp"] <= walk.stats["objective_milp"] + tol
     # the free plan's legs never leave the rules: at most two in the air, and then a diagonal pair
     swing = np.column_stack([~free.trajectory.contact[leg] for leg in LEGS])
