@@ -155,10 +155,10 @@ def torque_capacity(problem) -> str | None:  # type: ignore[no-untyped-def]
         capacity = sum(loads[leg] for leg in legs)
         if capacity < weight:
             limiting = min(legs, key=lambda leg: loads[leg])
-            joint = rob.leg_joint_names[LEGS[limiting]][joints[limiting]] if joints[limiting] >= 0 else "?"
+            joint_name = rob.leg_joint_names[LEGS[limiting]][joints[limiting]] if joints[limiting] >= 0 else "?"
             names = "+".join(LEGS[leg] for leg in legs)
             payload = (f" with a {problem.options.payload_kg:g} kg payload" if problem.options.payload_kg else "")
             return (f"joint torque limits: the robot weighs {weight:.0f} N{payload}, but in {problem.gait} "
                     f"the stance legs {names} can push at most {capacity:.0f} N within "
-                    f"{frac:g} x the URDF torque limits (joint {joint} limits first); lighten the payload")
+                    f"{frac:g} x the URDF torque limits (joint {joint_name} limits first); lighten the payload")
     return None

@@ -636,7 +636,7 @@ def _dd_hrep(
     ref = pos.mean(axis=0)
     gen = _wrench_generators(pos - ref, _generators(nrm, mu, e))  # (n, 6)
     vrep = np.hstack([np.zeros((gen.shape[0], 1)), gen])
-    mat = cdd.matrix_from_array(vrep, rep_type=cdd.RepType.GENERATOR)
+    mat = cdd.matrix_from_array(vrep.tolist(), rep_type=cdd.RepType.GENERATOR)
     poly = cdd.polyhedron_from_matrix(mat)
     hmat = cdd.copy_inequalities(poly)
     arr = np.asarray(hmat.array, dtype=float).reshape(-1, 7)

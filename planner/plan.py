@@ -249,7 +249,7 @@ def _arr(src: str, data: dict[str, Any], key: str, shape_tail: tuple[int, ...], 
     if key not in data:
         raise PlanFileError(src, f"trajectory.{key}", "missing")
     try:
-        arr = np.asarray(data[key], dtype=dtype)
+        arr: np.ndarray = np.asarray(data[key], dtype=dtype)
     except (TypeError, ValueError) as exc:
         raise PlanFileError(src, f"trajectory.{key}", f"not a numeric array ({exc})") from None
     if arr.ndim != 1 + len(shape_tail) or arr.shape[1:] != shape_tail:
@@ -277,8 +277,8 @@ def plan_from_dict(data: Any, source: str = "<dict>") -> Plan:
     if not isinstance(robot, dict) or not isinstance(robot.get("name"), str):
         raise PlanFileError(src, "robot", "expected {\"name\": str, \"mass\": number}")
     try:
-        mass = float(robot.get("mass"))
-        dt = float(data.get("dt"))
+        mass = float(robot.get("mass"))  # type: ignore[arg-type]  # None raises TypeError, caught below
+        dt = float(data.get("dt"))  # type: ignore[arg-type]
     except (TypeError, ValueError):
         raise PlanFileError(src, "robot.mass / dt", "not numbers") from None
     if not (math.isfinite(dt) and dt > 0):
@@ -318,7 +318,9 @@ def plan_from_dict(data: Any, source: str = "<dict>") -> Plan:
             raise PlanFileError(src, "trajectory", "expected an object or null")
         t = _arr(src, traj_in, "time", (), None)
         k = t.shape[0]
-        feet, contact, forces = {}, {}, {}
+        feet: dict[str, np.ndarray] = {}
+        contact: dict[str, np.ndarray] = {}
+        forces: dict[str, np.ndarray] = {}
         for group, store in (("feet", feet), ("forces", forces), ("contact", contact)):
             g = traj_in.get(group)
             if not isinstance(g, dict):

@@ -94,7 +94,7 @@ def plot_plan(plan: Plan, terrain: Terrain | None = None) -> Figure:
         return _plot_no_motion(plan, terrain)
     fig = _figure(_FIG_SIZE_IN)
     # two columns laid out independently: the views (left) and the time series (right)
-    views, series = fig.subfigures(1, 2, width_ratios=(1.35, 1.0))
+    views, series = fig.subfigures(1, 2, width_ratios=(1.35, 1.0))  # type: ignore[misc]  # an array of 2
     top, side = views.subplots(2, 1, height_ratios=(1.45, 1.0))
     top.set_label("top")
     side.set_label("side")

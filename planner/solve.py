@@ -166,6 +166,7 @@ def _scp(model: Model, fixed: Fixed, problem: Problem) -> tuple[str, int, float,
     com0 = _interp(sch.time, fixed.time, fixed.com)
     contact = np.asarray(ctx.contact)
     forces0 = [(_interp(sch.time, fixed.time, fixed.forces[leg]) * contact[:, leg:leg + 1]) for leg in range(4)]
+    assert ctx.initial_feet is not None
     fh_all = np.vstack([ctx.initial_feet, fixed.footholds])
     feet0 = [fh_all[sch.foothold_at[leg]] for leg in range(4)]
     dynamics.set_linearization(ctx, feet0, com0, forces0, fixed.footholds)

@@ -17,6 +17,8 @@ all on terrains where every surface shares one cone.
 
 from __future__ import annotations
 
+from typing import Any
+
 import cvxpy as cp
 import numpy as np
 
@@ -118,6 +120,7 @@ def add_regions(ctx: ModelContext, cand: list[list[int]] | None = None) -> None:
     single = mask.sum(axis=1) == 1
     n_free = int(np.sum(mask[~single]))
     ctx.binaries += n_free
+    h: Any
     if n_free == 0:
         h = mask  # every foothold has one candidate: no binaries
     else:

@@ -78,10 +78,10 @@ def add_yaw(ctx: ModelContext) -> None:
         c = cs[0] * psi + ci[0]
         s = ss[0] * psi + si[0]
     elif ctx.fixed is not None and ctx.fixed.yaw_segments is not None:
-        seg = ctx.fixed.yaw_segments
-        cons += [psi >= breaks[seg], psi <= breaks[seg + 1]]
-        c = cp.multiply(cs[seg], psi) + ci[seg]
-        s = cp.multiply(ss[seg], psi) + si[seg]
+        fixed_seg = ctx.fixed.yaw_segments
+        cons += [psi >= breaks[fixed_seg], psi <= breaks[fixed_seg + 1]]
+        c = cp.multiply(cs[fixed_seg], psi) + ci[fixed_seg]
+        s = cp.multiply(ss[fixed_seg], psi) + si[fixed_seg]
     else:
         z = cp.Variable((n_nodes, n_seg), boolean=True, name="yaw_segments")
         ctx.yaw_segment_choice = z
