@@ -331,26 +331,10 @@ def cmd_batch(args: argparse.Namespace) -> int:
 
 def cmd_verify(args: argparse.Namespace) -> int:
     """Re-check a plan file against the terrain and the robot's URDF."""
-    from .plan import load_plan
     from .robot import load_robot
-    from .terrain import load_terrain
     from .verify import format_report, verify
 
-    try:
-        plan = load_plan(args.plan)
-    except UnicodeDecodeError:
-        raise PlanFileError(args.plan, "", "not a text file (not UTF-8), so not a plan") from None
-    if args.terrain is not None:
-        terrain = load_terrain(args.terrain)
-    else:
-        try:
-            terrain = load_terrain(plan.terrain)
-        except InvalidInputError:
-            raise PlanFileError(
-                args.plan, "terrain",
-                f"{plan.terrain!r} is not a bundled terrain; give the terrain file: "
-                f"{PROG} verify {args.plan} TERRAIN.json",
-            ) from None
+    plan, terrain = _plan_and_terrain(args.plan, args.terrain, "verify")
     robot = load_robot(args.robot or plan.robot_name)
     report = verify(plan, terrain, robot)
     print(f"plan {args.plan}: status {plan.status}, robot {robot.name}, gait {plan.gait}, "

@@ -28,7 +28,8 @@ from .highs_milp import solve_milp
 from .model import dynamics
 from .model.assemble import Model, build_model, count, reach_estimates, setup
 from .model.context import Fixed, ModelContext
-from .model.gait import build_schedule, default_durations, make_timing, pattern_string, slot_count
+from .model.gait import Schedule, build_schedule, default_durations, make_timing, pattern_string, slot_count
+from .model.kinematics import ref_rotation3
 from .model.rounding import mip_start
 from .model.swing import swing_height, swing_positions
 from .plan import LEGS, Footstep, Plan, Trajectory
@@ -73,7 +74,10 @@ def choose_footsteps(problem: Problem) -> int:
 
 
 def _empty_plan(problem: Problem, status: str, message: str, footsteps: int,
-                stats: dict[str, Any]) -> Plan:
+                stats: dict[str, Any], t_start: float | None = None) -> Plan:
+    """A plan without motion (no plan found); ``t_start`` (perf_counter s) sets ``stats.total_s``."""
+    if t_start is not None:
+        stats = {**stats, "total_s": time.perf_counter() - t_start}
     return Plan(status=status, message=message, robot_name=problem.robot.name,
                 robot_mass_kg=float(problem.robot.mass_kg), payload_kg=float(problem.options.payload_kg),
                 gait=problem.gait,
@@ -307,9 +311,7 @@ def _reachable_arc(problem: Problem, leg: int, p0: np.ndarray, p1: np.ndarray, n
         arc = swing_positions(p0, p1, phase, float(a))
         ok = True
         for i in range(n):
-            c, s_ = math.cos(float(yaw[i])), math.sin(float(yaw[i]))
-            d = arc[i] - com[i]
-            rel = np.array([c * d[0] + s_ * d[1], -s_ * d[0] + c * d[1], d[2]])
+            rel = ref_rotation3(float(yaw[i])).T @ (arc[i] - com[i])  # base axes
             if robot.leg_ik(LEGS[leg], rel)[1] > SWING_IK_TOL_M:
                 ok = False
                 break
@@ -371,7 +373,7 @@ def plan(problem: Problem) -> Plan:
     stats: dict[str, Any] = {"footsteps": footsteps}
     msg = diagnose.start_stance(problem) or diagnose.torque_capacity(problem)
     if msg:
-        return _empty_plan(problem, "infeasible", msg, footsteps, stats)
+        return _empty_plan(problem, "infeasible", msg, footsteps, stats, t_start)
     swing_s, shift_s, final_s = _durations(problem)
     coarse = make_timing(swing_s, shift_s, final_s, o.dt, o.milp_swing_knots)
     fine = make_timing(swing_s, shift_s, final_s, o.dt, None)
@@ -382,47 +384,36 @@ def plan(problem: Problem) -> Plan:
     step, radius = reach_estimates(probe)
     msg = diagnose.reach_checks(probe, footsteps, step, radius)
     if msg:
-        stats["total_s"] = time.perf_counter() - t_start
-        return _empty_plan(problem, "infeasible", msg, footsteps, stats)
+        return _empty_plan(problem, "infeasible", msg, footsteps, stats, t_start)
 
     # stage 1 on the coarse grid, then stage 2 on the fine grid; when the fine grid cannot
     # follow the coarse plan, stage 1 runs once more with one more knot per swing phase
     attempts = (o.milp_swing_knots, o.milp_swing_knots + 1)
-    spent = {"build_s": 0.0, "milp_s": 0.0, "conic_build_s": 0.0, "conic_s": 0.0}
     for attempt, knots in enumerate(attempts):
         if attempt:
             sched1 = build_schedule(problem.gait, footsteps, make_timing(swing_s, shift_s, final_s, o.dt, knots))
         m1 = build_model(problem, "milp", sched1)
         if "no_candidate" in m1.ctx.extra:
-            stats["total_s"] = time.perf_counter() - t_start
             return _empty_plan(problem, "infeasible", "some footstep has no surface within reach: the terrain "
-                               "has a gap or height change the robot cannot step across", footsteps, stats)
+                               "has a gap or height change the robot cannot step across", footsteps, stats, t_start)
         nb, nc, ncons = count(m1.problem)
         st1, obj1, gap, milp_s, profile = _solve_milp(m1, problem)
-        spent["build_s"] += m1.build_s
-        spent["milp_s"] += milp_s
+        stats["build_s"] = stats.get("build_s", 0.0) + m1.build_s  # summed over the attempts
+        stats["milp_s"] = stats.get("milp_s", 0.0) + milp_s
         stats.update(profile)
-        stats.update(build_s=spent["build_s"], milp_s=spent["milp_s"], mip_gap=gap, binaries=nb, continuous=nc,
+        stats.update(mip_gap=gap, binaries=nb, continuous=nc,
                      constraints=ncons, objective_milp=obj1, slots=slot_count(problem.gait, footsteps),
                      milp_swing_knots=knots)
         if st1 == "infeasible":
-            stats["total_s"] = time.perf_counter() - t_start
-            return _empty_plan(problem, "infeasible", _infeasible_reason(problem, footsteps), footsteps, stats)
+            return _empty_plan(problem, "infeasible", _infeasible_reason(problem, footsteps), footsteps, stats, t_start)
         if st1 == "timeout":
-            stats["total_s"] = time.perf_counter() - t_start
             return _empty_plan(problem, "timeout", f"HiGHS found no plan within the {o.time_limit_s:g} s time "
-                               "limit; raise time_limit_s or plan fewer footsteps", footsteps, stats)
+                               "limit; raise time_limit_s or plan fewer footsteps", footsteps, stats, t_start)
         if st1.startswith("error"):
-            stats["total_s"] = time.perf_counter() - t_start
-            return _empty_plan(problem, "infeasible", f"MILP stage failed: {st1}", footsteps, stats)
+            return _empty_plan(problem, "infeasible", f"MILP stage failed: {st1}", footsteps, stats, t_start)
         fixed = _fixed_from_milp(m1.ctx)
         sched2 = build_schedule(problem.gait, footsteps, fine, swing_matrix=fixed.swing)
-        m2 = build_model(problem, "conic", sched2, fixed)
-        st2, iters, residual, conic_s, msg2, polished = _scp(m2, fixed, problem)
-        spent["conic_build_s"] += m2.build_s
-        spent["conic_s"] += conic_s
-        stats.update(conic_build_s=spent["conic_build_s"], conic_s=spent["conic_s"], scp_iterations=iters,
-                     angular_residual_max_nm=residual)
+        m2, st2, msg2, polished = _stage2(problem, sched2, fixed, stats)
         if st2 == "optimal":
             break
         if attempt + 1 < len(attempts):
@@ -432,8 +423,6 @@ def plan(problem: Problem) -> Plan:
                f"{', '.join(str(k) for k in attempts)} MILP knots per swing); the trajectory is the stage-1 "
                "(MILP) motion for inspection only: linear dynamics, no angular dynamics, not executable")
         return _stage1_plan(problem, m1.ctx, m2.ctx, fixed, why, {**stats, "stage": "milp"}, t_start)
-    stats["objective_conic"] = float(m2.problem.value)
-    stats["objective"] = float(m2.problem.value)
     status = "optimal" if st1 == "optimal" else "feasible"
     if st1 == "optimal":
         message = ""
@@ -442,10 +431,6 @@ def plan(problem: Problem) -> Plan:
                    f"gap of {gap:.3g}: feasible, possibly not optimal")
     else:
         message = f"time limit reached: best MILP plan, gap {gap:.3g}"
-    stats["force_polish"] = polished is not None
-    prof = m2.ctx.extra.get("conic_profile", {})
-    stats.update(conic_compile_s=prof.get("compile_s"), conic_solve_s=prof.get("solver_s"),
-                 conic_polish_s=prof.get("polish_s"))
     t_extract = time.perf_counter()
     result = _extract(problem, m2.ctx, status, message, stats, polished)
     stats["extract_s"] = time.perf_counter() - t_extract
@@ -469,13 +454,9 @@ def plan(problem: Problem) -> Plan:
             if repairs > 2:  # the Jacobians alone did not do it: shrink the joints still over
                 scale = scale * np.minimum(1.0, TORQUE_REPAIR_TARGET / np.maximum(ratios, 1e-9))
             fixed = replace(fixed, torque_scale=scale, torque_jacobians=jacobians)
-            m2 = build_model(problem, "conic", sched2, fixed)
-            st2, iters, residual, conic_s, msg2, polished = _scp(m2, fixed, problem)
-            stats["conic_s"] = stats.get("conic_s", 0.0) + conic_s
+            m2, st2, msg2, polished = _stage2(problem, sched2, fixed, stats)
             if st2 != "optimal":
                 break
-            stats.update(objective_conic=float(m2.problem.value), objective=float(m2.problem.value),
-                         scp_iterations=iters, force_polish=polished is not None)
             result = _extract(problem, m2.ctx, status, message, stats, polished)
             t0 = time.perf_counter()
             report = verify(result, problem.terrain, problem.robot)
@@ -491,6 +472,25 @@ def plan(problem: Problem) -> Plan:
             result = result.with_verification(report)
     stats["total_s"] = time.perf_counter() - t_start
     return replace(result, stats=stats)
+
+
+def _stage2(problem: Problem, sched2: Schedule, fixed: Fixed,
+            stats: dict[str, Any]) -> tuple[Model, str, str, dict[str, Any] | None]:
+    """Build and solve stage 2 for ``fixed``; adds its seconds and results to ``stats``.
+
+    Returns (model, status, message, polished values or None).
+    """
+    m2 = build_model(problem, "conic", sched2, fixed)
+    st2, iters, residual, conic_s, msg2, polished = _scp(m2, fixed, problem)
+    prof = m2.ctx.extra.get("conic_profile", {})
+    for key, value in (("conic_build_s", m2.build_s), ("conic_s", conic_s),
+                       ("conic_compile_s", prof.get("compile_s", 0.0)), ("conic_solve_s", prof.get("solver_s", 0.0)),
+                       ("conic_polish_s", prof.get("polish_s", 0.0))):
+        stats[key] = stats.get(key, 0.0) + value
+    stats.update(scp_iterations=iters, angular_residual_max_nm=residual, force_polish=polished is not None)
+    if st2 == "optimal":
+        stats.update(objective_conic=float(m2.problem.value), objective=float(m2.problem.value))
+    return m2, st2, msg2, polished
 
 
 def _stage1_plan(problem: Problem, milp: ModelContext, conic: ModelContext, fixed: Fixed, message: str,
@@ -545,8 +545,7 @@ def _exact_torques(problem: Problem, plan_: Plan) -> tuple[np.ndarray, np.ndarra
         feet = np.asarray(tr.feet[name])
         forces = np.asarray(tr.forces[name])
         for k in range(k_total):
-            c, s_ = math.cos(float(yaw[k])), math.sin(float(yaw[k]))
-            rz = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+            rz = ref_rotation3(float(yaw[k]))
             if not contact[k]:
                 maps[leg, k] = rz @ np.asarray(rob.foot_jacobians[leg])
                 continue

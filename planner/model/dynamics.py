@@ -30,9 +30,9 @@ import math
 import cvxpy as cp
 import numpy as np
 
+from . import friction as friction_module
 from . import torque
 from .context import GRAVITY, ModelContext, abs_le
-from .friction import tangent_basis
 from .kinematics import ref_rotation3
 
 HYQ_COM_HEIGHT_M = 0.527  # the authors' CoM height, the reference for scaling
@@ -197,9 +197,8 @@ def polish_forces(ctx: ModelContext, feet: list[np.ndarray], com: np.ndarray, ac
             n, mu = np.asarray(key[:3]), key[3]
             use = rows[np.all(np.isclose(normals[leg, rows], n, atol=1e-8), axis=1)
                        & np.isclose(friction[leg, rows], mu)]
-            t1, t2 = tangent_basis(n)
             fr = f[use]
-            cons.append(cp.norm(cp.vstack([fr @ t1, fr @ t2]).T, 2, axis=1) <= mu * (fr @ n - margin[use]))
+            cons.append(friction_module.tangential_norm(fr, n) <= mu * (fr @ n - margin[use]))
     mg = m * 9.81
     objective = (w.force / mg * sum(cp.sum_squares(f) for f in forces) + w.angular_momentum * cp.sum_squares(ang)
                  - w.margin * cp.sum(margin) - w.min_margin * cp.min(margin))
@@ -238,7 +237,6 @@ def add_angular_mccormick(ctx: ModelContext) -> None:
     McCormick inequalities. k integrates k̇, starts and ends at zero and is bounded as
     in the conic stage. Fixed gaits only.
     """
-    from .friction import force_bound
     from .kinematics import constraint_boxes
 
     sch = ctx.schedule
@@ -248,7 +246,7 @@ def add_angular_mccormick(ctx: ModelContext) -> None:
     ylo, yhi = ctx.yaw_range
     delta = max(abs(ylo - ctx.yaw_ref), abs(yhi - ctx.yaw_ref))
     r3 = ref_rotation3(ctx.yaw_ref)
-    fmax = force_bound(ctx)
+    fmax = friction_module.force_bound(ctx)
     contact = np.asarray(ctx.contact) > 0.5
     rate_terms: list = [0, 0, 0]  # type: ignore[type-arg]
     for leg in range(4):

@@ -35,6 +35,12 @@ def tangent_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return t1, t2
 
 
+def tangential_norm(force_rows, normal: np.ndarray):  # type: ignore[no-untyped-def]
+    """Row-wise Euclidean norm of the force components tangent to a surface of unit ``normal``."""
+    t1, t2 = tangent_basis(normal)
+    return cp.norm(cp.vstack([force_rows @ t1, force_rows @ t2]).T, 2, axis=1)
+
+
 def force_bound(ctx: ModelContext) -> float:
     """Largest force component one foot may carry, N (the robot's full weight × 1.5)."""
     return 1.5 * ctx.mass * 9.81
@@ -94,13 +100,13 @@ def add_friction(ctx: ModelContext) -> None:
             if ctx.is_free():
                 relax = relax + (1 - ctx.contact[use, leg])
             if conic:
-                tang = cp.vstack([fr @ t1, fr @ t2]).T
+                tang = tangential_norm(fr, n)
                 if isinstance(relax, int) and relax == 0:
-                    cons.append(cp.norm(tang, 2, axis=1) <= mu * fn)
+                    cons.append(tang <= mu * fn)
                 else:  # only the one-model MISOCP reference has undecided cone classes
                     assert ctx.stage == "misocp", "conic stage with undecided cone class"
                     big = (1 + mu) * fmax * math.sqrt(3) + alpha_max * (1 + mu)
-                    cons.append(cp.norm(tang, 2, axis=1) <= mu * fn + big * relax)
+                    cons.append(tang <= mu * fn + big * relax)
                     cons.append(-fn <= big * relax)
                 continue
             mu_p = mu / math.sqrt(2)

@@ -17,15 +17,11 @@ import numpy as np
 
 from .context import ModelContext
 from .gait import fixed_gait_matrix
+from .regions import _xy_distance
 
 
 def mip_start(ctx: ModelContext) -> Callable[[Callable[[cp.Variable], np.ndarray]], dict[cp.Variable, np.ndarray]]:
     """The rounding callback for ``planner.highs_milp.solve_milp`` of this model."""
-    from shapely.geometry import Point, Polygon
-
-    polygons = [Polygon(np.asarray(s.inset_vertices)[:, :2]) if s.inset_vertices is not None else None
-                for s in ctx.surfaces]
-
     def rounding(value: Callable[[cp.Variable], np.ndarray]) -> dict[cp.Variable, np.ndarray]:
         out: dict[cp.Variable, np.ndarray] = {}
         if ctx.region_choice is not None:
@@ -33,10 +29,8 @@ def mip_start(ctx: ModelContext) -> Callable[[Callable[[cp.Variable], np.ndarray
             h = np.zeros(ctx.region_choice.shape)
             for i, cand in enumerate(ctx.extra["candidates"]):
                 def dist(r: int, p: np.ndarray = f[i]) -> float:
-                    s = ctx.surfaces[r]
-                    poly = polygons[r]
-                    planar = poly.distance(Point(float(p[0]), float(p[1]))) if poly is not None else np.inf
-                    return float(planar + abs(float(s.normal @ p) - s.offset))
+                    s = ctx.surfaces[r]  # candidates always have an inset polygon
+                    return _xy_distance(s, p[:2]) + abs(float(s.normal @ p) - s.offset)
                 h[i, min(cand, key=dist)] = 1.0
             if ctx.is_free():  # the start's gait is the walk: a leg that does not step keeps its surface
                 walk = fixed_gait_matrix("walk", ctx.schedule.n_slots)
