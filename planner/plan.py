@@ -5,6 +5,12 @@ legs always named LF, RF, LH, RH. It is written and read as JSON by
 :meth:`Plan.to_dict` / :func:`plan_from_dict`; the verifier, the plots, the
 HTTP service and the batch runner all read this form and nothing else.
 
+Body orientation: ``roll[k]``, ``pitch[k]``, ``yaw[k]`` (rad) with the base
+rotation ``R = Rz(yaw) Ry(pitch) Rx(roll)`` (base axes to world, ZYX Euler);
+a foot relative to the CoM in base axes is ``Rᵀ (p − r)``.
+``base_position[k]`` is the origin of the URDF's base frame, ``r − R c`` with
+``c`` the robot's CoM offset in base axes at the nominal configuration.
+
 Time grid: knot ``k`` is at ``time[k] = k·dt``. Between knots the CoM follows
 constant acceleration (``com[k+1] = com[k] + dt·v[k] + dt²/2·a[k]``,
 ``v[k+1] = v[k] + dt·a[k]``) and the angular momentum about the CoM follows
@@ -64,13 +70,23 @@ class Trajectory:
     com: np.ndarray  # (K,3) m
     com_velocity: np.ndarray  # (K,3) m/s
     com_acceleration: np.ndarray  # (K,3) m/s²
-    yaw: np.ndarray  # (K,) rad, body yaw (roll = pitch = 0)
+    yaw: np.ndarray  # (K,) rad, body yaw
     angular_momentum: np.ndarray  # (K,3) N·m·s about the CoM
     angular_momentum_rate: np.ndarray  # (K,3) N·m
     feet: dict[str, np.ndarray]  # leg -> (K,3) m
     contact: dict[str, np.ndarray]  # leg -> (K,) bool
     forces: dict[str, np.ndarray]  # leg -> (K,3) N, ground on robot, world frame
     margin: np.ndarray  # (K,) N, friction-cone margin α at each knot
+    roll: np.ndarray | None = None  # (K,) rad, body roll (None: 0, plans written before it existed)
+    pitch: np.ndarray | None = None  # (K,) rad, body pitch (None: 0)
+    base_position: np.ndarray | None = None  # (K,3) m, base frame origin: com − R(rpy)·robot CoM offset
+
+    def orientation_rpy(self) -> np.ndarray:
+        """(K,3) roll, pitch, yaw per knot, rad (ZYX: R = Rz(yaw) Ry(pitch) Rx(roll))."""
+        k = self.n_knots
+        roll = np.zeros(k) if self.roll is None else np.asarray(self.roll, float)
+        pitch = np.zeros(k) if self.pitch is None else np.asarray(self.pitch, float)
+        return np.column_stack([roll, pitch, np.asarray(self.yaw, float)])
 
     @property
     def n_knots(self) -> int:
@@ -186,6 +202,8 @@ class Plan:
                 "com": _round(traj.com),
                 "com_velocity": _round(traj.com_velocity),
                 "com_acceleration": _round(traj.com_acceleration),
+                "roll": _round(traj.orientation_rpy()[:, 0]),
+                "pitch": _round(traj.orientation_rpy()[:, 1]),
                 "yaw": _round(traj.yaw),
                 "angular_momentum": _round(traj.angular_momentum),
                 "angular_momentum_rate": _round(traj.angular_momentum_rate),
@@ -194,6 +212,8 @@ class Plan:
                 "forces": {leg: _round(traj.forces[leg]) for leg in LEGS},
                 "margin": _round(traj.margin),
             }
+            if traj.base_position is not None:
+                out["trajectory"]["base_position"] = _round(traj.base_position)
         if self.verification is not None:
             out["verification"] = {
                 "passed": self.verification.passed,
@@ -344,6 +364,10 @@ def plan_from_dict(data: Any, source: str = "<dict>") -> Plan:
                                    if "angular_momentum_rate" in traj_in else zeros3),
             feet=feet, contact=contact, forces=forces,
             margin=_arr(src, traj_in, "margin", (), k),
+            roll=_arr(src, traj_in, "roll", (), k) if "roll" in traj_in else None,
+            pitch=_arr(src, traj_in, "pitch", (), k) if "pitch" in traj_in else None,
+            base_position=(_arr(src, traj_in, "base_position", (3,), k)
+                           if "base_position" in traj_in else None),
         )
     ver_in = data.get("verification")
     ver = None

@@ -68,7 +68,10 @@ class Options:
             objective mixes rewards and costs and can be near zero, where a relative
             gap alone never closes.
         goal_tolerance_m: the final CoM must be within this distance of the goal (x, y).
-        max_yaw_step_rad: largest body yaw change per slot, rad.
+        max_yaw_step_rad: largest change of the yaw deviation per slot, rad.
+        max_yaw_deviation_rad: largest deviation of the body yaw from the reference yaw
+            (:mod:`planner.body_reference`), rad; the kinematic polytopes shrink by the
+            rotation it allows.
         swing_height_m: apex of a swing above the higher of lift-off and touch-down
             (None: 0.25 × nominal CoM height).
         torque_limit_fraction: fraction of the URDF effort limit the approximate
@@ -97,6 +100,7 @@ class Options:
     mip_abs_gap: float = 0.1
     goal_tolerance_m: float = 0.03
     max_yaw_step_rad: float = math.pi / 8
+    max_yaw_deviation_rad: float = 0.1
     swing_height_m: float | None = None
     torque_limit_fraction: float = 0.9
     payload_kg: float = 0.0
@@ -216,12 +220,15 @@ def _check_options(o: Options, gait: str) -> None:
         if gait == "free" and o.footsteps % 4:
             bad("footsteps", "free gait plans the same number of steps per leg: "
                 f"use a multiple of 4, got {o.footsteps}")
-    for name in ("dt", "time_limit_s", "goal_tolerance_m", "max_yaw_step_rad", "torque_limit_fraction"):
+    for name in ("dt", "time_limit_s", "goal_tolerance_m", "max_yaw_step_rad", "max_yaw_deviation_rad",
+                 "torque_limit_fraction"):
         v = getattr(o, name)
         if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
             bad(name, f"must be a positive finite number, got {v!r}")
     if not 0.005 <= o.dt <= 0.2:
         bad("dt", f"{o.dt} s is outside the supported 0.005–0.2 s")
+    if o.max_yaw_deviation_rad > 0.5:
+        bad("max_yaw_deviation_rad", f"{o.max_yaw_deviation_rad} rad is more than the supported 0.5 rad")
     if not 0 <= o.mip_gap < 1:
         bad("mip_gap", f"must be in [0, 1), got {o.mip_gap}")
     if o.milp_swing_knots < 1:

@@ -120,6 +120,9 @@ _SHRINK_FACTOR = 0.9
 _REACH_IK_TOL_M = 1e-4
 _MIN_BOX_WIDTH_FRAC = 0.01
 
+MAX_BODY_PITCH_RAD = math.radians(25.0)
+"""Largest body pitch the planner's reference uses, rad (also the pitch of the reach figures)."""
+
 _REVOLUTE_SHORTNAMES = {
     "JointModelRX",
     "JointModelRY",

@@ -29,7 +29,7 @@ from .model import dynamics
 from .model.assemble import Model, build_model, count, reach_estimates, setup
 from .model.context import Fixed, ModelContext
 from .model.gait import Schedule, build_schedule, default_durations, make_timing, pattern_string, slot_count
-from .model.kinematics import ref_rotation3
+from .body_reference import euler_zyx, rotation_zyx, total_turn_rad
 from .model.rounding import mip_start
 from .model.swing import swing_height, swing_positions
 from .plan import LEGS, Footstep, Plan, Trajectory
@@ -66,7 +66,8 @@ def choose_footsteps(problem: Problem) -> int:
     rob = problem.robot
     ext = float(np.min(np.asarray(rob.reach_upper_m)[:, 0] - np.asarray(rob.reach_lower_m)[:, 0]))
     dist = float(np.linalg.norm(np.asarray(problem.goal.xy) - np.asarray(problem.start.xy)))
-    turn = abs(problem.goal.yaw - problem.start.yaw)
+    turn = total_turn_rad(rob, np.asarray(problem.start.xy), problem.start.yaw, np.asarray(problem.goal.xy),
+                          problem.goal.yaw)
     per_leg = max(1, math.ceil(dist / (0.8 * ext) + turn / (math.pi / 8)))
     multiple = 2 if problem.gait == "trot" else 4
     n = 4 * per_leg
@@ -106,6 +107,7 @@ def _values(ctx: ModelContext) -> dict[str, np.ndarray]:
         "feet": np.stack(feet), "margin": np.asarray(ctx.margin.value),
         "footholds": np.asarray(ctx.footholds.value),
         "yaw_nodes": np.asarray(ctx.yaw_nodes.value),
+        "yaw_deviation_nodes": np.asarray(ctx.yaw_deviation_nodes.value),
     }
 
 
@@ -134,7 +136,7 @@ def _fixed_from_milp(ctx: ModelContext) -> Fixed:
     return Fixed(swing=swing, surfaces=np.array(surf2, dtype=int), yaw_segments=segs,
                  footholds=np.array(fh2).reshape(-1, 3), com=np.asarray(ctx.com.value),
                  time=sch.time.copy(), forces=np.stack([np.asarray(f.value) for f in ctx.forces]),
-                 yaw=np.asarray(ctx.yaw_nodes.value))
+                 yaw=np.asarray(ctx.yaw_deviation_nodes.value))
 
 
 def _interp(t_new: np.ndarray, t_old: np.ndarray, values: np.ndarray) -> np.ndarray:
@@ -179,6 +181,7 @@ def _scp(model: Model, fixed: Fixed, problem: Problem) -> tuple[str, int, float,
     # may not admit within the working radius: a wide first step, then the working radius
     rho.value = FIRST_TRUST_RADIUS_M
     normals, mu = _normals_friction(ctx)
+    line_support = bool(np.any(np.sum(contact > 0.5, axis=1) <= 2))
     solve_s = 0.0
     worst = math.inf
     best_worst = math.inf
@@ -203,11 +206,14 @@ def _scp(model: Model, fixed: Fixed, problem: Problem) -> tuple[str, int, float,
         forces = [vals["forces"][leg] for leg in range(4)]
         exact = dynamics.exact_rate(feet, vals["com"], forces)
         worst = float(np.max(np.abs(np.asarray(ctx.ang_rate.value) - exact)))
-        if worst < tol:
+        # with two stance feet or fewer no force can make a moment about the line through them, so
+        # a residual there, however small, leaves the motion without any equilibrium force: polish
+        if worst < tol and not line_support:
             return "optimal", it, worst, solve_s, "", None
         if worst < POLISH_BELOW * tol or it == o.scp_iterations:
             t0 = time.perf_counter()
-            pol = dynamics.polish_forces(ctx, feet, vals["com"], vals["acc"], normals, mu)
+            body = dynamics.body_angular_momentum(ctx, vals["yaw_deviation_nodes"])
+            pol = dynamics.polish_forces(ctx, feet, vals["com"], vals["acc"], normals, mu, body)
             solve_s += time.perf_counter() - t0
             ctx.extra["conic_profile"]["polish_s"] += time.perf_counter() - t0
             if pol is not None:
@@ -238,7 +244,7 @@ def _extract(problem: Problem, ctx: ModelContext, status: str, message: str, sta
     h_sw = swing_height(ctx)
     feet = v["feet"].copy()
     contact = np.asarray(ctx.contact) > 0.5
-    yaw_of_knot = ctx.extra["yaw_interp"] @ v["yaw_nodes"]
+    rot, rpy = knot_orientations(ctx, v["yaw_deviation_nodes"])
     fh = v["footholds"]
     for leg in range(4):
         rows = np.nonzero(sch.target_foothold[leg] >= 0)[0]
@@ -252,12 +258,10 @@ def _extract(problem: Problem, ctx: ModelContext, status: str, message: str, sta
             path_top = _path_height(problem, p0, p1)
             apex = max(max(p0[2], p1[2]) + h_sw, path_top + 0.5 * h_sw)
             lowest = max(p0[2], p1[2], path_top) + SWING_MIN_CLEARANCE_M
-            feet[leg, ks] = _reachable_arc(problem, leg, p0, p1, n, apex, lowest, v["com"][ks], yaw_of_knot[ks])
+            feet[leg, ks] = _reachable_arc(problem, leg, p0, p1, n, apex, lowest, v["com"][ks], rot[ks])
     forces = v["forces"].copy()
     forces[~contact.T] = 0.0  # exact zeros where the model fixed them to zero
-    # yaw at knots
-    w = ctx.extra["yaw_interp"]
-    yaw_k = w @ v["yaw_nodes"]
+    yaw_k = rpy[:, 2]
     # exact margin per knot: min over stance legs of n·λ − ‖λ_t‖/μ (N)
     margin = np.full(k, np.inf)
     for leg in range(4):
@@ -278,8 +282,13 @@ def _extract(problem: Problem, ctx: ModelContext, status: str, message: str, sta
     stats["angular_residual_max_nm"] = float(np.max(np.linalg.norm(rate - exact, axis=1)))
     stats["angular_momentum_max_nms"] = float(np.max(np.abs(ang)))
     stats["angular_momentum_bound_nms"] = dynamics.angular_momentum_bound(ctx)
+    body = dynamics.body_angular_momentum(ctx, v["yaw_deviation_nodes"])
+    stats["body_rotation_error_max_nms"] = float(np.max(np.abs(ang - body)))  # per component, N·m·s
+    stats["body_rotation_tolerance_nms"] = dynamics.rotation_tolerance(problem.robot)
     traj = Trajectory(
         time=t.copy(), com=v["com"], com_velocity=v["vel"], com_acceleration=v["acc"], yaw=yaw_k,
+        roll=rpy[:, 0], pitch=rpy[:, 1],
+        base_position=v["com"] - rot @ np.asarray(problem.robot.com_offset_m, float),
         angular_momentum=ang,
         angular_momentum_rate=rate,
         feet={LEGS[leg]: feet[leg] for leg in range(4)},
@@ -297,8 +306,20 @@ def _extract(problem: Problem, ctx: ModelContext, status: str, message: str, sta
                 goal={"xy": list(problem.goal.xy), "yaw": problem.goal.yaw})
 
 
+def knot_orientations(ctx: ModelContext, deviation_nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """((K,3,3) R_k = R_ref,k Rz(δψ_k), (K,3) roll, pitch, yaw rad) of the knots of a solved stage."""
+    dev = ctx.extra["yaw_interp"] @ np.asarray(deviation_nodes, float)
+    zero = np.zeros_like(dev)
+    rot = ctx.ref_rotations() @ rotation_zyx(dev, zero, zero)
+    yaw, pitch, roll = euler_zyx(rot)
+    # keep the yaw continuous with the reference (no 2π jumps in a turn)
+    ref_yaw = np.asarray(ctx.ref.yaw_rad) + dev
+    yaw = yaw + np.round((ref_yaw - yaw) / (2 * math.pi)) * 2 * math.pi
+    return rot, np.column_stack([roll, pitch, yaw])
+
+
 def _reachable_arc(problem: Problem, leg: int, p0: np.ndarray, p1: np.ndarray, n: int, apex: float,
-                   lowest: float, com: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+                   lowest: float, com: np.ndarray, rot: np.ndarray) -> np.ndarray:
     """Swing positions (n,3) from p0 to p1; the apex is lowered (not below ``lowest``) until IK reaches every knot.
 
     The model bounds the apex over the step's midpoint only; near the edge of the reach box a
@@ -311,7 +332,7 @@ def _reachable_arc(problem: Problem, leg: int, p0: np.ndarray, p1: np.ndarray, n
         arc = swing_positions(p0, p1, phase, float(a))
         ok = True
         for i in range(n):
-            rel = ref_rotation3(float(yaw[i])).T @ (arc[i] - com[i])  # base axes
+            rel = rot[i].T @ (arc[i] - com[i])  # base axes
             if robot.leg_ik(LEGS[leg], rel)[1] > SWING_IK_TOL_M:
                 ok = False
                 break
@@ -528,8 +549,8 @@ def _exact_torques(problem: Problem, plan_: Plan) -> tuple[np.ndarray, np.ndarra
     """Exact joint torques of a plan: ratios and per-knot torque maps.
 
     Returns ((4, 3) largest |J(q)ᵀ f| / τ_max per leg and joint over the stance knots,
-    (4, K, 3, 3) world-frame maps M_k = Rz(ψ_k) J(q_k) with τ_k = M_kᵀ f_k), q_k from URDF IK
-    of the plan's foot position relative to the CoM in the body's yaw frame.
+    (4, K, 3, 3) world-frame maps M_k = R_k J(q_k) with τ_k = M_kᵀ f_k), q_k from URDF IK
+    of the plan's foot position relative to the CoM in the body's frame R_k (roll, pitch, yaw).
     """
     rob = problem.robot
     tr = plan_.trajectory
@@ -537,7 +558,8 @@ def _exact_torques(problem: Problem, plan_: Plan) -> tuple[np.ndarray, np.ndarra
     k_total = len(tr.time)
     ratios = np.zeros((4, 3))
     maps = np.zeros((4, k_total, 3, 3))
-    yaw = np.asarray(tr.yaw) if tr.yaw is not None else np.zeros(k_total)
+    rpy = tr.orientation_rpy()
+    rots = rotation_zyx(rpy[:, 2], rpy[:, 1], rpy[:, 0])
     com = np.asarray(tr.com)
     for leg, name in enumerate(LEGS):
         tau_max = np.asarray(rob.torque_limits_nm[leg], float)
@@ -545,7 +567,7 @@ def _exact_torques(problem: Problem, plan_: Plan) -> tuple[np.ndarray, np.ndarra
         feet = np.asarray(tr.feet[name])
         forces = np.asarray(tr.forces[name])
         for k in range(k_total):
-            rz = ref_rotation3(float(yaw[k]))
+            rz = rots[k]
             if not contact[k]:
                 maps[leg, k] = rz @ np.asarray(rob.foot_jacobians[leg])
                 continue

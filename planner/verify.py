@@ -7,8 +7,9 @@ limits), and it recomputes every physical quantity from scratch. The
 conventions it checks are those of :mod:`planner.plan` (time grid
 ``time[k] = k·dt``; constant acceleration between knots; ``L[k+1] = L[k] +
 dt·Ldot[k]``; forces are those the ground applies on the robot, world frame).
-Body pose at knot k: CoM ``r = com[k]``, yaw ``ψ = yaw[k]``, roll = pitch = 0;
-a foot relative to the CoM in base axes is ``Rz(ψ)ᵀ (p − r)``.
+Body pose at knot k: CoM ``r = com[k]``, orientation
+``R = Rz(yaw[k]) Ry(pitch[k]) Rx(roll[k])`` (roll = pitch = 0 for plans without
+them); a foot relative to the CoM in base axes is ``Rᵀ (p − r)``.
 
 Checks, one :class:`~planner.plan.Check` each, in this order. ``m`` is the
 robot mass from the URDF plus the plan's ``payload_kg``, ``g = 9.81 m/s²``, ``ℓ`` the robot's leg length
@@ -48,6 +49,18 @@ terrain_penetration         yes  no foot more than 2e-3 below a surface it is m
                                  over (the stance surface itself excepted)
 swing_clearance             no   mid-swing foot ≥ 0.02 above the highest      m
                                  surface under it (worst = min clearance)
+swing_path                  yes  the straight path between consecutive knots  m
+                                 of a swinging foot, sampled every 5 mm, never
+                                 more than 2e-3 below the top surface under it
+                                 (a foot that cuts through a step's edge or
+                                 riser fails; worst = deepest point)
+body_rotation               yes  ``max |L − I ω| ≤ 0.075 rad/s × λ_max(I)``   N·m·s
+                                 per component: the plan's angular momentum
+                                 about the CoM against the composite rigid
+                                 body (URDF inertia at the nominal
+                                 configuration, rotated to each knot) turning
+                                 with the orientation trajectory, ω by central
+                                 differences of the rotations
 dynamic_equilibrium         yes  equilibrium LP margin ≥ −1e-6·m·g at every   N
                                  knot (worst = min); a knot without stance
                                  needs free flight, ``m‖a − g‖ ≤ 1e-3·m·g``
@@ -95,7 +108,7 @@ not moved relative to the body) and one LP per knot; about 0.1 s for a
 squares, several milliseconds each.
 
 Torques ignore the legs' own weight and inertia (the centroidal model of the
-plan): ``τ = J(q)ᵀ Rz(ψ)ᵀ f`` at the IK configuration, magnitudes compared
+plan): ``τ = J(q)ᵀ Rᵀ f`` at the IK configuration, magnitudes compared
 with the URDF effort limits.
 """
 
@@ -138,6 +151,8 @@ SWING_FORCE_TOL_REL = 1e-3  # × m·g  (N)
 PENETRATION_TOL_M = 2e-3
 OVER_SURFACE_INSET_M = 1e-6  # a foot is "over" a surface when inside it by more than this
 SWING_CLEARANCE_M = 0.02
+SWING_PATH_STEP_M = 0.005  # sampling of a swing foot's path between knots
+BODY_ROTATION_TOL_RAD_S = 0.075  # |L − I ω| ≤ this × λ_max(I)  (N·m·s)
 EQUILIBRIUM_TOL_REL = 1e-6  # × m·g  (N), lowest LP margin allowed
 FREE_FLIGHT_TOL_REL = 1e-3  # × m·g  (N), |m(a − g)| with no stance foot
 EQUILIBRIUM_CONE_EDGES = 16  # edges of the inscribed friction pyramids of the LPs
@@ -151,7 +166,8 @@ CHECK_NAMES: tuple[str, ...] = (
     "plan_structure", "stance_on_surface", "stance_in_inset", "stance_foot_fixed",
     "kinematics_ik", "joint_limits", "joint_torque", "newton_residual",
     "angular_momentum_residual", "integration_consistency", "friction_cone",
-    "swing_force_zero", "terrain_penetration", "swing_clearance", "dynamic_equilibrium",
+    "swing_force_zero", "terrain_penetration", "swing_clearance", "swing_path", "body_rotation",
+    "dynamic_equilibrium",
     "static_margin", "timing", "gait_pattern", "goal_reached",
 )
 _SOFT = frozenset({"stance_in_inset", "swing_clearance", "static_margin", "goal_reached"})
@@ -176,7 +192,7 @@ class _Ctx:
     P: np.ndarray  # (4,K,3) feet
     C: np.ndarray  # (4,K) contact
     F: np.ndarray  # (4,K,3) forces
-    R: np.ndarray  # (K,3,3) Rz(yaw)
+    R: np.ndarray  # (K,3,3) Rz(yaw) Ry(pitch) Rx(roll)
     steps: list[list[Footstep]]  # per leg, sorted by index
     match: np.ndarray  # (4,K) index into steps[leg] of the stance footstep, -1 if none
     surf: np.ndarray  # (4,K) index into terrain.surfaces of the stance surface, -1 if none
@@ -191,15 +207,15 @@ class _Ctx:
         return s if leg is None else f"{s} leg {LEGS[leg]}"
 
 
-def _rz(yaw: np.ndarray) -> np.ndarray:
-    c, s = np.cos(yaw), np.sin(yaw)
-    R = np.zeros((yaw.shape[0], 3, 3))
-    R[:, 0, 0], R[:, 0, 1], R[:, 1, 0], R[:, 1, 1], R[:, 2, 2] = c, -s, s, c, 1.0
-    return R
+def _orientation(rpy: np.ndarray) -> np.ndarray:
+    """(K,3,3) base orientations from (K,3) roll, pitch, yaw (ZYX), via scipy's rotations."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_euler("ZYX", np.asarray(rpy, float)[:, ::-1]).as_matrix()  # type: ignore[no-any-return]
 
 
 def _to_base(ctx: _Ctx, v: np.ndarray) -> np.ndarray:
-    """World vectors (4,K,3) to base axes: Rz(ψ_k)ᵀ v."""
+    """World vectors (4,K,3) to base axes: R_kᵀ v."""
     return np.einsum("kji,lkj->lki", ctx.R, v)
 
 
@@ -242,6 +258,8 @@ def _structure(plan: Plan, terrain: Terrain, robot: Robot) -> tuple[list[str], s
     arrays: dict[str, tuple[Any, tuple[int, ...]]] = {
         "com": (tr.com, (k, 3)), "com_velocity": (tr.com_velocity, (k, 3)),
         "com_acceleration": (tr.com_acceleration, (k, 3)), "yaw": (tr.yaw, (k,)),
+        "roll": (tr.roll if tr.roll is not None else np.zeros(k), (k,)),
+        "pitch": (tr.pitch if tr.pitch is not None else np.zeros(k), (k,)),
         "angular_momentum": (tr.angular_momentum, (k, 3)),
         "angular_momentum_rate": (tr.angular_momentum_rate, (k, 3)),
     }
@@ -281,6 +299,7 @@ def _build_ctx(plan: Plan, terrain: Terrain, robot: Robot) -> _Ctx:
     C = np.stack([np.asarray(tr.contact[leg], dtype=bool) for leg in LEGS])
     F = np.stack([np.asarray(tr.forces[leg], dtype=float) for leg in LEGS])
     yaw = np.asarray(tr.yaw, dtype=float)
+    rpy = tr.orientation_rpy()
     surfaces = tuple(terrain.surfaces)
     sid = {s.id: i for i, s in enumerate(surfaces)}
     steps = [plan.footsteps_of(leg) for leg in LEGS]
@@ -308,7 +327,7 @@ def _build_ctx(plan: Plan, terrain: Terrain, robot: Robot) -> _Ctx:
                acc=np.asarray(tr.com_acceleration, dtype=float), yaw=yaw,
                L=np.asarray(tr.angular_momentum, dtype=float),
                Ldot=np.asarray(tr.angular_momentum_rate, dtype=float),
-               P=P, C=C, F=F, R=_rz(yaw), steps=steps, match=match, surf=surf,
+               P=P, C=C, F=F, R=_orientation(rpy), steps=steps, match=match, surf=surf,
                surfaces=surfaces)
     # Stance entries without a known surface: the surface whose plane is nearest the foot.
     for li, k in zip(*np.nonzero(C & (surf < 0)), strict=True):
@@ -615,6 +634,60 @@ def _check_terrain(ctx: _Ctx) -> list[Check]:
     return out
 
 
+def _top_height(ctx: _Ctx, xy: np.ndarray) -> np.ndarray:
+    """(n,) height of the highest surface strictly over each point (n,2), −inf where none."""
+    top = np.full(xy.shape[0], -np.inf)
+    for s in ctx.surfaces:
+        inside, h = _over(s, xy)
+        top = np.where(inside, np.maximum(top, h), top)
+    return top
+
+
+def _check_swing_path(ctx: _Ctx) -> Check:
+    """The straight path between consecutive knots of a swinging foot stays above the terrain."""
+    worst, detail = 0.0, "no swing"
+    n_seg = 0
+    for li in range(4):
+        for k in range(ctx.K - 1):
+            if ctx.C[li, k] and ctx.C[li, k + 1]:
+                continue
+            a, b = ctx.P[li, k], ctx.P[li, k + 1]
+            n = max(2, int(math.ceil(float(np.linalg.norm(b - a)) / SWING_PATH_STEP_M)) + 1)
+            s = np.linspace(0.0, 1.0, n)
+            pts = a[None, :] + s[:, None] * (b - a)[None, :]
+            depth = _top_height(ctx, pts[:, :2]) - pts[:, 2]
+            i = int(np.argmax(depth))
+            n_seg += 1
+            if depth[i] > worst:
+                worst = float(depth[i])
+                detail = (f"{ctx.at(k, li)}: the path to knot {k + 1} passes {_fmt(worst)} m below the "
+                          f"terrain at ({pts[i, 0]:.3f}, {pts[i, 1]:.3f}) m")
+    if n_seg and worst <= 0.0:
+        detail = f"{n_seg} swing segments, none below the terrain"
+    return Check("swing_path", bool(worst <= PENETRATION_TOL_M), worst, PENETRATION_TOL_M, "m", True, detail)
+
+
+def _check_body_rotation(ctx: _Ctx) -> Check:
+    """The plan's angular momentum against the composite rigid body turning with its orientation."""
+    from scipy.spatial.transform import Rotation
+
+    inertia_b = np.asarray(ctx.robot.inertia_kgm2, dtype=float)
+    tol = BODY_ROTATION_TOL_RAD_S * float(np.max(np.linalg.eigvalsh(inertia_b)))
+    if ctx.K < 2:
+        return Check("body_rotation", True, 0.0, tol, "N·m·s", True, "one knot")
+    idx = np.arange(ctx.K)
+    nxt, prv = np.minimum(idx + 1, ctx.K - 1), np.maximum(idx - 1, 0)
+    rel = Rotation.from_matrix(ctx.R[nxt]) * Rotation.from_matrix(ctx.R[prv]).inv()
+    omega = rel.as_rotvec() / (ctx.t[nxt] - ctx.t[prv])[:, None]
+    body = np.einsum("kij,jl,kml,km->ki", ctx.R, inertia_b, ctx.R, omega)  # R I Rᵀ ω
+    err = np.abs(ctx.L - body)
+    k, j = _argmax2(err)
+    worst = float(err[k, j])
+    return Check("body_rotation", bool(worst <= tol), worst, tol, "N·m·s", True,
+                 f"{ctx.at(k)}: L = {_vec(ctx.L[k])} N·m·s, I ω = {_vec(body[k])} N·m·s "
+                 f"(ω = {_vec(omega[k])} rad/s)")
+
+
 def _check_equilibrium(ctx: _Ctx) -> list[Check]:
     N, mu = _stance_normals(ctx)
     g = np.array([0.0, 0.0, -GRAVITY_MPS2])
@@ -791,6 +864,8 @@ def verify(plan: Plan, terrain: Terrain, robot: Robot) -> Verification:
     checks += _check_dynamics(ctx)
     checks += _check_forces(ctx)
     checks += _check_terrain(ctx)
+    checks.append(_check_swing_path(ctx))
+    checks.append(_check_body_rotation(ctx))
     checks += _check_equilibrium(ctx)
     checks.append(_check_timing(ctx))
     checks.append(_check_gait(ctx))

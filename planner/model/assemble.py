@@ -5,7 +5,7 @@
          k̇ = Σ (p_l − r) × λ_l                             (9)–(10)  dynamics (angular, conic stage)
          Σ_j T_ij = 1, per-leg order, gait rules           (B)       gait
          Σ_r H_ir = 1, H_ir ⇒ A_r f_i ≤ b_r                (11)      regions
-         |f_i − (r + R(ψ) c_l)| ≤ d_l, c/s piecewise-linear (12)     yaw, kinematics
+         A_l(R_refᵀ(f_i − r) − Rz(δψ) c_l) ≤ b'_l, PWL c/s  (12)      yaw, kinematics
          feet reach f_i at the end of their slot, else stay (13)–(14) swing
          d⁻ ≤ r − centroid(stance feet) ≤ d⁺                (15)      kinematics
          λ = 0 in swing; λ − α n_r ∈ FC_r in stance          (16)–(18) friction
@@ -20,12 +20,12 @@ cones, quadratic costs, McCormick angular dynamics) for the SCIP reference of
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import cvxpy as cp
 import numpy as np
 
+from ..body_reference import BodyReference, goal_yaw_unwrapped, reference_pose
 from ..problem import Problem
 from . import costs, dynamics, friction, gait, kinematics, regions, swing, torque, yaw
 from .context import Fixed, ModelContext
@@ -39,19 +39,34 @@ class Model:
     build_s: float
 
 
-def wrap_angle(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
+def stage_reference(problem: Problem, schedule: Schedule) -> tuple[BodyReference, BodyReference]:
+    """The reference base pose at the knots and at the slot boundaries (yaw nodes) of a stage."""
+    t = schedule.timing
+    slot_s = t.shift_s + t.swing_s
+    motion_end = schedule.n_slots * slot_s
+    nodes_t = np.arange(schedule.n_slots + 1) * slot_s
+    times = np.concatenate([schedule.time, nodes_t])
+    ref = reference_pose(problem.terrain, problem.robot, np.asarray(problem.start.xy), problem.start.yaw,
+                         np.asarray(problem.goal.xy), problem.goal.yaw, times, motion_end, slot_s)
+    k = schedule.n_knots
+
+    def part(sl: slice) -> BodyReference:
+        return BodyReference(time_s=ref.time_s[sl], xy_m=ref.xy_m[sl], yaw_rad=ref.yaw_rad[sl],
+                             pitch_rad=ref.pitch_rad[sl], roll_rad=ref.roll_rad[sl],
+                             com_height_m=ref.com_height_m[sl])
+
+    return part(slice(0, k)), part(slice(k, None))
 
 
 def setup(ctx: ModelContext) -> None:
-    """Surfaces, the initial stance, the goal stance and the yaw range."""
+    """Surfaces, the initial stance, the goal stance and the reference base pose."""
     p = ctx.problem
     rob = p.robot
     ctx.surfaces = list(p.terrain.surfaces)
     index = {s.id: i for i, s in enumerate(ctx.surfaces)}
     nom = np.asarray(rob.nominal_feet_m)[:, :2]
     start = np.asarray(p.start.xy)
-    goal_yaw = p.start.yaw + wrap_angle(p.goal.yaw - p.start.yaw)
+    goal_yaw = goal_yaw_unwrapped(p.start.yaw, p.goal.yaw)
     feet0 = start[None, :] + nom @ kinematics.rot2(p.start.yaw).T
     feet = np.zeros((4, 3))
     surf = np.zeros(4, dtype=int)
@@ -65,8 +80,7 @@ def setup(ctx: ModelContext) -> None:
     goal = np.asarray(p.goal.xy)
     gf = goal[None, :] + nom @ kinematics.rot2(goal_yaw).T
     ctx.goal_feet = np.column_stack([gf, np.zeros(4)])
-    ctx.yaw_range = yaw.yaw_range(p.start.yaw, goal_yaw)
-    ctx.yaw_ref = 0.5 * (ctx.yaw_range[0] + ctx.yaw_range[1])
+    ctx.ref, ctx.ref_nodes = stage_reference(p, ctx.schedule)
     ctx.extra["goal_yaw"] = goal_yaw
 
 

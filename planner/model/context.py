@@ -11,12 +11,26 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+import cvxpy as cp
 import numpy as np
 
 from ..problem import Problem
 from .gait import Schedule
 
 GRAVITY = np.array([0.0, 0.0, -9.81])
+
+
+def in_frames(rows: Any, rotations: np.ndarray) -> Any:
+    """(K,3) components R_kᵀ v_k of the rows v_k of a (K,3) expression, for constant R_k (K,3,3)."""
+    cols = []
+    for j in range(3):
+        col = 0
+        for i in range(3):
+            coef = rotations[:, i, j]
+            if np.any(coef != 0.0):
+                col = col + cp.multiply(coef, rows[:, i])
+        cols.append(col if not isinstance(col, int) else np.zeros(rows.shape[0]))
+    return cp.vstack(cols).T
 
 
 def abs_le(x: Any, bound: Any) -> list[Any]:
@@ -68,8 +82,8 @@ class ModelContext:
     initial_surface: np.ndarray | None = None  # (4,) index into surfaces
     goal_com: np.ndarray | None = None  # (3,) z unknown -> only xy used
     goal_feet: np.ndarray | None = None  # (4,3) nominal stance at the goal
-    yaw_range: tuple[float, float] = (0.0, 0.0)
-    yaw_ref: float = 0.0
+    ref: Any = None  # BodyReference at the knots of this stage
+    ref_nodes: Any = None  # BodyReference at the slot boundaries (yaw nodes)
     swing: Any = None  # (N_t,4) ndarray or Variable
     contact: Any = None  # (K,4) ndarray or Expression
     foothold_var: Any = None  # (n_var,3) Variable
@@ -77,7 +91,8 @@ class ModelContext:
     foothold_class: Any = None  # (n_footholds, C) ndarray or Expression
     cone_classes: list[Any] = field(default_factory=list)  # (normal, friction) per class
     region_choice: Any = None  # Variable (n_var, R) or None
-    yaw_nodes: Any = None  # (N_t+1,) expression
+    yaw_nodes: Any = None  # (N_t+1,) expression: reference yaw + deviation at the slot boundaries
+    yaw_deviation_nodes: Any = None  # (N_t+1,) expression, δψ (0 at the start)
     cos_nodes: Any = None
     sin_nodes: Any = None
     yaw_segment_choice: Any = None
@@ -105,6 +120,20 @@ class ModelContext:
         sel = np.zeros((self.n_knots, self.schedule.n_footholds))
         sel[np.arange(self.n_knots), idx] = 1.0
         return sel @ self.footholds
+
+    def ref_rotations(self) -> np.ndarray:
+        """(K,3,3) reference base orientation R_ref of every knot (base axes to world)."""
+        cached = self.extra.get("ref_rotations")
+        if cached is None:
+            cached = self.extra["ref_rotations"] = self.ref.rotations
+        return cached  # type: ignore[no-any-return]
+
+    def heading_rotations(self) -> np.ndarray:
+        """(K,3,3) Rz(ψ_ref) of every knot: the heading frame, gravity stays vertical."""
+        cached = self.extra.get("heading_rotations")
+        if cached is None:
+            cached = self.extra["heading_rotations"] = self.ref.yaw_rotations
+        return cached  # type: ignore[no-any-return]
 
     def is_free(self) -> bool:
         return not isinstance(self.swing, np.ndarray)

@@ -3,7 +3,7 @@
 MILP stage (HiGHS accepts only linear objectives): L1 surrogates,
   q_a Σ|r̈| + q_f Σ|λ| − q_α Σα + q_t Σ_j j·T_j + q_g |r_T − r_G|₁ + q_ψ |ψ_T − ψ_G|.
 Conic stage: the paper's quadratic forms,
-  q_a Σ‖r̈‖² + q_f/(m g) Σ‖λ‖² + q_k Σ‖k‖² − q_α Σα + q_g ‖r_T − r_G‖² + q_ψ (ψ_T − ψ_G)².
+  q_a Σ‖r̈‖² + q_f/(m g) Σ‖λ‖² + q_k Σ‖k − Iω‖² − q_α Σα + q_g ‖r_T − r_G‖² + q_ψ (ψ_T − ψ_G)².
 Weights are ``Options.weights`` (see :class:`planner.problem.Weights` for units).
 """
 
@@ -23,7 +23,7 @@ def add_costs(ctx: ModelContext) -> cp.Expression:
     w = ctx.problem.options.weights
     k = ctx.n_knots
     goal = np.asarray(ctx.problem.goal.xy)
-    goal_yaw = ctx.problem.goal.yaw
+    goal_yaw = float(ctx.extra["goal_yaw"])  # the goal yaw taken the shortest way round
     mg = ctx.mass * 9.81
     terms = []
     if ctx.stage == "milp":
@@ -41,8 +41,8 @@ def add_costs(ctx: ModelContext) -> cp.Expression:
         terms.append(w.com_acceleration * cp.sum_squares(ctx.acc))
         terms.append(w.force / mg * sum(cp.sum_squares(f) for f in ctx.forces))
         ang = ctx.ang_mom if ctx.ang_mom is not None else ctx.extra.get("milp_angular_momentum")
-        if ang is not None:
-            terms.append(w.angular_momentum * cp.sum_squares(ang))
+        if ang is not None:  # the part of k that the body's rotation does not explain
+            terms.append(w.angular_momentum * cp.sum_squares(ang - ctx.extra["body_angular_momentum"]))
         terms.append(-w.margin * cp.sum(ctx.margin))
         if w.min_margin:
             terms.append(-w.min_margin * cp.min(ctx.margin))

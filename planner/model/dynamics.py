@@ -3,11 +3,16 @@
 Linear part, both stages: CoM position, velocity and acceleration at every
 knot, integrated with constant acceleration between knots
 (r⁺ = r + Δt ṙ + Δt²/2 r̈, ṙ⁺ = ṙ + Δt r̈), velocity and acceleration bounds in
-the reference-yaw frame, start at rest in the nominal stance, end at rest
+each knot's heading frame, start at rest in the nominal stance, end at rest
 within ``goal_tolerance_m`` of the goal.
 
 Angular part (conic stage): angular momentum k about the CoM with
-k⁺ = k + Δt k̇, k(0) = 0, k(T) = 0, |k| bounded. The bilinear cross products
+k⁺ = k + Δt k̇, k(0) = 0, k(T) = 0, |k| bounded, and k consistent with the
+body's rotation: |k − I ω| ≤ :func:`rotation_tolerance` at every knot, with
+I ω the composite rigid body's angular momentum for the plan's orientation
+trajectory (linear in the yaw deviation, :func:`body_angular_momentum`); the
+legs' own swing momentum is not modelled separately, it is part of that
+tolerance. The bilinear cross products
 are handled by sequential linearization around the previous iterate (the
 MILP solution first): (p − r) × λ ≈ d⁰ × λ + (p − r) × λ⁰ − d⁰ × λ⁰, inside a
 trust region, with an L1-penalized slack on the linearized equation (elastic
@@ -32,8 +37,8 @@ import numpy as np
 
 from . import friction as friction_module
 from . import torque
-from .context import GRAVITY, ModelContext, abs_le
-from .kinematics import ref_rotation3
+from ..body_reference import angular_velocity, difference_matrix
+from .context import GRAVITY, ModelContext, abs_le, in_frames
 
 HYQ_COM_HEIGHT_M = 0.527  # the authors' CoM height, the reference for scaling
 VEL_BOUND_HYQ = np.array([0.5, 0.4, 0.5])  # m/s
@@ -79,8 +84,9 @@ def add_linear_dynamics(ctx: ModelContext) -> None:
     total = ctx.forces[0] + ctx.forces[1] + ctx.forces[2] + ctx.forces[3]
     cons.append(m * acc == np.tile(m * GRAVITY, (k, 1)) + total)
     vmax, amax = motion_bounds(ctx.problem.robot.com_height_m)
-    r3 = ref_rotation3(ctx.yaw_ref)
-    cons += abs_le(vel @ r3, np.tile(vmax, (k, 1))) + abs_le(acc @ r3, np.tile(amax, (k, 1)))
+    heading = ctx.heading_rotations()
+    cons += abs_le(in_frames(vel, heading), np.tile(vmax, (k, 1)))
+    cons += abs_le(in_frames(acc, heading), np.tile(amax, (k, 1)))
     assert ctx.initial_feet is not None
     com0 = np.array([*ctx.problem.start.xy, ctx.initial_feet[:, 2].mean() + ctx.problem.robot.com_height_m])
     ctx.extra["com0"] = com0
@@ -90,10 +96,49 @@ def add_linear_dynamics(ctx: ModelContext) -> None:
     cons += abs_le(com[k - 1, :2] - goal, tol)
 
 
+ROTATION_CONSISTENCY_RAD_S = 0.05  # |k − I ω| ≤ this × the largest principal inertia (N·m·s)
+
+
+def body_momentum_terms(ctx: ModelContext) -> tuple[np.ndarray, np.ndarray]:
+    """(c (K,3) N·m·s, a (K,3) N·m·s·s/rad): the body's angular momentum I_k ω_k = c + a·δψ̇_k.
+
+    I_k = R_ref,k I R_ref,kᵀ is the composite inertia at the nominal configuration (URDF) in
+    knot k's reference orientation; ω_k = ω_ref,k + R_ref,k e_z δψ̇_k the angular velocity of
+    R_ref,k Rz(δψ_k), with ω_ref by central differences of the reference rotations.
+    """
+    cached = ctx.extra.get("body_momentum_terms")
+    if cached is not None:
+        return cached  # type: ignore[no-any-return]
+    rot = ctx.ref_rotations()
+    inertia = rot @ np.asarray(ctx.problem.robot.inertia_kgm2, float) @ np.transpose(rot, (0, 2, 1))
+    omega = angular_velocity(rot, ctx.schedule.time)
+    const = np.einsum("kij,kj->ki", inertia, omega)
+    coef = np.einsum("kij,kj->ki", inertia, rot[:, :, 2])
+    ctx.extra["body_momentum_terms"] = (const, coef)
+    return const, coef
+
+
+def body_angular_momentum(ctx: ModelContext, deviation_nodes=None):  # type: ignore[no-untyped-def]
+    """(K,3) the body's angular momentum I ω (expression; numbers when ``deviation_nodes`` is given)."""
+    const, coef = body_momentum_terms(ctx)
+    dmat = difference_matrix(ctx.schedule.time) @ ctx.extra["yaw_interp"]
+    if deviation_nodes is not None:
+        rate = dmat @ np.asarray(deviation_nodes, float)
+        return const + coef * rate[:, None]
+    rate = dmat @ ctx.yaw_deviation_nodes
+    return const + cp.multiply(coef, cp.reshape(rate, (ctx.n_knots, 1), order="C") @ np.ones((1, 3)))
+
+
+def rotation_tolerance(robot) -> float:  # type: ignore[no-untyped-def]
+    """|k − I ω| allowed by the model, N·m·s (see :data:`ROTATION_CONSISTENCY_RAD_S`)."""
+    return float(ROTATION_CONSISTENCY_RAD_S * np.max(np.linalg.eigvalsh(np.asarray(robot.inertia_kgm2, float))))
+
+
 def angular_momentum_bound(ctx: ModelContext) -> float:
-    """|k| bound in N·m·s: the body's inertia times 0.5 rad/s."""
+    """|k| bound in N·m·s: the body's inertia times 0.5 rad/s, plus the reference rotation's I ω."""
     inertia = np.asarray(ctx.problem.robot.inertia_kgm2)
-    return float(0.5 * np.max(np.diag(inertia)))
+    const, _ = body_momentum_terms(ctx)
+    return float(0.5 * np.max(np.diag(inertia)) + np.max(np.abs(const)))
 
 
 def add_angular_dynamics(ctx: ModelContext, trust_region_m: float = 0.05) -> None:
@@ -108,6 +153,9 @@ def add_angular_dynamics(ctx: ModelContext, trust_region_m: float = 0.05) -> Non
     cons.append(ang[1:] == ang[:-1] + cp.multiply(dt, rate[:-1]))
     bound = angular_momentum_bound(ctx)
     cons += [ang[0] == 0, ang[k - 1] == 0] + abs_le(ang, bound)
+    body = body_angular_momentum(ctx)
+    ctx.extra["body_angular_momentum"] = body
+    cons += abs_le(ang - body, rotation_tolerance(ctx.problem.robot))
     lin = 0
     d0s, l0s = [], []
     for leg in range(4):
@@ -154,7 +202,8 @@ def exact_rate(feet: list[np.ndarray], com: np.ndarray, forces: list[np.ndarray]
 
 
 def polish_forces(ctx: ModelContext, feet: list[np.ndarray], com: np.ndarray, acc: np.ndarray,
-                  normals: np.ndarray, friction: np.ndarray) -> dict[str, np.ndarray] | None:
+                  normals: np.ndarray, friction: np.ndarray,
+                  body_momentum: np.ndarray) -> dict[str, np.ndarray] | None:
     """Forces and angular momentum for a fixed motion, with exact angular dynamics.
 
     With the feet p_l and the CoM r fixed (the last SCP iterate), k̇ = Σ (p_l − r) × λ_l is
@@ -166,6 +215,8 @@ def polish_forces(ctx: ModelContext, feet: list[np.ndarray], com: np.ndarray, ac
     Args:
         feet: per leg (K,3) foot positions (m); com, acc: (K,3) CoM position (m) and acceleration (m/s²).
         normals: (4,K,3) unit normal of the surface under each stance foot; friction: (4,K) μ.
+        body_momentum: (K,3) the body's I ω for the fixed orientation (N·m·s): k stays within
+            :func:`rotation_tolerance` of it, as in the conic stage.
 
     Returns None when the fixed motion admits no such forces (the SCP iterate is kept then).
     """
@@ -183,7 +234,7 @@ def polish_forces(ctx: ModelContext, feet: list[np.ndarray], com: np.ndarray, ac
     dt = sch.dt[:, None]
     bound = angular_momentum_bound(ctx)
     cons += [ang[1:] == ang[:-1] + cp.multiply(dt, rate[:-1]), ang[0] == 0, ang[k - 1] == 0]  # type: ignore[index]
-    cons += abs_le(ang, bound)
+    cons += abs_le(ang, bound) + abs_le(ang - body_momentum, rotation_tolerance(ctx.problem.robot))
     for leg in range(4):
         f = forces[leg]
         swing = np.nonzero(~contact[:, leg])[0]
@@ -200,7 +251,8 @@ def polish_forces(ctx: ModelContext, feet: list[np.ndarray], com: np.ndarray, ac
             fr = f[use]
             cons.append(friction_module.tangential_norm(fr, n) <= mu * (fr @ n - margin[use]))
     mg = m * 9.81
-    objective = (w.force / mg * sum(cp.sum_squares(f) for f in forces) + w.angular_momentum * cp.sum_squares(ang)
+    objective = (w.force / mg * sum(cp.sum_squares(f) for f in forces)
+                 + w.angular_momentum * cp.sum_squares(ang - body_momentum)
                  - w.margin * cp.sum(margin) - w.min_margin * cp.min(margin))
     prob = cp.Problem(cp.Minimize(objective), cons)
     try:
@@ -215,14 +267,16 @@ def polish_forces(ctx: ModelContext, feet: list[np.ndarray], com: np.ndarray, ac
 
 
 def _mccormick(cons: list, a, b, lo_a: np.ndarray, hi_a: np.ndarray,  # type: ignore[no-untyped-def, type-arg]
-               lo_b: float, hi_b: float, name: str) -> cp.Variable:
-    """w ≈ a·b by its McCormick envelope (a ∈ [lo_a, hi_a] per row, b ∈ [lo_b, hi_b])."""
+               lo_b: np.ndarray | float, hi_b: float, name: str) -> cp.Variable:
+    """w ≈ a·b by its McCormick envelope (a ∈ [lo_a, hi_a], b ∈ [lo_b, hi_b], per row)."""
     w = cp.Variable(a.shape[0], name=name)
+    lo_b = np.broadcast_to(np.asarray(lo_b, float), lo_a.shape)
+    hi_b = np.broadcast_to(np.asarray(hi_b, float), lo_a.shape)
     cons += [
-        w >= cp.multiply(lo_a, b) + a * lo_b - lo_a * lo_b,
-        w >= cp.multiply(hi_a, b) + a * hi_b - hi_a * hi_b,
-        w <= cp.multiply(hi_a, b) + a * lo_b - hi_a * lo_b,
-        w <= cp.multiply(lo_a, b) + a * hi_b - lo_a * hi_b,
+        w >= cp.multiply(lo_a, b) + cp.multiply(lo_b, a) - lo_a * lo_b,
+        w >= cp.multiply(hi_a, b) + cp.multiply(hi_b, a) - hi_a * hi_b,
+        w <= cp.multiply(hi_a, b) + cp.multiply(lo_b, a) - hi_a * lo_b,
+        w <= cp.multiply(lo_a, b) + cp.multiply(hi_b, a) - lo_a * hi_b,
     ]
     return w
 
@@ -230,22 +284,21 @@ def _mccormick(cons: list, a, b, lo_a: np.ndarray, hi_a: np.ndarray,  # type: ig
 def add_angular_mccormick(ctx: ModelContext) -> None:
     """MILP-stage relaxation of k̇ = Σ (p − r) × λ with McCormick envelopes.
 
-    In the reference-yaw frame (cross products commute with rotations), the lever
-    p − r of a stance foot lies in its kinematic box (centre ± half-width, widened by
-    the yaw range) and each force component in [−f_max, f_max] (vertical [0, f_max]);
+    In each knot's reference frame (cross products commute with rotations), the lever
+    p − r of a stance foot lies in the bounding box of its reach polytope (widened by
+    the yaw deviation) and each force component in [−f_max, f_max] (along the base z
+    axis [−f_max·sin(tilt), f_max]);
     each of the six lever × force products per stance foot and knot gets the four
     McCormick inequalities. k integrates k̇, starts and ends at zero and is bounded as
     in the conic stage. Fixed gaits only.
     """
-    from .kinematics import constraint_boxes
+    from .kinematics import lever_bounds
 
     sch = ctx.schedule
     k = sch.n_knots
     cons = ctx.constraints
-    centre, half = constraint_boxes(ctx)
-    ylo, yhi = ctx.yaw_range
-    delta = max(abs(ylo - ctx.yaw_ref), abs(yhi - ctx.yaw_ref))
-    r3 = ref_rotation3(ctx.yaw_ref)
+    lo_d, hi_d = lever_bounds(ctx)
+    rot = ctx.ref_rotations()
     fmax = friction_module.force_bound(ctx)
     contact = np.asarray(ctx.contact) > 0.5
     rate_terms: list = [0, 0, 0]  # type: ignore[type-arg]
@@ -253,25 +306,35 @@ def add_angular_mccormick(ctx: ModelContext) -> None:
         rows = np.nonzero(contact[:, leg])[0]
         if len(rows) == 0:
             continue
-        lever = ((ctx.feet(leg) - ctx.com) @ r3)[rows]  # ref-frame components
-        force = (ctx.forces[leg] @ r3)[rows]
-        widen = np.linalg.norm(centre[leg, :2]) * math.sin(delta) + 1e-3
-        lo_d = centre[leg] - half[leg] - np.array([widen, widen, 0.0])
-        hi_d = centre[leg] + half[leg] + np.array([widen, widen, 0.0])
-        f_lo = [-fmax, -fmax, 0.0]
+        lever = in_frames(ctx.feet(leg) - ctx.com, rot)[rows]  # reference-frame components
+        force = in_frames(ctx.forces[leg], rot)[rows]
+        # the ground pushes up: the force's component along the base z axis is at least
+        # −f_max·sin(tilt) when the base is tilted from the vertical
+        tilt = np.arccos(np.clip(rot[rows, 2, 2], -1.0, 1.0))
+        f_lo_z = -fmax * np.sin(tilt)
         n = len(rows)
 
-        prod = {(i, j): _mccormick(cons, lever[:, i], force[:, j], np.full(n, lo_d[i]), np.full(n, hi_d[i]),
-                                   f_lo[j], fmax, f"lever{i}_force{j}_{leg}")
-                for i, j in ((1, 2), (2, 1), (2, 0), (0, 2), (0, 1), (1, 0))}
+        def bounds_f(j: int) -> tuple[np.ndarray, float]:
+            return (f_lo_z, fmax) if j == 2 else (np.full(n, -fmax), fmax)
+
+        prod = {}
+        for i, j in ((1, 2), (2, 1), (2, 0), (0, 2), (0, 1), (1, 0)):
+            flo, fhi = bounds_f(j)
+            prod[i, j] = _mccormick(cons, lever[:, i], force[:, j], np.full(n, lo_d[leg, i]),
+                                    np.full(n, hi_d[leg, i]), flo, fhi, f"lever{i}_force{j}_{leg}")
         sel = np.zeros((k, n))
         sel[rows, np.arange(n)] = 1.0
         rate_terms[0] = rate_terms[0] + sel @ (prod[1, 2] - prod[2, 1])
         rate_terms[1] = rate_terms[1] + sel @ (prod[2, 0] - prod[0, 2])
         rate_terms[2] = rate_terms[2] + sel @ (prod[0, 1] - prod[1, 0])
+    rate_ref = cp.vstack(rate_terms).T  # reference frame
+    # back to world axes (R_ref is data): rate_world,k = R_ref,k rate_ref,k
+    rate = in_frames(rate_ref, np.transpose(rot, (0, 2, 1)))
     ang = cp.Variable((k, 3), name="angular_momentum_milp")
-    rate = cp.vstack(rate_terms).T  # ref frame
     dt = sch.dt[:, None]
     cons.append(ang[1:] == ang[:-1] + cp.multiply(dt, rate[:-1]))
     cons += [ang[0] == 0, ang[k - 1] == 0] + abs_le(ang, angular_momentum_bound(ctx))
+    body = body_angular_momentum(ctx)
+    ctx.extra["body_angular_momentum"] = body
+    cons += abs_le(ang - body, rotation_tolerance(ctx.problem.robot))
     ctx.extra["milp_angular_momentum"] = ang

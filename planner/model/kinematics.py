@@ -1,20 +1,30 @@
-"""Kinematic limits: foothold boxes (eq. 12) and the CoM box (eq. 15).
+"""Kinematic limits: foothold polytopes (eq. 12) and the CoM box (eq. 15).
 
-Eq. 12: each stance foot lies in a box around the CoM plus the yaw-rotated box
-centre of its leg, ``|Rrefᵀ(p_l − r − R(ψ) c_l)| ≤ d_l``. The boxes come from
-the robot model (an IK-checked inner approximation of what each leg reaches,
-relative to the CoM, in base axes). The box is written in the frame of the
-reference yaw ψ_ref (the middle of the yaw range); its half-widths are shrunk
-so that, for every yaw in the range, the constraint box stays inside the
-robot's base-frame box, and by the error bound of the piecewise-linear
-trigonometry. The constraint holds at every stance knot (not only at the
-transition), because the verifier runs IK at every knot.
+Eq. 12, per knot: each stance foot lies in its leg's reach polytope
+``P_l = {x : A_l x ≤ b_l}`` (:attr:`planner.robot.Robot.reach_polytopes`: an
+IK-checked inner approximation of what the leg reaches, foot relative to the
+CoM in base axes). The body's orientation at knot k is
+``R_k = R_ref,k · Rz(δψ_k)`` with the reference ``R_ref,k`` data
+(:mod:`planner.body_reference`) and the deviation δψ_k modelled by
+piecewise-linear cos/sin (:mod:`planner.model.yaw`). With ``c_l`` the leg's
+nominal foot, the linear constraint is
+
+    A_l (R_ref,kᵀ (p_l − r_k) − Rz~(δψ_k) c_l) ≤ b_l − A_l c_l − s_l,
+
+where Rz~ uses the chords. The true base-frame foot is
+``c_l + Rz(−δψ)(y)`` for the constrained ``y``; the shrink
+``s_l = ‖A_xy‖·(2ρ_l sin(D/2) + √2·ε·‖c_l,xy‖)`` (ρ_l the polytope's largest
+horizontal distance from ``c_l``, D the deviation bound, ε the chord error
+bound) keeps that point inside ``P_l`` for every deviation in range. The
+constraint holds at every stance knot (not only at the transition), because
+the verifier runs IK at every knot.
 
 Eq. 15, generalized to the current support: the CoM's horizontal position stays
 in a small box around the centroid of the stance feet (all four in the shift
 phases, three when one leg swings, the stance pair when a diagonal pair
-swings). This linear surrogate keeps the MILP's CoM well inside the support
-polygon, so the conic stage with exact angular dynamics stays feasible.
+swings), in each knot's heading frame. This linear surrogate keeps the MILP's
+CoM well inside the support polygon, so the conic stage with exact angular
+dynamics stays feasible.
 """
 
 from __future__ import annotations
@@ -24,9 +34,11 @@ import math
 import cvxpy as cp
 import numpy as np
 
-from .context import ModelContext, abs_le
+from ..body_reference import rotation_zyx
+from ..errors import InvalidInputError
+from .context import ModelContext, abs_le, in_frames
 from .gait import TROT_PAIRS
-from .yaw import max_chord_error
+from .yaw import deviation_range, max_chord_error
 
 
 def rot2(yaw: float) -> np.ndarray:
@@ -34,29 +46,72 @@ def rot2(yaw: float) -> np.ndarray:
     return np.array([[c, -s], [s, c]])
 
 
+def heading_xy(rows, yaw: np.ndarray):  # type: ignore[no-untyped-def]
+    """(n,2) components of the (n,2) rows in the heading frames Rz(yaw_k), yaw (n,) rad."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    ex = cp.multiply(c, rows[:, 0]) + cp.multiply(s, rows[:, 1])
+    ey = cp.multiply(-s, rows[:, 0]) + cp.multiply(c, rows[:, 1])
+    return cp.vstack([ex, ey]).T
+
+
+def deviation_shrink_m(ctx: ModelContext, radius_m: np.ndarray, centre_xy_m: np.ndarray) -> np.ndarray:
+    """How far (m) a point at horizontal ``radius_m`` from the pivot moves under any yaw deviation,
+    plus the chord error on a lever ``centre_xy_m`` (the nominal foot from the CoM)."""
+    lo, hi = deviation_range(ctx)
+    d = max(abs(lo), abs(hi))
+    return 2 * np.asarray(radius_m) * math.sin(d / 2) + math.sqrt(2) * max_chord_error(ctx) * np.asarray(centre_xy_m)
+
+
+def constraint_polytopes(ctx: ModelContext) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Per leg (A (m,3), b' (m,), c (3,)): eq. 12 as ``A y ≤ b'`` on ``y = R_refᵀ(p − r) − Rz~(δψ) c``."""
+    cached = ctx.extra.get("constraint_polytopes")
+    if cached is not None:
+        return cached  # type: ignore[no-any-return]
+    rob = ctx.problem.robot
+    out = []
+    for leg, poly in enumerate(rob.reach_polytopes):
+        c = np.asarray(rob.nominal_feet_m[leg], float)
+        a = np.asarray(poly.A, float)
+        rho = float(np.max(np.linalg.norm(np.asarray(poly.vertices)[:, :2] - c[:2], axis=1)))
+        shrink = np.linalg.norm(a[:, :2], axis=1) * deviation_shrink_m(ctx, rho, np.linalg.norm(c[:2]))
+        b = np.asarray(poly.b, float) - a @ c - shrink
+        if np.any(b <= 0.002):
+            raise InvalidInputError("<options>", "max_yaw_deviation_rad",
+                                    f"a yaw deviation of ±{ctx.problem.options.max_yaw_deviation_rad:g} rad "
+                                    f"leaves no kinematic room for the {('LF', 'RF', 'LH', 'RH')[leg]} foot; "
+                                    "use a smaller deviation")
+        out.append((a, b, c))
+    ctx.extra["constraint_polytopes"] = out
+    return out
+
+
 def constraint_boxes(ctx: ModelContext) -> tuple[np.ndarray, np.ndarray]:
-    """(centre (4,3), half-width (4,3)) of the per-leg boxes used in eq. 12."""
+    """(centre (4,3), half-width (4,3)) of the robot's inner reach boxes shrunk for the yaw deviation.
+
+    Used where a box is simpler than the polytope and an inner bound is enough: the swing's
+    mid-step reach (:mod:`planner.model.swing`).
+    """
     rob = ctx.problem.robot
     lo, hi = np.asarray(rob.reach_lower_m), np.asarray(rob.reach_upper_m)
     centre = (lo + hi) / 2
     half = (hi - lo) / 2
-    ylo, yhi = ctx.yaw_range
-    delta = max(abs(ylo - ctx.yaw_ref), abs(yhi - ctx.yaw_ref))
-    c, s = math.cos(delta), math.sin(delta)
-    err = max_chord_error(ctx) * np.linalg.norm(centre[:, :2], axis=1)
-    dx_b = half[:, 0] - err
-    dy_b = half[:, 1] - err
-    det = c * c - s * s
-    dx = (c * dx_b - s * dy_b) / det
-    dy = (c * dy_b - s * dx_b) / det
-    d = np.stack([dx, dy, half[:, 2]], axis=1)
-    if np.any(d[:, :2] <= 0.005):
-        from ..errors import InvalidInputError
+    rho = np.linalg.norm(half[:, :2], axis=1)
+    shrink = deviation_shrink_m(ctx, rho, np.linalg.norm(centre[:, :2], axis=1))
+    d = np.column_stack([half[:, 0] - shrink, half[:, 1] - shrink, half[:, 2]])
+    return centre, np.maximum(d, 0.002)
 
-        raise InvalidInputError("<arguments>", "goal.yaw",
-                                f"a turn of {math.degrees(ylo - yhi):.0f}° within one plan leaves no "
-                                "kinematic room for the feet; plan the turn in shorter pieces")
-    return centre, d
+
+def lever_bounds(ctx: ModelContext) -> tuple[np.ndarray, np.ndarray]:
+    """(lower (4,3), upper (4,3)) outer bounds of a stance foot relative to the CoM in R_ref axes, m."""
+    rob = ctx.problem.robot
+    lo = np.array([p.lower_m for p in rob.reach_polytopes])
+    hi = np.array([p.upper_m for p in rob.reach_polytopes])
+    lo_d, hi_d = deviation_range(ctx)
+    d = max(abs(lo_d), abs(hi_d))
+    r = np.maximum(np.linalg.norm(lo[:, :2], axis=1), np.linalg.norm(hi[:, :2], axis=1))
+    widen = r * math.sin(d) + 1e-3
+    pad = np.column_stack([widen, widen, np.zeros(4)])
+    return lo - pad, hi + pad
 
 
 def ref_rotation3(yaw_ref: float) -> np.ndarray:
@@ -117,35 +172,30 @@ def stability_radii(ctx: ModelContext) -> tuple[float, float, float]:
     return 0.45 * r4 / math.sqrt(2), 0.6 * r3 / math.sqrt(2), TROT_LINE_FRACTION * h
 
 
-def add_kinematics(ctx: ModelContext) -> None:
-    cons = ctx.constraints
-    centre, d = constraint_boxes(ctx)
-    rref = rot2(ctx.yaw_ref)
+def foot_in_frame(ctx: ModelContext, leg: int):  # type: ignore[no-untyped-def]
+    """(K,3) expression y of eq. 12 for ``leg``: R_refᵀ(p − r) − Rz~(δψ) c_l at every knot."""
+    _, _, c = constraint_polytopes(ctx)[leg]
     w = ctx.extra["yaw_interp"]
     cos_k = w @ ctx.cos_nodes
     sin_k = w @ ctx.sin_nodes
-    cr, sr = math.cos(ctx.yaw_ref), math.sin(ctx.yaw_ref)
-    cos_rel = cr * cos_k + sr * sin_k  # cos(ψ − ψref)
-    sin_rel = cr * sin_k - sr * cos_k  # sin(ψ − ψref)
+    e = in_frames(ctx.feet(leg) - ctx.com, ctx.ref_rotations())
+    rc = cp.vstack([c[0] * cos_k - c[1] * sin_k, c[0] * sin_k + c[1] * cos_k,
+                    np.full(ctx.n_knots, c[2])]).T
+    return e - rc
+
+
+def add_kinematics(ctx: ModelContext) -> None:
+    cons = ctx.constraints
     free = ctx.is_free()
     big = float(2 * np.max(np.abs(np.asarray(ctx.problem.robot.nominal_feet_m))) + 1.0)
-    for leg in range(4):
-        feet = ctx.feet(leg)
-        delta = feet - ctx.com
-        dx = delta[:, 0] * rref[0, 0] + delta[:, 1] * rref[1, 0]
-        dy = delta[:, 0] * rref[0, 1] + delta[:, 1] * rref[1, 1]
-        cx, cy, cz = centre[leg]
-        ex = dx - (cx * cos_rel - cy * sin_rel)
-        ey = dy - (cx * sin_rel + cy * cos_rel)
-        ez = delta[:, 2] - cz
+    for leg, (a, b, _) in enumerate(constraint_polytopes(ctx)):
+        y = foot_in_frame(ctx, leg)
         if free:
             relax = big * (1 - ctx.contact[:, leg])
-            for e, half in ((ex, d[leg, 0]), (ey, d[leg, 1]), (ez, d[leg, 2])):
-                cons += abs_le(e, half + relax)
+            cons.append(y @ a.T <= b[None, :] + cp.reshape(relax, (ctx.n_knots, 1), order="C") @ np.ones((1, len(b))))
         else:
             rows = np.nonzero(ctx.contact[:, leg] > 0.5)[0]
-            for e, half in ((ex, d[leg, 0]), (ey, d[leg, 1]), (ez, d[leg, 2])):
-                cons += abs_le(e[rows], half)
+            cons.append(y[rows] @ a.T <= np.tile(b, (len(rows), 1)))
     if ctx.stage == "milp":
         _add_com_box(ctx, big)
 
@@ -155,25 +205,30 @@ def _add_com_box(ctx: ModelContext, big: float) -> None:
     cons = ctx.constraints
     r4, r3, r2 = stability_radii(ctx)
     ctx.extra["com_box_radii_m"] = (r4, r3, r2)
-    rref = rot2(ctx.yaw_ref)
+    yaw = np.asarray(ctx.ref.yaw_rad)
     feet = [ctx.feet(leg)[:, :2] for leg in range(4)]
     com = ctx.com[:, :2]
-    # the boxes are centred where the CoM sits over that support in the nominal stance (the CoM
-    # of a real robot is not at the centre of its hips: Go1's is several cm off)
-    nominal = [np.asarray(ctx.problem.robot.nominal_feet_m[leg][:2], float) for leg in range(4)]
+    # the boxes are centred where the CoM sits over that support in the nominal stance of the
+    # knot's reference tilt (the CoM of a real robot is not at the centre of its hips: Go1's is
+    # several cm off; a pitched body puts the CoM h·sin θ behind its feet's centroid)
+    nominal = [np.asarray(ctx.problem.robot.nominal_feet_m[leg], float) for leg in range(4)]
+    zero = np.zeros_like(yaw)
+    tilt = rotation_zyx(zero, np.asarray(ctx.ref.pitch_rad), np.asarray(ctx.ref.roll_rad))  # heading frame
 
-    def offset(legs: list[int]) -> np.ndarray:
-        return -np.asarray(support_point(nominal, legs), float)  # CoM minus support point, base axes
+    def offset(legs: list[int], rows: np.ndarray) -> np.ndarray:
+        """(n,2) CoM minus support point in the heading frame of each row's knot."""
+        point = np.asarray(support_point(nominal, legs), float)  # base axes, from the CoM
+        return -(tilt[rows] @ point)[:, :2]
 
-    def box(err_xy, half, relax=None, legs=(0, 1, 2, 3)):  # type: ignore[no-untyped-def]
-        e = err_xy @ rref - offset(list(legs))[None, :]  # ref-frame components
+    def box(err_xy, rows, half, relax=None, legs=(0, 1, 2, 3)):  # type: ignore[no-untyped-def]
+        e = heading_xy(err_xy, yaw[rows]) - offset(list(legs), rows)  # heading-frame components
         rhs = half if relax is None else half + relax
         cons.extend(abs_le(e[:, 0], rhs))
         cons.extend(abs_le(e[:, 1], rhs))
 
     shift_rows = np.nonzero(~sch.in_swing_phase)[0]
     centroid4 = (feet[0] + feet[1] + feet[2] + feet[3]) / 4
-    box((com - centroid4)[shift_rows], r4)
+    box((com - centroid4)[shift_rows], shift_rows, r4)
     swing_rows = np.nonzero(sch.in_swing_phase)[0]
     if not ctx.is_free():
         cnt = ctx.contact[swing_rows]
@@ -185,7 +240,7 @@ def _add_com_box(ctx: ModelContext, big: float) -> None:
             rows_a = np.array(rows)
             cen = support_point(feet, legs)
             radius = {4: r4, 3: r3, 2: r2}.get(len(legs), r2)
-            box((com - cen)[rows_a], radius, legs=legs)
+            box((com - cen)[rows_a], rows_a, radius, legs=legs)
         return
     # free gait: which support applies at a swing knot depends on the gait binaries
     s_knot = sch.swing_of_knot(ctx.swing)[swing_rows]  # (S,4) expression
@@ -199,10 +254,10 @@ def _add_com_box(ctx: ModelContext, big: float) -> None:
         others = [o for o in range(4) if o != leg]
         cen = support_point(feet, others)
         single = s_knot[:, leg] - pair[pair_of[leg]]
-        box((com - cen)[swing_rows], r3, big * (1 - single), legs=others)
+        box((com - cen)[swing_rows], swing_rows, r3, big * (1 - single), legs=others)
     for p, (a, b) in enumerate(TROT_PAIRS):
         others = [o for o in range(4) if o not in (a, b)]
         cen = sum(feet[o] for o in others) / 2
-        box((com - cen)[swing_rows], r2, big * (1 - pair[p]), legs=others)
+        box((com - cen)[swing_rows], swing_rows, r2, big * (1 - pair[p]), legs=others)
     none = 1 - cp.sum(s_knot, axis=1) + pair[0] + pair[1]
-    box((com - centroid4)[swing_rows], r4, big * (1 - none))
+    box((com - centroid4)[swing_rows], swing_rows, r4, big * (1 - none))

@@ -21,7 +21,7 @@ import numpy as np
 
 from ..plan import LEGS
 from .context import ModelContext, abs_le
-from .kinematics import constraint_boxes, rot2
+from .kinematics import constraint_boxes, heading_xy
 
 
 def swing_height(ctx: ModelContext) -> float:
@@ -60,7 +60,8 @@ def add_swing(ctx: ModelContext) -> None:
     sch = ctx.schedule
     centre, d = constraint_boxes(ctx)
     h_sw = swing_height(ctx)
-    rref = rot2(ctx.yaw_ref)
+    yaw = np.asarray(ctx.ref.yaw_rad)
+    rot = ctx.ref_rotations()
     cons = ctx.constraints
     fh = ctx.footholds
     lift = lift_reach_m(ctx.problem.robot)
@@ -82,11 +83,14 @@ def add_swing(ctx: ModelContext) -> None:
         p1 = fh[np.array(nxt)]
         com = ctx.com[mids_a]
         mid = (p0 + p1) / 2
-        delta = (mid[:, :2] - com[:, :2]) @ rref
+        delta = heading_xy(mid[:, :2] - com[:, :2], yaw[mids_a])
         cons += abs_le(delta[:, 0] - centre[leg, 0], d[leg, 0])
         cons += abs_le(delta[:, 1] - centre[leg, 1], d[leg, 1])
         # apex over the step's midpoint: within the leg's straight-up reach above its nominal foot
-        top = float(ctx.problem.robot.nominal_feet_m[leg][2]) + float(lift[leg])
+        # (world height of the nominal foot below the CoM for the knot's reference orientation)
+        nominal = np.asarray(ctx.problem.robot.nominal_feet_m[leg], float)
+        top = rot[mids_a] @ nominal
+        top = top[:, 2] + float(lift[leg])
         cons.append(p0[:, 2] + h_sw - com[:, 2] <= top)
         cons.append(p1[:, 2] + h_sw - com[:, 2] <= top)
 

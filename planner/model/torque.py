@@ -3,8 +3,8 @@
 Quasi-static legs: a stance leg's joint torques are τ = J(q)ᵀ(−λ) (the foot
 pushes on the ground with −λ; leg inertia and joint accelerations are
 neglected). The planner replaces J(q) by J* at the nominal configuration
-(pinocchio, from the URDF) and the body yaw by the reference yaw, so the
-constraint is linear: |J*ᵀ Rrefᵀ λ| ≤ f·τ_max, with τ_max the URDF effort
+(pinocchio, from the URDF) and the body orientation by the knot's reference
+orientation, so the constraint is linear: |J*ᵀ R_refᵀ λ| ≤ f·τ_max, with τ_max the URDF effort
 limits and f = ``torque_limit_fraction`` a safety factor for the difference
 between J* and the Jacobian at the real configuration. The verifier computes
 the exact torques at the IK configurations of the plan.
@@ -16,24 +16,24 @@ import cvxpy as cp
 import numpy as np
 
 from .context import ModelContext, abs_le
-from .kinematics import ref_rotation3
 
 
 def torque_rows(ctx: ModelContext, leg: int, force):  # type: ignore[no-untyped-def]
     """(K, 3) joint torques of ``leg`` as a linear expression of its (K, 3) force, N·m.
 
-    Row k is λ_kᵀ M_k with M_k = R J: the nominal Jacobian J* in the reference-yaw frame,
-    or, after a torque repair, the Jacobian at the previous plan's IK configuration of knot k
-    in that knot's yaw frame (``Fixed.torque_jacobians``).
+    Row k is λ_kᵀ M_k with M_k = R_ref,k J: the nominal Jacobian J* in knot k's reference
+    orientation, or, after a torque repair, the Jacobian at the previous plan's IK configuration
+    of knot k in that knot's orientation (``Fixed.torque_jacobians``).
     """
     rob = ctx.problem.robot
     fixed = ctx.fixed
     if fixed is not None and fixed.torque_jacobians is not None:
         m = fixed.torque_jacobians[leg]  # (K, 3, 3)
-        cols = [sum(cp.multiply(force[:, i], m[:, i, j]) for i in range(3)) for j in range(3)]
-        return cp.vstack(cols).T
-    r3 = ref_rotation3(ctx.yaw_ref)
-    return force @ (r3 @ np.asarray(rob.foot_jacobians[leg]))
+    else:
+        m = ctx.ref_rotations() @ np.asarray(rob.foot_jacobians[leg])
+    cols = [sum(cp.multiply(force[:, i], m[:, i, j]) for i in range(3) if np.any(m[:, i, j] != 0.0))
+            for j in range(3)]
+    return cp.vstack(cols).T
 
 
 def torque_bounds(ctx: ModelContext, leg: int) -> np.ndarray:

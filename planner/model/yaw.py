@@ -1,12 +1,14 @@
-"""Body yaw with piecewise-linear sine and cosine (eq. 12's trigonometric terms).
+"""Body yaw: the reference yaw plus a deviation with piecewise-linear sine and cosine (eq. 12).
 
-One yaw node per slot boundary (ψ_0 is the start yaw). cos ψ and sin ψ are
-replaced by chords of N segments of the yaw range [start, goal] ± a pad; a
-segment binary per node selects the chord (Deits & Tedrake 2014). The
-implication "segment s ⇒ c = a_s ψ + b_s" is a big-M with the per-segment
-M = 1 + |slope|·π + |intercept| (a smaller M made such models infeasible).
-When the range fits one segment no binary is needed. Yaw changes by at most
-``max_yaw_step_rad`` per slot. Knots interpolate linearly between nodes.
+The reference yaw ψ_ref (:mod:`planner.body_reference`) is data; the model
+chooses a deviation δψ about the body's z axis at each slot boundary (node 0,
+the start, has δψ = 0), within ±``max_yaw_deviation_rad``. cos δψ and sin δψ
+are replaced by chords of segments of width at most ``SEGMENT_WIDTH_RAD`` of
+that range; with more than one segment a binary per node selects the chord
+(Deits & Tedrake 2014), with the per-segment big-M
+M = 1 + |slope|·π + |intercept|. The error bound of the chords depends on the
+deviation range only, not on the size of the turn. The deviation changes by at
+most ``max_yaw_step_rad`` per slot. Knots interpolate linearly between nodes.
 """
 
 from __future__ import annotations
@@ -19,13 +21,12 @@ import numpy as np
 from .context import ModelContext, abs_le
 
 SEGMENT_WIDTH_RAD = 0.35
-YAW_PAD_RAD = 0.12
 
 
-def yaw_range(start_yaw: float, goal_yaw: float) -> tuple[float, float]:
-    lo = min(start_yaw, goal_yaw) - YAW_PAD_RAD
-    hi = max(start_yaw, goal_yaw) + YAW_PAD_RAD
-    return lo, hi
+def deviation_range(ctx: ModelContext) -> tuple[float, float]:
+    """(lo, hi) of the yaw deviation δψ, rad."""
+    d = float(ctx.problem.options.max_yaw_deviation_rad)
+    return -d, d
 
 
 def segments(lo: float, hi: float) -> np.ndarray:
@@ -63,54 +64,52 @@ def interpolation_matrix(ctx: ModelContext) -> np.ndarray:
 def add_yaw(ctx: ModelContext) -> None:
     p = ctx.problem
     sch = ctx.schedule
-    lo, hi = ctx.yaw_range
+    lo, hi = deviation_range(ctx)
     breaks = segments(lo, hi)
     cs, ci, ss, si = chords(breaks)
     n_nodes = sch.n_slots  # variable nodes 1..N_t
-    psi = cp.Variable(n_nodes, name="yaw")
+    dev = cp.Variable(n_nodes, name="yaw_deviation")
     cons = ctx.constraints
-    start = p.start.yaw
-    nodes = cp.hstack([np.array([start]), psi])
-    cons += [psi >= lo, psi <= hi]
-    cons += abs_le(cp.diff(nodes), p.options.max_yaw_step_rad)
+    cons += [dev >= lo, dev <= hi]
+    dev_nodes = cp.hstack([np.zeros(1), dev])
+    cons += abs_le(cp.diff(dev_nodes), p.options.max_yaw_step_rad)
     n_seg = len(cs)
     if n_seg == 1:
-        c = cs[0] * psi + ci[0]
-        s = ss[0] * psi + si[0]
+        c = cs[0] * dev + ci[0]
+        s = ss[0] * dev + si[0]
     elif ctx.fixed is not None and ctx.fixed.yaw_segments is not None:
         fixed_seg = ctx.fixed.yaw_segments
-        cons += [psi >= breaks[fixed_seg], psi <= breaks[fixed_seg + 1]]
-        c = cp.multiply(cs[fixed_seg], psi) + ci[fixed_seg]
-        s = cp.multiply(ss[fixed_seg], psi) + si[fixed_seg]
+        cons += [dev >= breaks[fixed_seg], dev <= breaks[fixed_seg + 1]]
+        c = cp.multiply(cs[fixed_seg], dev) + ci[fixed_seg]
+        s = cp.multiply(ss[fixed_seg], dev) + si[fixed_seg]
     else:
         z = cp.Variable((n_nodes, n_seg), boolean=True, name="yaw_segments")
         ctx.yaw_segment_choice = z
         ctx.binaries += n_nodes * n_seg
-        c = cp.Variable(n_nodes, name="cos_yaw")
-        s = cp.Variable(n_nodes, name="sin_yaw")
+        c = cp.Variable(n_nodes, name="cos_yaw_deviation")
+        s = cp.Variable(n_nodes, name="sin_yaw_deviation")
         cons.append(cp.sum(z, axis=1) == 1)
-        cons.append(psi >= z @ breaks[:-1])
-        cons.append(psi <= z @ breaks[1:])
+        cons.append(dev >= z @ breaks[:-1])
+        cons.append(dev <= z @ breaks[1:])
         for seg in range(n_seg):
             mc = 1 + abs(cs[seg]) * math.pi + abs(ci[seg])
             ms = 1 + abs(ss[seg]) * math.pi + abs(si[seg])
-            cons += abs_le(c - (cs[seg] * psi + ci[seg]), mc * (1 - z[:, seg]))
-            cons += abs_le(s - (ss[seg] * psi + si[seg]), ms * (1 - z[:, seg]))
+            cons += abs_le(c - (cs[seg] * dev + ci[seg]), mc * (1 - z[:, seg]))
+            cons += abs_le(s - (ss[seg] * dev + si[seg]), ms * (1 - z[:, seg]))
         cons += [c >= -1, c <= 1, s >= -1, s <= 1]
-    c0 = np.array([math.cos(start)])
-    s0 = np.array([math.sin(start)])
-    ctx.yaw_nodes = nodes
-    ctx.cos_nodes = cp.hstack([c0, c])
-    ctx.sin_nodes = cp.hstack([s0, s])
+    ctx.yaw_deviation_nodes = dev_nodes
+    ctx.yaw_nodes = ctx.ref_nodes.yaw_rad + dev_nodes
+    ctx.cos_nodes = cp.hstack([np.ones(1), c])
+    ctx.sin_nodes = cp.hstack([np.zeros(1), s])
     ctx.extra["yaw_breaks"] = breaks
-    ctx.extra["yaw_var"] = psi
+    ctx.extra["yaw_var"] = dev
     ctx.extra["yaw_interp"] = interpolation_matrix(ctx)
 
 
 def max_chord_error(ctx: ModelContext) -> float:
-    """Upper bound on |chord − true| for cos/sin plus the knot-interpolation error."""
-    lo, hi = ctx.yaw_range
+    """Upper bound on |chord − true| for cos/sin of the deviation plus the knot-interpolation error."""
+    lo, hi = deviation_range(ctx)
     b = segments(lo, hi)
     w = float(np.max(np.diff(b)))
-    step = ctx.problem.options.max_yaw_step_rad
+    step = min(ctx.problem.options.max_yaw_step_rad, hi - lo)
     return w * w / 8 + (1 - math.cos(step / 2))
