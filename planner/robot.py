@@ -23,7 +23,7 @@ nominal standing configuration::
 relative to the TOML file, or an absolute path.
 
 Everything else (masses, inertia, hip positions, joint and effort limits, foot
-Jacobians, reach boxes) is computed from the URDF with pinocchio; nothing is
+Jacobians, reach boxes and polytopes) is computed from the URDF with pinocchio; nothing is
 typed by hand. Legs are always named ``LF RF LH RH`` (left-front, right-front,
 left-hind, right-hind), and arrays with one row per leg follow that order.
 
@@ -59,6 +59,45 @@ The grid check is a numerical certificate, not a proof: the reachable set is
 not convex in general, but with the margin on the joint limits and the dense
 final grid the box corners, faces and interior pass IK (tests check corners,
 centres and random points).
+
+Reach polytope (``reach_polytopes``, one :class:`ReachPolytope` per leg). A
+tighter inner model of the same set, in the same frame (foot relative to the
+nominal CoM, base axes): ``{p : A p <= b}`` with the 26 face normals of the
+axes, the edge diagonals and the corner diagonals (unit rows), as SL1M uses
+reachable-set polytopes. Built as follows:
+
+1. the same joint-limit margin (2 %) and FK grid as the box;
+2. a larger working region around the nominal foot: x within +-0.6 h, y within
+   +-0.35 h, z from nominal - 0.35 h to nominal + 0.6 h, intersected with the
+   box's separation rules (own side of the sagittal plane, front/hind split
+   gap); each offset ``b_i`` starts at the smaller of the support functions of
+   the FK grid and of that region along ``A_i``;
+3. each face is pulled in to where the ray from the nominal foot along its
+   normal leaves the IK-reachable set (7 bisections), but never inside the
+   reach box (``b_i >= `` the box's support), so the polytope contains the box;
+4. shrunk toward the nominal foot until every vertex, and then also every edge
+   mid-point, face centroid, the mid-points between the nominal foot and each
+   vertex and face centroid, and the vertex mean, pass IK within the margin
+   limits with an error below ``1e-4`` m: a failing point moves the faces it
+   lies on (all faces for the vertex mean) toward the nominal foot, by the
+   factor that brings the point to the farthest passing point on its way to
+   the nominal foot (at most halfway). Faces already at the box's support stay
+   there while the point lies on another face that can move, or else while a
+   face around it can (those of the neighbouring vertices, of the edge's ends,
+   of the face's vertices); only then may its own faces go inside the box,
+   first down to the box's axis chords through the nominal foot, then to
+   ``0.01 h`` from the nominal foot;
+5. faces that are not facets (fewer than three vertices) are dropped; vertices
+   come from ``scipy.spatial.HalfspaceIntersection`` around the nominal foot.
+
+A leg whose nominal foot and FK grid are the mirror image (about the base's
+x = 0 and/or y = 0 plane) of a leg already built gets that leg's polytope
+mirrored, once its vertices pass IK; HyQ is built once, Go1 twice (its knees
+all bend the same way). The same caveat as for the box applies: a numerical
+certificate on the checked points, not a proof (tests check vertices, edge
+mid-points, face centroids and random interior points with IK on the URDF
+limits). :meth:`Robot.reach_figures` turns the polytopes into step length and
+riser figures.
 """
 
 from __future__ import annotations
@@ -82,13 +121,17 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 from scipy.optimize import least_squares
+from scipy.spatial import HalfspaceIntersection, cKDTree
 
 from planner.errors import RobotError
 
-__all__ = ["LEGS", "Robot", "bundled_robots", "load_robot"]
+__all__ = ["LEGS", "MAX_BODY_PITCH_RAD", "ReachPolytope", "Robot", "bundled_robots", "load_robot"]
 
 LEGS: tuple[str, ...] = ("LF", "RF", "LH", "RH")
 """Leg names, always in this order: left-front, right-front, left-hind, right-hind."""
+
+MAX_BODY_PITCH_RAD: float = math.radians(25.0)
+"""Largest body pitch the planner allows; :meth:`Robot.reach_figures` reports the riser at it."""
 
 _LEG_SIGNS: dict[str, tuple[int, int]] = {
     "LF": (1, 1),
@@ -119,6 +162,15 @@ _FRONT_HIND_GAP_FRAC = 0.05
 _SHRINK_FACTOR = 0.9
 _REACH_IK_TOL_M = 1e-4
 _MIN_BOX_WIDTH_FRAC = 0.01
+# Reach-polytope construction (fractions of h): a larger working region than the box's.
+_POLY_WORK_HALF_X_FRAC = 0.60
+_POLY_WORK_HALF_Y_FRAC = 0.35
+_POLY_WORK_DOWN_FRAC = 0.35
+_POLY_WORK_UP_FRAC = 0.60
+_POLY_MIN_SHRINK = 0.5  # a failing point moves its faces at most halfway to the nominal foot
+_POLY_MAX_ITER = 200
+_POLY_RAY_BISECTIONS = 7
+_POLY_SHRINK_STEPS = (0.97, 0.93, 0.87, 0.8, 0.7, 0.6)
 
 _REVOLUTE_SHORTNAMES = {
     "JointModelRX",
@@ -366,6 +418,113 @@ class _LegKinematics:
         return best_q, best_err
 
 
+# --------------------------------------------------------------- reach polytope
+
+
+def _polytope_normals() -> np.ndarray:
+    """The 26 unit directions of the axes, the edge diagonals and the corner diagonals."""
+    dirs = np.array([d for d in product((-1, 0, 1), repeat=3) if any(d)], dtype=float)
+    return dirs / np.linalg.norm(dirs, axis=1)[:, None]
+
+
+_POLY_NORMALS = _polytope_normals()
+
+
+@dataclass(frozen=True)
+class _HRep:
+    """Vertices and incidences of ``{x : A x <= b}`` (facets only)."""
+
+    rows: np.ndarray  # indices of the kept faces in the input A
+    A: np.ndarray
+    b: np.ndarray
+    vertices: np.ndarray
+    facets: list[np.ndarray]  # per kept face: indices of its vertices
+    vertex_faces: list[np.ndarray]  # per vertex: indices (into A) of its faces
+    edges: list[tuple[int, int]]
+
+
+def _enumerate(A: np.ndarray, b: np.ndarray, interior: np.ndarray, scale: float) -> _HRep:
+    """Vertices, facets and edges of the bounded polytope ``{A x <= b}`` around ``interior``.
+
+    Faces without three affinely independent vertices (redundant or touching the
+    polytope in an edge or a vertex only) are dropped.
+    """
+    hs = HalfspaceIntersection(np.hstack([A, -b[:, None]]), interior)
+    tol = 1e-7 * scale
+    verts: list[np.ndarray] = []
+    for p in hs.intersections:
+        if all(float(np.abs(p - v).max()) > tol for v in verts):
+            verts.append(p)
+    V = np.array(verts)
+    active = np.abs(V @ A.T - b[None, :]) < tol  # (v, m)
+    keep = []
+    for i in range(A.shape[0]):
+        idx = np.flatnonzero(active[:, i])
+        if len(idx) >= 3 and np.linalg.matrix_rank(V[idx] - V[idx].mean(axis=0), tol) >= 2:
+            keep.append(i)
+    A2, b2, act = A[keep], b[keep], active[:, keep]
+    facets = [np.flatnonzero(act[:, k]) for k in range(len(keep))]
+    vertex_faces = [np.flatnonzero(act[j]) for j in range(len(V))]
+    edges = [
+        (j, k)
+        for j in range(len(V))
+        for k in range(j + 1, len(V))
+        if int(np.count_nonzero(act[j] & act[k])) >= 2
+    ]
+    return _HRep(np.array(keep, dtype=int), A2, b2, V, facets, vertex_faces, edges)
+
+
+@dataclass(frozen=True, eq=False)
+class ReachPolytope:
+    """Inner approximation of one leg's reachable foot positions: ``{p : A p <= b}``.
+
+    Same frame as the reach box: foot position relative to the nominal CoM, base
+    axes. Rows of ``A`` have unit norm; every face is a facet (no redundant rows);
+    ``vertices`` are the polytope's vertices. Read-only arrays.
+    """
+
+    A: np.ndarray
+    b: np.ndarray
+    vertices: np.ndarray
+
+    def contains(self, point: np.ndarray, tol_m: float = 1e-9) -> bool:
+        """True if ``point`` (3,) satisfies every face within ``tol_m`` metres."""
+        p = np.asarray(point, dtype=float).reshape(3)
+        return bool(np.all(self.A @ p <= self.b + tol_m))
+
+    @property
+    def lower_m(self) -> np.ndarray:
+        """(3,) lower corner of the polytope's bounding box."""
+        return self.vertices.min(axis=0)
+
+    @property
+    def upper_m(self) -> np.ndarray:
+        """(3,) upper corner of the polytope's bounding box."""
+        return self.vertices.max(axis=0)
+
+    def chord(self, point: np.ndarray, direction: np.ndarray) -> tuple[float, float]:
+        """``(t_min, t_max)``: the segment ``point + t direction`` inside the polytope.
+
+        ``point`` must be inside; ``t_min <= 0 <= t_max``.
+        """
+        p = np.asarray(point, dtype=float).reshape(3)
+        d = np.asarray(direction, dtype=float).reshape(3)
+        slack = self.b - self.A @ p
+        rate = self.A @ d
+        pos, neg = rate > 1e-12, rate < -1e-12
+        t_max = float(np.min(slack[pos] / rate[pos])) if pos.any() else math.inf
+        t_min = float(np.max(slack[neg] / rate[neg])) if neg.any() else -math.inf
+        return t_min, t_max
+
+    def __repr__(self) -> str:
+        lo, hi = self.lower_m, self.upper_m
+        span = ", ".join(
+            f"{ax} [{lo[k]:+.3f}, {hi[k]:+.3f}]" for k, ax in enumerate("xyz")
+        )
+        return f"ReachPolytope({len(self.b)} faces, {len(self.vertices)} vertices, {span} m)"
+
+
+
 # --------------------------------------------------------------------------- robot
 
 
@@ -381,6 +540,8 @@ class Robot:
 
     Arrays with a leg axis have their rows in :data:`LEGS` order. All arrays are
     read-only (robots are cached and shared); do not modify ``model``.
+    ``reach_lower_m``/``reach_upper_m`` (4, 3) are the reach boxes and
+    ``reach_polytopes`` (one per leg, :data:`LEGS` order) the reach polytopes.
     """
 
     name: str
@@ -400,6 +561,7 @@ class Robot:
     nominal_feet_m: np.ndarray
     reach_lower_m: np.ndarray
     reach_upper_m: np.ndarray
+    reach_polytopes: tuple[ReachPolytope, ...]
     foot_jacobians: np.ndarray
     torque_limits_nm: np.ndarray
     joint_lower_rad: np.ndarray
@@ -709,6 +871,233 @@ def _reach_box(
     return lo, hi
 
 
+def _reach_polytope(
+    kin: _LegKinematics,
+    leg: str,
+    nominal_foot: np.ndarray,
+    com_offset: np.ndarray,
+    x_split: float,
+    height: float,
+    box_lo: np.ndarray,
+    box_hi: np.ndarray,
+    source: str,
+    candidates: Iterable[tuple[np.ndarray, np.ndarray]] = (),
+) -> ReachPolytope:
+    """Inner polytope of the leg's reachable set (see the module docstring).
+
+    ``candidates`` are ``(A, b)`` of the mirror images of other legs' polytopes,
+    for a leg whose kinematics mirror theirs: the first one that lies within the
+    working region and whose vertices pass IK is used as is.
+    """
+    lower_q, upper_q = kin.lower_rad[leg], kin.upper_rad[leg]
+    margin = _LIMIT_MARGIN_FRAC * (upper_q - lower_q)
+    lo_q, hi_q = lower_q + margin, upper_q - margin
+    A = _POLY_NORMALS
+    p0 = nominal_foot
+    centre = A @ p0
+    # Working region and separation rules, as a box.
+    work_lo = p0 - height * np.array(
+        [_POLY_WORK_HALF_X_FRAC, _POLY_WORK_HALF_Y_FRAC, _POLY_WORK_DOWN_FRAC]
+    )
+    work_hi = p0 + height * np.array(
+        [_POLY_WORK_HALF_X_FRAC, _POLY_WORK_HALF_Y_FRAC, _POLY_WORK_UP_FRAC]
+    )
+    sx, sy = _LEG_SIGNS[leg]
+    y_min_base = _SAGITTAL_FRAC * abs(p0[1] + com_offset[1])
+    if sy > 0:
+        work_lo[1] = max(work_lo[1], y_min_base - com_offset[1])
+    else:
+        work_hi[1] = min(work_hi[1], -y_min_base - com_offset[1])
+    gap = _FRONT_HIND_GAP_FRAC * height
+    if sx > 0:
+        work_lo[0] = max(work_lo[0], x_split + gap)
+    else:
+        work_hi[0] = min(work_hi[0], x_split - gap)
+
+    def box_support(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        return np.maximum(A * lo, A * hi).sum(axis=1)
+
+    verdicts: dict[tuple[float, ...], bool] = {}
+    last_q: list[np.ndarray | None] = [None]
+
+    def passes(point: np.ndarray, warm: bool = False) -> bool:
+        """IK within the margin limits; ``warm``: a quick search from the last
+        solution and the nearest FK grid point (it may miss a reachable point,
+        which only makes the polytope smaller)."""
+        key = tuple(np.round(point, 12).tolist())
+        if key not in verdicts:
+            seed = kin._nearest_seed(leg, point)
+            if warm and last_q[0] is not None and seed is not None:
+                ok = False
+                for start in (last_q[0], seed):
+                    q, err = kin._dls(leg, point, start, lo_q, hi_q, _REACH_IK_TOL_M, 25)
+                    if err < _REACH_IK_TOL_M:
+                        ok = True
+                        break
+            else:
+                q, err = kin.ik(leg, point, seed, _REACH_IK_TOL_M, lo_q, hi_q, robust=False)
+                ok = err < _REACH_IK_TOL_M
+            verdicts[key] = ok
+            if ok:
+                last_q[0] = q
+        return verdicts[key]
+
+    for cand_a, cand_b in candidates:
+        if np.any(cand_b - cand_a @ p0 <= 0):
+            continue
+        rep = _enumerate(cand_a, cand_b, p0, height)
+        inside = np.all(rep.vertices >= work_lo - 1e-9) and np.all(rep.vertices <= work_hi + 1e-9)
+        if inside and all(passes(v) for v in rep.vertices):
+            return ReachPolytope(
+                A=_readonly(rep.A), b=_readonly(rep.b), vertices=_readonly(rep.vertices)
+            )
+
+    # Outer offsets: support of the FK grid and of the working region; then each
+    # face is pulled in to where the ray from the nominal foot along its normal
+    # leaves the IK-reachable set (bisection).
+    outer = np.minimum((kin.seed_p[leg] @ A.T).max(axis=0), box_support(work_lo, work_hi))
+    b = outer.copy()
+    for i, n in enumerate(A):
+        t_ok, t_bad = 0.0, float(outer[i] - centre[i])
+        last_q[0] = kin.q_leg_nominal[leg]
+        if t_bad <= 0 or passes(p0 + t_bad * n):
+            continue
+        for _ in range(_POLY_RAY_BISECTIONS):
+            t = 0.5 * (t_ok + t_bad)
+            if passes(p0 + t * n, warm=True):
+                t_ok = t
+            else:
+                t_bad = t
+        b[i] = centre[i] + t_ok
+    # Floors: first the whole reach box, then (if a face must go further in) only
+    # the box's axis chords through the nominal foot, then near the nominal foot.
+    axis_pts = np.array(
+        [np.where(np.arange(3) == k, v, p0) for k in range(3) for v in (box_lo[k], box_hi[k])]
+    )
+    last_floor = centre + _MIN_BOX_WIDTH_FRAC * height
+    floors = np.array(
+        [
+            np.maximum(box_support(box_lo, box_hi), last_floor),
+            np.maximum((axis_pts @ A.T).max(axis=0), last_floor),
+            last_floor,
+        ]
+    )  # (level, face)
+    level = np.zeros(len(b), dtype=int)
+    b = np.maximum(b, floors[0])
+
+    dense = False
+    for _ in range(_POLY_MAX_ITER):
+        rep = _enumerate(A, b, p0, height)
+        factor = np.ones(len(b))
+        failed = False
+        for point, faces, around in _check_points(rep, p0, dense):
+            if passes(point):
+                continue
+            failed = True
+            scale = _POLY_MIN_SHRINK
+            for s in _POLY_SHRINK_STEPS:  # the farthest passing point toward the nominal foot
+                if passes(p0 + s * (point - p0)):
+                    scale = s
+                    break
+            # Faces at their floor move last: first the free faces the point lies
+            # on, else the free faces around it, else (going below the floor) its own.
+            rows = rep.rows[faces]
+            free = rows[b[rows] > floors[level[rows], rows] + 1e-12]
+            if not len(free):
+                near = rep.rows[around]
+                free = near[b[near] > floors[level[near], near] + 1e-12]
+            moved = free if len(free) else rows
+            factor[moved] = np.minimum(factor[moved], scale)
+        if not failed:
+            if dense:
+                break
+            dense = True
+            continue
+        new_b = centre + factor * (b - centre)
+        for k in np.flatnonzero(factor < 1.0).tolist():
+            while b[k] <= floors[level[k], k] + 1e-12 and level[k] < len(floors) - 1:
+                level[k] += 1  # stuck at this floor: fall back to the next one
+            new_b[k] = max(new_b[k], floors[level[k], k])
+        if np.allclose(new_b, b, rtol=0.0, atol=1e-12):
+            raise RobotError(
+                source, "nominal", f"reach polytope of {leg} cannot be certified by IK"
+            )
+        b = new_b
+    else:
+        raise RobotError(source, "nominal", f"reach polytope of {leg} did not converge")
+    return ReachPolytope(A=_readonly(rep.A), b=_readonly(rep.b), vertices=_readonly(rep.vertices))
+
+
+def _mirror_candidates(
+    kin: _LegKinematics,
+    built: list[ReachPolytope],
+    feet: np.ndarray,
+    com_offset: np.ndarray,
+    i: int,
+    height: float,
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """``(A, b)`` of the mirror images of the polytopes already built, for leg ``i``.
+
+    Mirrors are about the base's sagittal (y = 0) and/or frontal (x = 0) planes,
+    kept only when they map the other leg's nominal foot onto leg ``i``'s and
+    its whole FK grid (1000 foot positions) onto leg ``i``'s FK grid.
+    """
+    out = []
+    sx, sy = _LEG_SIGNS[LEGS[i]]
+    tol = 1e-9 * height
+    tree = cKDTree(kin.seed_p[LEGS[i]])
+    for j, poly in enumerate(built):
+        tx, ty = _LEG_SIGNS[LEGS[j]]
+        mirror = np.array([sx * tx, sy * ty, 1.0])
+        image = mirror * (feet[j] + com_offset) - com_offset
+        if float(np.abs(image - feet[i]).max()) > tol:
+            continue
+        grid = mirror * (kin.seed_p[LEGS[j]] + com_offset) - com_offset
+        dist, _ = tree.query(grid, distance_upper_bound=2 * tol)
+        if not np.all(dist <= tol) or len(grid) != tree.n:
+            continue
+        # a p <= b  <=>  (M a) p' <= b + a c - (M a) c  for p' = M (p + c) - c
+        a_new = poly.A * mirror
+        out.append((a_new, poly.b + poly.A @ com_offset - a_new @ com_offset))
+    return out
+
+
+def _check_points(
+    rep: _HRep, p0: np.ndarray, dense: bool
+) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Points that must pass IK, with the faces (indices into ``rep.A``) to move if not.
+
+    Each entry is ``(point, faces it lies on, faces around it)``. Vertices; if
+    ``dense``, also edge mid-points, face centroids, the mid-points between the
+    nominal foot and each vertex and face centroid (same faces), and the vertex
+    mean (every face). The faces around a vertex are those of its neighbours,
+    around an edge those of its ends, around a face those of its vertices.
+    """
+    V = rep.vertices
+    vf = rep.vertex_faces
+    neighbours: list[list[int]] = [[] for _ in V]
+    for j, k in rep.edges:
+        neighbours[j].append(k)
+        neighbours[k].append(j)
+
+    def faces_of(idx: Iterable[int]) -> np.ndarray:
+        return np.unique(np.concatenate([vf[j] for j in idx]))
+
+    out = [(V[j], vf[j], faces_of([j, *neighbours[j]])) for j in range(len(V))]
+    if not dense:
+        return out
+    for j, k in rep.edges:
+        out.append((0.5 * (V[j] + V[k]), np.intersect1d(vf[j], vf[k]), faces_of([j, k])))
+    n_vert_edge = len(out)
+    for i, idx in enumerate(rep.facets):
+        out.append((V[idx].mean(axis=0), np.array([i]), faces_of(idx)))
+    inner = out[: len(V)] + out[n_vert_edge:]
+    out.extend([(0.5 * (point + p0), on, around) for point, on, around in inner])
+    every = np.arange(len(rep.b))
+    out.append((V.mean(axis=0), every, every))
+    return out
+
+
 def _load(toml_path: Path) -> Robot:
     source = str(toml_path)
     cfg = _read_toml(toml_path)
@@ -849,6 +1238,14 @@ def _load(toml_path: Path) -> Robot:
         _reach_box(kin, leg, feet[i], com_offset, x_split, com_height, source)
         for i, leg in enumerate(LEGS)
     ]
+    polytopes: list[ReachPolytope] = []
+    for i, leg in enumerate(LEGS):
+        polytopes.append(
+            _reach_polytope(
+                kin, leg, feet[i], com_offset, x_split, com_height, boxes[i][0], boxes[i][1],
+                source, _mirror_candidates(kin, polytopes, feet, com_offset, i, com_height),
+            )
+        )  # fmt: skip
     return Robot(
         name=name,
         description=description,
@@ -867,6 +1264,7 @@ def _load(toml_path: Path) -> Robot:
         nominal_feet_m=_readonly(feet),
         reach_lower_m=_readonly(np.array([b[0] for b in boxes])),
         reach_upper_m=_readonly(np.array([b[1] for b in boxes])),
+        reach_polytopes=tuple(polytopes),
         foot_jacobians=_readonly(jacobians),
         torque_limits_nm=_readonly(np.array([effort[leg] for leg in LEGS])),
         joint_lower_rad=_readonly(np.array([lower[leg] for leg in LEGS])),

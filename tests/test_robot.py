@@ -13,7 +13,7 @@ import pinocchio as pin
 import pytest
 
 from planner.errors import RobotError
-from planner.robot import LEGS, Robot, bundled_robots, load_robot
+from planner.robot import LEGS, ReachPolytope, Robot, bundled_robots, load_robot
 
 ROBOTS = ["hyq", "go1"]
 BUNDLED_DIR = Path(__file__).resolve().parents[1] / "planner" / "robots"
@@ -434,3 +434,115 @@ def test_missing_and_unknown_keys(tmp_path: Path) -> None:
     path.write_text("masss = 3\n" + _hyq_toml(urdf))
     err = _error(path)
     assert err.field == "masss" and "unknown key" in err.reason
+
+
+# ------------------------------------------------------------------------ reach polytope
+
+
+def polytope_points(poly: ReachPolytope) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(vertices, edge mid-points, face centroids), recomputed from A, b and the vertices."""
+    verts = poly.vertices
+    on_face = np.abs(verts @ poly.A.T - poly.b) < 1e-8  # (v, m)
+    edges = [
+        0.5 * (verts[j] + verts[k])
+        for j in range(len(verts))
+        for k in range(j + 1, len(verts))
+        if np.count_nonzero(on_face[j] & on_face[k]) >= 2
+    ]
+    centroids = [verts[on_face[:, i]].mean(axis=0) for i in range(len(poly.b))]
+    return verts, np.array(edges), np.array(centroids)
+
+
+def random_interior(poly: ReachPolytope, rng: np.random.Generator, n: int) -> np.ndarray:
+    weights = rng.dirichlet(np.full(len(poly.vertices), 0.3), size=n)
+    return weights @ poly.vertices
+
+
+def test_reach_polytope_shape(robot: Robot) -> None:
+    assert len(robot.reach_polytopes) == 4
+    for i, poly in enumerate(robot.reach_polytopes):
+        m = len(poly.b)
+        assert poly.A.shape == (m, 3) and poly.b.shape == (m,) and poly.vertices.shape[1] == 3
+        assert m > 6, (robot.name, LEGS[i], m)
+        np.testing.assert_allclose(np.linalg.norm(poly.A, axis=1), 1.0, atol=1e-12)
+        # no duplicated normals, no redundant face: every face holds >= 3 vertices
+        assert len({tuple(np.round(a, 9)) for a in poly.A}) == m
+        on_face = np.abs(poly.vertices @ poly.A.T - poly.b) < 1e-8
+        assert np.all(on_face.sum(axis=0) >= 3)
+        assert np.all(on_face.sum(axis=1) >= 3)  # each vertex is a corner
+        assert np.all(poly.vertices @ poly.A.T <= poly.b + 1e-9)
+        # strictly inside: the nominal foot
+        assert np.all(poly.A @ robot.nominal_feet_m[i] < poly.b - 1e-3 * robot.com_height_m)
+        np.testing.assert_allclose(poly.lower_m, poly.vertices.min(axis=0))
+        np.testing.assert_allclose(poly.upper_m, poly.vertices.max(axis=0))
+        with pytest.raises(ValueError):
+            poly.b[0] = 1.0
+        text = repr(poly)
+        assert f"{m} faces" in text and f"{len(poly.vertices)} vertices" in text
+
+
+def test_reach_polytope_contains_the_box(robot: Robot) -> None:
+    """At least as large as the reach box: it holds all 8 corners, so every axis chord."""
+    for i, poly in enumerate(robot.reach_polytopes):
+        lo, hi = robot.reach_lower_m[i], robot.reach_upper_m[i]
+        for corner in leg_box_grid(robot, i, 2):
+            assert poly.contains(corner), (robot.name, LEGS[i], corner)
+        p0 = robot.nominal_feet_m[i]
+        for k, axis in enumerate(np.eye(3)):
+            t_min, t_max = poly.chord(p0, axis)
+            assert p0[k] + t_max >= hi[k] - 1e-9 and p0[k] + t_min <= lo[k] + 1e-9
+        # and it reaches further than the box: larger in every axis, up and down
+        assert np.all(poly.upper_m - poly.lower_m > hi - lo + 0.02 * robot.com_height_m)
+        t_min, t_max = poly.chord(p0, np.array([0.0, 0.0, 1.0]))
+        assert p0[2] + t_max > hi[2] + 0.05 * robot.com_height_m
+
+
+def test_reach_polytope_points_pass_ik(robot: Robot) -> None:
+    rng = np.random.default_rng(3)
+    for i, leg in enumerate(LEGS):
+        poly = robot.reach_polytopes[i]
+        verts, edges, centroids = polytope_points(poly)
+        assert len(edges) == len(verts) + len(poly.b) - 2  # Euler: V - E + F = 2
+        for p in [*verts, *edges, *centroids, *random_interior(poly, rng, 20)]:
+            q, err = robot.leg_ik(leg, p)
+            assert err < 1e-4, (robot.name, leg, p, err)
+            assert np.all(q >= robot.joint_lower_rad[i]) and np.all(q <= robot.joint_upper_rad[i])
+            assert np.linalg.norm(robot.foot_position(leg, q) - p) < 1e-4
+
+
+def test_reach_polytope_ik_check_can_fail(robot: Robot) -> None:
+    """The vertex check discriminates: the polytope grown by 50 % has unreachable vertices."""
+    for i, leg in enumerate(LEGS):
+        poly = robot.reach_polytopes[i]
+        p0 = robot.nominal_feet_m[i]
+        grown = p0 + 1.5 * (poly.vertices - p0)
+        errors = [robot.leg_ik(leg, p)[1] for p in grown]
+        assert max(errors) > 1e-3, (robot.name, leg)
+
+
+def test_reach_polytope_separation(robot: Robot) -> None:
+    """Same rules as the boxes: own side of the sagittal plane, front and hind apart."""
+    nominal_y_base = robot.nominal_feet_m[:, 1] + robot.com_offset_m[1]
+    for i, leg in enumerate(LEGS):
+        y_base = robot.reach_polytopes[i].vertices[:, 1] + robot.com_offset_m[1]
+        assert np.all(SIGNS[leg][1] * y_base >= 0.3 * abs(nominal_y_base[i]) - 1e-9)
+    front_min_x = min(p.lower_m[0] for p in robot.reach_polytopes[:2])
+    hind_max_x = max(p.upper_m[0] for p in robot.reach_polytopes[2:])
+    assert front_min_x > hind_max_x
+
+
+def test_reach_polytope_contains(robot: Robot) -> None:
+    rng = np.random.default_rng(4)
+    for i, poly in enumerate(robot.reach_polytopes):
+        p0 = robot.nominal_feet_m[i]
+        assert poly.contains(p0)
+        for v in poly.vertices:
+            assert poly.contains(v)
+            assert not poly.contains(v + 1e-6 * (v - p0) / np.linalg.norm(v - p0))
+            assert poly.contains(v + 1e-6 * (v - p0) / np.linalg.norm(v - p0), tol_m=1e-5)
+        for p in random_interior(poly, rng, 20):
+            assert poly.contains(p)
+        # outside the bounding box: never contained
+        for k in range(3):
+            assert not poly.contains(np.where(np.arange(3) == k, poly.upper_m[k] + 1e-6, p0))
+            assert not poly.contains(np.where(np.arange(3) == k, poly.lower_m[k] - 1e-6, p0))
