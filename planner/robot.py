@@ -172,9 +172,6 @@ _POLY_MAX_ITER = 200
 _POLY_RAY_BISECTIONS = 7
 _POLY_SHRINK_STEPS = (0.97, 0.93, 0.87, 0.8, 0.7, 0.6)
 
-MAX_BODY_PITCH_RAD = math.radians(25.0)
-"""Largest body pitch the planner's reference uses, rad (also the pitch of the reach figures)."""
-
 _REVOLUTE_SHORTNAMES = {
     "JointModelRX",
     "JointModelRY",

@@ -39,6 +39,7 @@ RESIDUAL_TOL_FRACTION = 1e-3  # SCP stops when |k̇ − Σ(p−r)×λ| < this ×
 FIRST_TRUST_RADIUS_M = 0.3  # trust region of footholds and CoM about the MILP motion, first SCP step
 TRUST_RADIUS_M = 0.05  # trust region of the following SCP steps (halved when progress stalls)
 SWING_MIN_CLEARANCE_M = 0.03  # a lowered swing apex stays this far above the terrain under the step
+SWING_EDGE_CLEARANCE_M = 0.02  # swing knots this far above the terrain under their segments (model: 0.03)
 SWING_IK_TOL_M = 1e-3  # swing knots must be reachable by IK within this distance
 TORQUE_REPAIR_ROUNDS = 4  # stage-2 re-solves with tightened joint torque limits after a torque failure
 TORQUE_REPAIR_TARGET = 0.97  # a repaired joint aims at this fraction of its URDF torque limit
@@ -322,34 +323,51 @@ def _reachable_arc(problem: Problem, leg: int, p0: np.ndarray, p1: np.ndarray, n
                    lowest: float, com: np.ndarray, rot: np.ndarray) -> np.ndarray:
     """Swing positions (n,3) from p0 to p1; the apex is lowered (not below ``lowest``) until IK reaches every knot.
 
-    The model bounds the apex over the step's midpoint only; near the edge of the reach box a
-    high arc can leave the leg's workspace at other knots, which the verifier's IK would reject.
+    Every knot after lift-off is kept ``SWING_MIN_CLEARANCE_M`` above the terrain under the
+    straight segments to its neighbours (the flight to touch-down included), so the drawn path
+    clears a step's edge, not only the terrain below the knots. The model bounds the apex over
+    the step's midpoint only; near the edge of the reach polytope a high arc can leave the leg's
+    workspace at other knots, which the verifier's IK would reject.
     """
     phase = np.arange(n) / n
     robot = problem.robot
-    best = swing_positions(p0, p1, phase, apex)
-    for a in np.linspace(apex, max(lowest, min(apex, lowest)), 6):
-        arc = swing_positions(p0, p1, phase, float(a))
-        ok = True
-        for i in range(n):
-            rel = rot[i].T @ (arc[i] - com[i])  # base axes
-            if robot.leg_ik(LEGS[leg], rel)[1] > SWING_IK_TOL_M:
-                ok = False
-                break
-        if ok:
-            return arc
-        best = arc
+    best = None
+    for hold in (1.0, 0.5, 0.0):
+        xy = np.vstack([swing_positions(p0, p1, phase, apex, hold=hold)[:, :2], p1[None, :2]])  # apex: z only
+        seg = np.array([_segment_ground(problem, xy[i], xy[i + 1]) for i in range(n)])
+        floor = np.full(n, -math.inf)
+        floor[1:] = np.maximum(seg[:-1], seg[1:]) + SWING_EDGE_CLEARANCE_M
+        for a in np.linspace(apex, max(lowest, min(apex, lowest)), 6):
+            arc = swing_positions(p0, p1, phase, float(a), floor, hold)
+            ok = True
+            for i in range(n):
+                rel = rot[i].T @ (arc[i] - com[i])  # base axes
+                if robot.leg_ik(LEGS[leg], rel)[1] > SWING_IK_TOL_M:
+                    ok = False
+                    break
+            if ok:
+                return arc
+            if best is None:
+                best = arc
+    assert best is not None
     return best
 
 
 def _path_height(problem: Problem, p0: np.ndarray, p1: np.ndarray) -> float:
+    top = _segment_ground(problem, p0, p1)
+    return top if math.isfinite(top) else max(p0[2], p1[2])
+
+
+def _segment_ground(problem: Problem, a: np.ndarray, b: np.ndarray) -> float:
+    """Highest terrain top under the horizontal span of the segment a→b (−inf over no surface), m."""
+    n = max(2, int(math.ceil(float(np.linalg.norm(b[:2] - a[:2])) / 0.005)) + 1)
     top = -math.inf
-    for s in np.linspace(0.0, 1.0, 9):
-        x, y = (1 - s) * p0[:2] + s * p1[:2]
+    for s in np.linspace(0.0, 1.0, n):
+        x, y = (1 - s) * a[:2] + s * b[:2]
         h = problem.terrain.height_at(float(x), float(y))
         if h is not None:
             top = max(top, h)
-    return top if math.isfinite(top) else max(p0[2], p1[2])
+    return top
 
 
 def _foothold_surfaces(ctx: ModelContext) -> np.ndarray:

@@ -184,6 +184,17 @@ def foot_in_frame(ctx: ModelContext, leg: int):  # type: ignore[no-untyped-def]
     return e - rc
 
 
+def reach_constraints(ctx: ModelContext, leg: int, points, rows: np.ndarray) -> list:  # type: ignore[no-untyped-def, type-arg]
+    """Eq. 12 for (n,3) foot ``points`` (expressions) relative to the CoM at knots ``rows``."""
+    a, b, c = constraint_polytopes(ctx)[leg]
+    w = ctx.extra["yaw_interp"][rows]
+    cos_k = w @ ctx.cos_nodes
+    sin_k = w @ ctx.sin_nodes
+    e = in_frames(points - ctx.com[rows], ctx.ref_rotations()[rows])
+    rc = cp.vstack([c[0] * cos_k - c[1] * sin_k, c[0] * sin_k + c[1] * cos_k, np.full(len(rows), c[2])]).T
+    return [(e - rc) @ a.T <= np.tile(b, (len(rows), 1))]
+
+
 def add_kinematics(ctx: ModelContext) -> None:
     cons = ctx.constraints
     free = ctx.is_free()

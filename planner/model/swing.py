@@ -21,7 +21,11 @@ import numpy as np
 
 from ..plan import LEGS
 from .context import ModelContext, abs_le
-from .kinematics import constraint_boxes, heading_xy
+from .kinematics import constraint_boxes, heading_xy, reach_constraints
+
+# a swing knot next to lift-off (touch-down) is this far above the higher of the two footholds,
+# straight above the lift-off (touch-down) foothold: the foot clears a step's edge next to it
+EDGE_CLEARANCE_M = 0.03
 
 
 def swing_height(ctx: ModelContext) -> float:
@@ -73,9 +77,11 @@ def add_swing(ctx: ModelContext) -> None:
         groups: dict[int, list[int]] = {}
         for kk in rows:
             groups.setdefault(int(sch.target_foothold[leg, kk]), []).append(int(kk))
-        mids, prev, nxt = [], [], []
+        mids, prev, nxt, first, last = [], [], [], [], []
         for tgt, ks in groups.items():
             mids.append(ks[len(ks) // 2])
+            first.append(ks[1] if len(ks) > 2 else ks[0])
+            last.append(ks[-1])
             prev.append(int(sch.foothold_at[leg, ks[0]]))
             nxt.append(tgt)
         mids_a = np.array(mids)
@@ -93,15 +99,41 @@ def add_swing(ctx: ModelContext) -> None:
         top = top[:, 2] + float(lift[leg])
         cons.append(p0[:, 2] + h_sw - com[:, 2] <= top)
         cons.append(p1[:, 2] + h_sw - com[:, 2] <= top)
+        # lifting straight up from p0 (coming straight down onto p1) to the height of the other
+        # foothold plus a clearance: the swing clears a riser between them without cutting its edge
+        up = np.array([0.0, 0.0, EDGE_CLEARANCE_M])
+        first_a, last_a = np.array(first), np.array(last)
+        for pts, rows in ((cp.hstack([p0[:, :2], p1[:, 2:3]]), first_a), (p0, first_a),
+                          (cp.hstack([p1[:, :2], p0[:, 2:3]]), last_a), (p1, last_a)):
+            cons += reach_constraints(ctx, leg, pts + up[None, :], rows)
 
 
-def swing_positions(p0: np.ndarray, p1: np.ndarray, phase: np.ndarray, apex_z: float) -> np.ndarray:
-    """Foot positions (n,3) at swing phases in [0, 1) from p0 to p1 with the given apex height."""
+def swing_positions(p0: np.ndarray, p1: np.ndarray, phase: np.ndarray, apex_z: float,
+                    floor_z: np.ndarray | None = None, hold: float = 0.0) -> np.ndarray:
+    """Foot positions (n,3) at swing phases in [0, 1) from p0 to p1 with the given apex height.
+
+    The foot moves horizontally by a smoothstep; with ``hold`` = 1 it first rises straight
+    above p0 (no horizontal motion until the second knot) and comes down straight above p1
+    (the last knot before touch-down is above p1), so the straight segments between knots
+    never cut a step's edge next to a foothold (0 < hold < 1: part of that). Its height
+    follows a half sine to ``apex_z``, raised at each knot to ``floor_z`` (n,) when given
+    (the terrain under the neighbouring segments plus a clearance).
+    """
     s = np.asarray(phase, float)
-    w = 3 * s**2 - 2 * s**3
+    n = len(s)
+    if n >= 3 and hold > 0:
+        lo = hold * s[1]
+        hi = 1.0 - hold * (1.0 - s[-1])
+        u = np.clip((s - lo) / max(hi - lo, 1e-9), 0.0, 1.0)
+    else:
+        u = s
+    w = 3 * u**2 - 2 * u**3
     xy = p0[None, :2] + (p1[:2] - p0[:2])[None, :] * w[:, None]
     bump = np.sin(math.pi * s)
     z = np.where(s <= 0.5, p0[2] + (apex_z - p0[2]) * bump, p1[2] + (apex_z - p1[2]) * bump)
+    if floor_z is not None:
+        z = np.maximum(z, floor_z)
+        z[0] = p0[2] if s[0] == 0 else z[0]
     return np.column_stack([xy, z])
 
 
