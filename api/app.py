@@ -365,15 +365,19 @@ def _render_view(plan: dict[str, Any], payload: dict[str, Any]) -> str:
 
 
 def _robots() -> list[dict[str, Any]]:
-    from planner.robot import LEGS, bundled_robots, load_robot
+    from planner.robot import LEGS, MAX_BODY_PITCH_RAD, bundled_robots, load_robot
 
     out = []
     for name in bundled_robots():
         r = load_robot(name)
         size = r.reach_upper_m - r.reach_lower_m
+        level, pitched = r.reach_figures(0.0), r.reach_figures(MAX_BODY_PITCH_RAD)
         out.append({"name": r.name, "description": r.description, "mass_kg": float(r.mass_kg),
                     "com_height_m": float(r.com_height_m),
-                    "reach_box_m": {leg: [float(v) for v in size[i]] for i, leg in enumerate(LEGS)}})
+                    "reach_box_m": {leg: [float(v) for v in size[i]] for i, leg in enumerate(LEGS)},
+                    "reach_polytope_faces": {leg: len(p.b) for leg, p in zip(LEGS, r.reach_polytopes, strict=True)},
+                    "step_length_m": level.step_length_m, "riser_level_m": level.riser_m,
+                    "riser_pitched_m": pitched.riser_m, "max_body_pitch_rad": float(MAX_BODY_PITCH_RAD)})
     return out
 
 

@@ -254,6 +254,12 @@ class RobotOut(BaseModel):
     mass_kg: float
     com_height_m: float
     reach_box_m: dict[str, list[float]] = Field(description="per leg: size x, y, z of the kinematic box (m)")
+    reach_polytope_faces: dict[str, int] = Field(description="per leg: number of faces of the reach polytope")
+    step_length_m: float = Field(description="x-extent of the reach polytopes through the nominal feet (m)")
+    riser_level_m: float = Field(description="largest height of the front feet above the hind feet, body level (m)")
+    riser_pitched_m: float = Field(
+        description="as riser_level_m, body pitched nose-up by max_body_pitch_rad (m)")
+    max_body_pitch_rad: float = Field(description="the planner's largest body pitch (rad)")
 
 
 class TerrainSummary(BaseModel):

@@ -177,9 +177,11 @@ def cmd_terrains(args: argparse.Namespace) -> int:
 
 def cmd_robots(args: argparse.Namespace) -> int:
     """Table of the bundled robots, every figure computed from the URDF."""
-    from .robot import LEGS, bundled_robots, load_robot
+    from .robot import LEGS, MAX_BODY_PITCH_RAD, bundled_robots, load_robot
 
-    rows = [["name", "mass kg", "CoM height m", "reach box XxYxZ m", "description"]]
+    pitch_deg = math.degrees(MAX_BODY_PITCH_RAD)
+    rows = [["name", "mass kg", "CoM height m", "reach box XxYxZ m", "polytope faces", "step m",
+             "riser m", f"riser {pitch_deg:.0f}deg m", "description"]]  # fmt: skip
     for name in bundled_robots():
         robot = load_robot(name)
         sizes = [
@@ -189,10 +191,18 @@ def cmd_robots(args: argparse.Namespace) -> int:
         boxes = sizes[0] if len(set(sizes)) == 1 else ", ".join(
             f"{leg} {s}" for leg, s in zip(LEGS, sizes, strict=True)
         )
+        faces = {len(p.b) for p in robot.reach_polytopes}
+        level, pitched = robot.reach_figures(0.0), robot.reach_figures(MAX_BODY_PITCH_RAD)
         rows.append(
-            [name, f"{robot.mass_kg:.1f}", f"{robot.com_height_m:.3f}", boxes, robot.description]
-        )
+            [name, f"{robot.mass_kg:.1f}", f"{robot.com_height_m:.3f}", boxes,
+             "-".join(str(f) for f in sorted(faces)), f"{level.step_length_m:.2f}",
+             f"{level.riser_m:.2f}", f"{pitched.riser_m:.2f}", robot.description]
+        )  # fmt: skip
     _print_table(rows)
+    print(
+        f"\nstep: x-extent of the reach polytope through the nominal foot (smallest leg); riser: "
+        f"front feet above hind feet, body level or pitched {pitch_deg:.0f} deg nose-up"
+    )
     return EXIT_OK
 
 

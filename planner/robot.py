@@ -125,7 +125,15 @@ from scipy.spatial import HalfspaceIntersection, cKDTree
 
 from planner.errors import RobotError
 
-__all__ = ["LEGS", "MAX_BODY_PITCH_RAD", "ReachPolytope", "Robot", "bundled_robots", "load_robot"]
+__all__ = [
+    "LEGS",
+    "MAX_BODY_PITCH_RAD",
+    "ReachFigures",
+    "ReachPolytope",
+    "Robot",
+    "bundled_robots",
+    "load_robot",
+]
 
 LEGS: tuple[str, ...] = ("LF", "RF", "LH", "RH")
 """Leg names, always in this order: left-front, right-front, left-hind, right-hind."""
@@ -525,6 +533,29 @@ class ReachPolytope:
 
 
 
+@dataclass(frozen=True, eq=False)
+class ReachFigures:
+    """What the reach polytopes allow, from :meth:`Robot.reach_figures`.
+
+    Attributes:
+        pitch_rad: nose-up body pitch the riser is computed for.
+        step_length_m: smallest over the legs of the x-extent of the polytope's
+            chord along base x through the nominal foot.
+        step_lengths_m: (4,) that chord's extent per leg (:data:`LEGS` order).
+        riser_m: largest height of the front feet above the hind feet (world
+            vertical) with the body pitched nose-up by ``pitch_rad``.
+        riser_feet_m: (4, 3) foot positions (relative to the nominal CoM, base
+            axes) that give ``riser_m``: the highest front feet and the lowest
+            hind feet.
+    """
+
+    pitch_rad: float
+    step_length_m: float
+    step_lengths_m: np.ndarray
+    riser_m: float
+    riser_feet_m: np.ndarray
+
+
 # --------------------------------------------------------------------------- robot
 
 
@@ -605,6 +636,57 @@ class Robot:
         """(3, 3) d foot / d q_leg in base axes (rows x y z, columns hip to knee)."""
         self._kin._check_leg(leg)
         return self._kin.fk_jac(leg, np.asarray(q_leg, dtype=float).reshape(3))[1].copy()
+
+    def reach_figures(self, pitch_rad: float = 0.0) -> ReachFigures:
+        """Step length and largest riser that the reach polytopes allow.
+
+        Assumptions: the base stays at the nominal pose relative to the CoM
+        (the polytopes are fixed in the base), the feet stay in the vertical
+        plane of their nominal foot (base y = nominal y), and only kinematics
+        count (no balance, torque or collision).
+
+        * Step length: how far a foot can move along base x between two stance
+          poses at the nominal height: the extent of the polytope's chord along
+          x through the nominal foot, the smallest over the four legs.
+        * Riser: with the body pitched nose-up by ``pitch_rad`` (0 = level), a
+          foot at ``p`` (relative to the CoM, base axes) is ``p_x sin(pitch) +
+          p_z cos(pitch)`` above the CoM in the world. The riser is the highest
+          the two front feet can both be, minus the lowest the two hind feet can
+          both be, each foot anywhere in its polytope's section ``y = nominal y``
+          (a linear program per leg); the front-hind distance of the feet thus
+          counts through ``p_x``. For ``pitch_rad = 0`` it is the front feet's
+          top minus the hind feet's bottom.
+        """
+        from scipy.optimize import linprog
+
+        c, s = math.cos(pitch_rad), math.sin(pitch_rad)
+        lengths = np.zeros(4)
+        feet = np.zeros((4, 3))
+        heights = np.zeros(4)
+        for i, poly in enumerate(self.reach_polytopes):
+            p0 = self.nominal_feet_m[i]
+            t_min, t_max = poly.chord(p0, np.array([1.0, 0.0, 0.0]))
+            lengths[i] = t_max - t_min
+            sign = 1.0 if _LEG_SIGNS[LEGS[i]][0] > 0 else -1.0  # front: highest, hind: lowest
+            res = linprog(
+                -sign * np.array([s, c]),
+                A_ub=poly.A[:, [0, 2]],
+                b_ub=poly.b - poly.A[:, 1] * p0[1],
+                bounds=[(None, None), (None, None)],
+                method="highs",
+            )
+            if res.status != 0:  # the nominal foot is feasible: only numerical trouble
+                raise RuntimeError(f"reach figures: LP failed for {LEGS[i]}: {res.message}")
+            feet[i] = (res.x[0], p0[1], res.x[1])
+            heights[i] = s * res.x[0] + c * res.x[1]
+        riser = float(heights[:2].min() - heights[2:].max())
+        return ReachFigures(
+            pitch_rad=float(pitch_rad),
+            step_length_m=float(lengths.min()),
+            step_lengths_m=_readonly(lengths),
+            riser_m=riser,
+            riser_feet_m=_readonly(feet),
+        )
 
     @property
     def leg_length_m(self) -> float:

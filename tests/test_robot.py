@@ -13,7 +13,7 @@ import pinocchio as pin
 import pytest
 
 from planner.errors import RobotError
-from planner.robot import LEGS, ReachPolytope, Robot, bundled_robots, load_robot
+from planner.robot import LEGS, MAX_BODY_PITCH_RAD, ReachPolytope, Robot, bundled_robots, load_robot
 
 ROBOTS = ["hyq", "go1"]
 BUNDLED_DIR = Path(__file__).resolve().parents[1] / "planner" / "robots"
@@ -546,3 +546,64 @@ def test_reach_polytope_contains(robot: Robot) -> None:
         for k in range(3):
             assert not poly.contains(np.where(np.arange(3) == k, poly.upper_m[k] + 1e-6, p0))
             assert not poly.contains(np.where(np.arange(3) == k, poly.lower_m[k] - 1e-6, p0))
+
+
+def section_points(poly: ReachPolytope, y0: float) -> np.ndarray:
+    """Vertices of the polytope's section y = y0: where its edges cross the plane."""
+    verts = poly.vertices
+    on_face = np.abs(verts @ poly.A.T - poly.b) < 1e-8
+    out = []
+    for j in range(len(verts)):
+        for k in range(j + 1, len(verts)):
+            if np.count_nonzero(on_face[j] & on_face[k]) < 2:
+                continue
+            yj, yk = verts[j, 1] - y0, verts[k, 1] - y0
+            if yj * yk <= 0 and yj != yk:
+                out.append(verts[j] + (verts[k] - verts[j]) * yj / (yj - yk))
+    return np.array(out)
+
+
+def test_reach_figures(robot: Robot) -> None:
+    level, pitched = robot.reach_figures(0.0), robot.reach_figures(MAX_BODY_PITCH_RAD)
+    assert MAX_BODY_PITCH_RAD == pytest.approx(np.radians(25.0))
+    assert pitched.pitch_rad == MAX_BODY_PITCH_RAD and level.pitch_rad == 0.0
+    assert level.step_length_m > 0 and level.riser_m > 0
+    assert pitched.riser_m > level.riser_m
+    assert pitched.step_length_m == level.step_length_m == level.step_lengths_m.min()
+    # the polytope holds the box, so it allows at least the box's step and riser ...
+    box_width = robot.reach_upper_m - robot.reach_lower_m
+    assert level.step_length_m >= box_width[:, 0].min() - 1e-9
+    box_riser = robot.reach_upper_m[:2, 2].min() - robot.reach_lower_m[2:, 2].max()
+    assert level.riser_m >= box_riser - 1e-9
+    # ... and more: that is the point of the polytope
+    assert level.step_length_m > 1.3 * box_width[:, 0].min()
+    assert level.riser_m > 1.5 * box_riser
+    for figures in (level, pitched):
+        c, s = np.cos(figures.pitch_rad), np.sin(figures.pitch_rad)
+        heights = []
+        for i, leg in enumerate(LEGS):
+            poly, p0 = robot.reach_polytopes[i], robot.nominal_feet_m[i]
+            foot = figures.riser_feet_m[i]
+            assert foot[1] == pytest.approx(p0[1]) and poly.contains(foot, tol_m=1e-7)
+            _, err = robot.leg_ik(leg, foot)  # the extreme foot positions are reachable
+            assert err < 1e-4, (robot.name, leg, foot, err)
+            # independent optimum: the best vertex of the section y = nominal y
+            g = section_points(poly, p0[1]) @ np.array([s, 0.0, c])
+            best = g.max() if SIGNS[leg][0] > 0 else g.min()
+            height = s * foot[0] + c * foot[2]
+            assert height == pytest.approx(best, abs=1e-7)
+            heights.append(height)
+        assert figures.riser_m == pytest.approx(min(heights[:2]) - max(heights[2:]), abs=1e-12)
+
+
+def test_step_length_chord_ends(robot: Robot) -> None:
+    level = robot.reach_figures()
+    for i, leg in enumerate(LEGS):
+        poly, p0 = robot.reach_polytopes[i], robot.nominal_feet_m[i]
+        t_min, t_max = poly.chord(p0, np.array([1.0, 0.0, 0.0]))
+        assert t_min < 0 < t_max and t_max - t_min == pytest.approx(level.step_lengths_m[i])
+        for t, beyond in ((t_min, -1e-6), (t_max, 1e-6)):
+            end = p0 + np.array([t, 0.0, 0.0])
+            assert poly.contains(end) and not poly.contains(end + np.array([beyond, 0.0, 0.0]))
+            _, err = robot.leg_ik(leg, end)
+            assert err < 1e-4, (robot.name, leg, end, err)
