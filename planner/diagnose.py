@@ -36,6 +36,15 @@ def start_stance(problem) -> str | None:  # type: ignore[no-untyped-def]
     return None
 
 
+def riser_reach_m(robot) -> float:  # type: ignore[no-untyped-def]
+    """Largest riser one step can climb, m: the smallest vertical chord of the reach polytopes
+    through the nominal feet (the foot above the riser and its neighbour below it)."""
+    up = np.array([0.0, 0.0, 1.0])
+    chords = [poly.chord(np.asarray(robot.nominal_feet_m[i], float), up) for i, poly in
+              enumerate(robot.reach_polytopes)]
+    return float(min(hi - lo for lo, hi in chords))
+
+
 def reach_checks(ctx: ModelContext, footsteps: int, step_reach_m: float, stance_radius_m: float) -> str | None:
     """Goal distance against the reach of the footsteps, goal stance, and surface connectivity."""
     p = ctx.problem
@@ -65,7 +74,10 @@ def reach_checks(ctx: ModelContext, footsteps: int, step_reach_m: float, stance_
     polys = [_poly(s) for s in usable]
     z_lo = np.array([np.min(np.asarray(s.vertices)[:, 2]) for s in usable])
     z_hi = np.array([np.max(np.asarray(s.vertices)[:, 2]) for s in usable])
-    z_reach = float(np.max(hi[:, 2] - lo[:, 2]))  # no body pitch: front and hind feet share the CoM height
+    # a riser between two surfaces is climbed with one foot above it and its neighbour (same x
+    # in the body) below it: the vertical chord of the reach polytope through the nominal foot;
+    # the body's pitch takes the front-hind height difference of a whole flight
+    z_reach = riser_reach_m(rob)
     n = len(usable)
     adj = [[] for _ in range(n)]  # type: list[list[int]]
     for i in range(n):
@@ -99,7 +111,9 @@ def reach_checks(ctx: ModelContext, footsteps: int, step_reach_m: float, stance_
             gap = polys[last].distance(polys[nxt])
             dz = max(0.0, max(z_lo[last], z_lo[nxt]) - min(z_hi[last], z_hi[nxt]))
             why = (f"{gap:.2f} m away (one step reaches {step_reach_m:.2f} m)" if gap > step_reach_m
-                   else f"{dz:.2f} m higher or lower (the legs reach {z_reach:.2f} m vertically)")
+                   else f"{dz:.2f} m higher or lower: a {dz * 100:.0f} cm riser is more than the "
+                   f"{z_reach * 100:.0f} cm {rob.name} climbs (its legs' vertical reach, with the body "
+                   "pitched or level)")
             return (f"no surface within reach after surface {usable[last].id!r}: the nearest next surface "
                     f"{usable[nxt].id!r} is {why}")
         return "the goal cannot be reached from the start over the terrain's surfaces"

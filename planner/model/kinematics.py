@@ -36,7 +36,7 @@ import numpy as np
 
 from ..body_reference import rotation_zyx
 from ..errors import InvalidInputError
-from .context import ModelContext, abs_le, in_frames
+from .context import ModelContext, abs_le
 from .gait import TROT_PAIRS
 from .yaw import deviation_range, max_chord_error
 
@@ -172,41 +172,51 @@ def stability_radii(ctx: ModelContext) -> tuple[float, float, float]:
     return 0.45 * r4 / math.sqrt(2), 0.6 * r3 / math.sqrt(2), TROT_LINE_FRACTION * h
 
 
-def foot_in_frame(ctx: ModelContext, leg: int):  # type: ignore[no-untyped-def]
-    """(K,3) expression y of eq. 12 for ``leg``: R_refᵀ(p − r) − Rz~(δψ) c_l at every knot."""
-    _, _, c = constraint_polytopes(ctx)[leg]
-    w = ctx.extra["yaw_interp"]
+def polytope_rows(ctx: ModelContext, leg: int, points, rows: np.ndarray):  # type: ignore[no-untyped-def]
+    """(lhs (n,m) expression, rhs (n,m)) of eq. 12 for (n,3) foot ``points`` at knots ``rows``.
+
+    ``lhs ≤ rhs`` is ``A(R_refᵀ(p − r) − Rz~(δψ) c) ≤ b'``, written as
+    ``Σ_i (p − r)_i M_i − cos δψ·u − sin δψ·v ≤ b' + c_z A_z`` with ``M_k = R_ref,k Aᵀ``,
+    ``u = c_x A_x + c_y A_y`` and ``v = c_x A_y − c_y A_x``: three products per
+    coordinate instead of a rotation and a matrix product (a smaller cvxpy tree).
+    """
+    a, b, c = constraint_polytopes(ctx)[leg]
+    n, m = len(rows), a.shape[0]
+    w = ctx.extra["yaw_interp"][rows]
     cos_k = w @ ctx.cos_nodes
     sin_k = w @ ctx.sin_nodes
-    e = in_frames(ctx.feet(leg) - ctx.com, ctx.ref_rotations())
-    rc = cp.vstack([c[0] * cos_k - c[1] * sin_k, c[0] * sin_k + c[1] * cos_k,
-                    np.full(ctx.n_knots, c[2])]).T
-    return e - rc
+    mats = ctx.ref_rotations()[rows] @ a.T  # (n,3,m)
+    delta = points - ctx.com[rows]
+    ones = np.ones((1, m))
+    lhs = 0
+    for i in range(3):
+        lhs = lhs + cp.multiply(mats[:, i, :], cp.reshape(delta[:, i], (n, 1), order="C") @ ones)
+    u = c[0] * a[:, 0] + c[1] * a[:, 1]
+    v = c[0] * a[:, 1] - c[1] * a[:, 0]
+    lhs = lhs - cp.reshape(cos_k, (n, 1), order="C") @ u[None, :] - cp.reshape(sin_k, (n, 1), order="C") @ v[None, :]
+    rhs = np.tile(b + c[2] * a[:, 2], (n, 1))
+    return lhs, rhs
 
 
 def reach_constraints(ctx: ModelContext, leg: int, points, rows: np.ndarray) -> list:  # type: ignore[no-untyped-def, type-arg]
     """Eq. 12 for (n,3) foot ``points`` (expressions) relative to the CoM at knots ``rows``."""
-    a, b, c = constraint_polytopes(ctx)[leg]
-    w = ctx.extra["yaw_interp"][rows]
-    cos_k = w @ ctx.cos_nodes
-    sin_k = w @ ctx.sin_nodes
-    e = in_frames(points - ctx.com[rows], ctx.ref_rotations()[rows])
-    rc = cp.vstack([c[0] * cos_k - c[1] * sin_k, c[0] * sin_k + c[1] * cos_k, np.full(len(rows), c[2])]).T
-    return [(e - rc) @ a.T <= np.tile(b, (len(rows), 1))]
+    lhs, rhs = polytope_rows(ctx, leg, points, rows)
+    return [lhs <= rhs]
 
 
 def add_kinematics(ctx: ModelContext) -> None:
     cons = ctx.constraints
     free = ctx.is_free()
     big = float(2 * np.max(np.abs(np.asarray(ctx.problem.robot.nominal_feet_m))) + 1.0)
-    for leg, (a, b, _) in enumerate(constraint_polytopes(ctx)):
-        y = foot_in_frame(ctx, leg)
+    for leg in range(4):
         if free:
-            relax = big * (1 - ctx.contact[:, leg])
-            cons.append(y @ a.T <= b[None, :] + cp.reshape(relax, (ctx.n_knots, 1), order="C") @ np.ones((1, len(b))))
+            every = np.arange(ctx.n_knots)
+            lhs, rhs = polytope_rows(ctx, leg, ctx.feet(leg), every)
+            relax = cp.reshape(big * (1 - ctx.contact[:, leg]), (ctx.n_knots, 1), order="C")
+            cons.append(lhs <= rhs + relax @ np.ones((1, rhs.shape[1])))
         else:
             rows = np.nonzero(ctx.contact[:, leg] > 0.5)[0]
-            cons.append(y[rows] @ a.T <= np.tile(b, (len(rows), 1)))
+            cons += reach_constraints(ctx, leg, ctx.feet(leg)[rows], rows)
     if ctx.stage == "milp":
         _add_com_box(ctx, big)
 

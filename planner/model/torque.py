@@ -31,9 +31,9 @@ def torque_rows(ctx: ModelContext, leg: int, force):  # type: ignore[no-untyped-
         m = fixed.torque_jacobians[leg]  # (K, 3, 3)
     else:
         m = ctx.ref_rotations() @ np.asarray(rob.foot_jacobians[leg])
-    cols = [sum(cp.multiply(force[:, i], m[:, i, j]) for i in range(3) if np.any(m[:, i, j] != 0.0))
-            for j in range(3)]
-    return cp.vstack(cols).T
+    k = m.shape[0]
+    ones = np.ones((1, 3))
+    return sum(cp.multiply(m[:, i, :], cp.reshape(force[:, i], (k, 1), order="C") @ ones) for i in range(3))
 
 
 def torque_bounds(ctx: ModelContext, leg: int) -> np.ndarray:
