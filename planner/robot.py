@@ -73,8 +73,8 @@ reachable-set polytopes. Built as follows:
    gap); each offset ``b_i`` starts at the smaller of the support functions of
    the FK grid and of that region along ``A_i``;
 3. each face is pulled in to where the ray from the nominal foot along its
-   normal leaves the IK-reachable set (7 bisections), but never inside the
-   reach box (``b_i >= `` the box's support), so the polytope contains the box;
+   normal leaves the IK-reachable set (7 bisections), but not inside the reach
+   box (``b_i >=`` the box's support);
 4. shrunk toward the nominal foot until every vertex, and then also every edge
    mid-point, face centroid, the mid-points between the nominal foot and each
    vertex and face centroid, and the vertex mean, pass IK within the margin
@@ -82,13 +82,17 @@ reachable-set polytopes. Built as follows:
    lies on (all faces for the vertex mean) toward the nominal foot, by the
    factor that brings the point to the farthest passing point on its way to
    the nominal foot (at most halfway). Faces already at the box's support stay
-   there while the point lies on another face that can move, or else while a
-   face around it can (those of the neighbouring vertices, of the edge's ends,
-   of the face's vertices); only then may its own faces go inside the box,
-   first down to the box's axis chords through the nominal foot, then to
-   ``0.01 h`` from the nominal foot;
+   there while the point lies on another face that can move; only then may
+   they go inside the box, first down to the box's axis chords through the
+   nominal foot (so the polytope is at least as large as the box along each
+   axis through the nominal foot), then to ``0.01 h`` from the nominal foot;
 5. faces that are not facets (fewer than three vertices) are dropped; vertices
    come from ``scipy.spatial.HalfspaceIntersection`` around the nominal foot.
+
+Go1's polytopes hold the whole box; HyQ's cut two box corners by about 11 mm
+(the upper ones nearest the body centre, where the box touches the edge of the
+reachable set: keeping them pins two diagonal faces there and costs about 7 cm
+of the level riser).
 
 A leg whose nominal foot and FK grid are the mirror image (about the base's
 x = 0 and/or y = 0 plane) of a leg already built gets that leg's polytope
@@ -1072,7 +1076,7 @@ def _reach_polytope(
         rep = _enumerate(A, b, p0, height)
         factor = np.ones(len(b))
         failed = False
-        for point, faces, around in _check_points(rep, p0, dense):
+        for point, faces in _check_points(rep, p0, dense):
             if passes(point):
                 continue
             failed = True
@@ -1081,13 +1085,10 @@ def _reach_polytope(
                 if passes(p0 + s * (point - p0)):
                     scale = s
                     break
-            # Faces at their floor move last: first the free faces the point lies
-            # on, else the free faces around it, else (going below the floor) its own.
+            # Faces at their floor move last: the free faces the point lies on,
+            # else all its faces (which then go below their floor).
             rows = rep.rows[faces]
             free = rows[b[rows] > floors[level[rows], rows] + 1e-12]
-            if not len(free):
-                near = rep.rows[around]
-                free = near[b[near] > floors[level[near], near] + 1e-12]
             moved = free if len(free) else rows
             factor[moved] = np.minimum(factor[moved], scale)
         if not failed:
@@ -1146,37 +1147,27 @@ def _mirror_candidates(
 
 def _check_points(
     rep: _HRep, p0: np.ndarray, dense: bool
-) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """Points that must pass IK, with the faces (indices into ``rep.A``) to move if not.
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Points that must pass IK, each with the faces (indices into ``rep.A``) it lies on.
 
-    Each entry is ``(point, faces it lies on, faces around it)``. Vertices; if
-    ``dense``, also edge mid-points, face centroids, the mid-points between the
-    nominal foot and each vertex and face centroid (same faces), and the vertex
-    mean (every face). The faces around a vertex are those of its neighbours,
-    around an edge those of its ends, around a face those of its vertices.
+    Vertices; if ``dense``, also edge mid-points, face centroids, the mid-points
+    between the nominal foot and each vertex and face centroid (charged to the
+    same faces), and the vertex mean (charged to every face).
     """
     V = rep.vertices
-    vf = rep.vertex_faces
-    neighbours: list[list[int]] = [[] for _ in V]
-    for j, k in rep.edges:
-        neighbours[j].append(k)
-        neighbours[k].append(j)
-
-    def faces_of(idx: Iterable[int]) -> np.ndarray:
-        return np.unique(np.concatenate([vf[j] for j in idx]))
-
-    out = [(V[j], vf[j], faces_of([j, *neighbours[j]])) for j in range(len(V))]
+    out: list[tuple[np.ndarray, np.ndarray]] = [
+        (V[j], faces) for j, faces in enumerate(rep.vertex_faces)
+    ]
     if not dense:
         return out
     for j, k in rep.edges:
-        out.append((0.5 * (V[j] + V[k]), np.intersect1d(vf[j], vf[k]), faces_of([j, k])))
+        out.append((0.5 * (V[j] + V[k]), np.intersect1d(rep.vertex_faces[j], rep.vertex_faces[k])))
     n_vert_edge = len(out)
     for i, idx in enumerate(rep.facets):
-        out.append((V[idx].mean(axis=0), np.array([i]), faces_of(idx)))
+        out.append((V[idx].mean(axis=0), np.array([i])))
     inner = out[: len(V)] + out[n_vert_edge:]
-    out.extend([(0.5 * (point + p0), on, around) for point, on, around in inner])
-    every = np.arange(len(rep.b))
-    out.append((V.mean(axis=0), every, every))
+    out.extend([(0.5 * (point + p0), faces) for point, faces in inner])
+    out.append((V.mean(axis=0), np.arange(len(rep.b))))
     return out
 
 
