@@ -72,6 +72,10 @@ class Options:
         max_yaw_deviation_rad: largest deviation of the body yaw from the reference yaw
             (:mod:`planner.body_reference`), rad; the kinematic polytopes shrink by the
             rotation it allows.
+        max_tilt_deviation_rad: largest deviation of the body roll and pitch from the
+            reference (conic stage), rad: the body may sway about the reference so that
+            its angular momentum is that of its own rotation; the polytopes shrink by
+            the linearization error it allows.
         swing_height_m: apex of a swing above the higher of lift-off and touch-down
             (None: 0.25 × nominal CoM height).
         torque_limit_fraction: fraction of the URDF effort limit the approximate
@@ -101,6 +105,7 @@ class Options:
     goal_tolerance_m: float = 0.03
     max_yaw_step_rad: float = math.pi / 8
     max_yaw_deviation_rad: float = 0.1
+    max_tilt_deviation_rad: float = 0.05
     swing_height_m: float | None = None
     torque_limit_fraction: float = 0.9
     payload_kg: float = 0.0
@@ -227,6 +232,8 @@ def _check_options(o: Options, gait: str) -> None:
             bad(name, f"must be a positive finite number, got {v!r}")
     if not 0.005 <= o.dt <= 0.2:
         bad("dt", f"{o.dt} s is outside the supported 0.005–0.2 s")
+    if not (math.isfinite(o.max_tilt_deviation_rad) and 0 <= o.max_tilt_deviation_rad <= 0.2):
+        bad("max_tilt_deviation_rad", f"must be in [0, 0.2] rad, got {o.max_tilt_deviation_rad}")
     if o.max_yaw_deviation_rad > 0.5:
         bad("max_yaw_deviation_rad", f"{o.max_yaw_deviation_rad} rad is more than the supported 0.5 rad")
     if not 0 <= o.mip_gap < 1:

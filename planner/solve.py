@@ -24,12 +24,12 @@ import cvxpy as cp
 import numpy as np
 
 from . import diagnose
+from .body_reference import euler_zyx, rotation_zyx, total_turn_rad
 from .highs_milp import solve_milp
 from .model import dynamics
 from .model.assemble import Model, build_model, count, reach_estimates, setup
 from .model.context import Fixed, ModelContext
 from .model.gait import Schedule, build_schedule, default_durations, make_timing, pattern_string, slot_count
-from .body_reference import euler_zyx, rotation_zyx, total_turn_rad
 from .model.rounding import mip_start
 from .model.swing import swing_height, swing_positions
 from .plan import LEGS, Footstep, Plan, Trajectory
@@ -109,6 +109,8 @@ def _values(ctx: ModelContext) -> dict[str, np.ndarray]:
         "footholds": np.asarray(ctx.footholds.value),
         "yaw_nodes": np.asarray(ctx.yaw_nodes.value),
         "yaw_deviation_nodes": np.asarray(ctx.yaw_deviation_nodes.value),
+        "tilt": (np.zeros((ctx.n_knots, 2)) if ctx.tilt_deviation is None or ctx.tilt_deviation.value is None
+                 else np.asarray(ctx.tilt_deviation.value)),
     }
 
 
@@ -213,7 +215,7 @@ def _scp(model: Model, fixed: Fixed, problem: Problem) -> tuple[str, int, float,
             return "optimal", it, worst, solve_s, "", None
         if worst < POLISH_BELOW * tol or it == o.scp_iterations:
             t0 = time.perf_counter()
-            body = dynamics.body_angular_momentum(ctx, vals["yaw_deviation_nodes"])
+            body = dynamics.body_angular_momentum(ctx, vals["yaw_deviation_nodes"], vals["tilt"])
             pol = dynamics.polish_forces(ctx, feet, vals["com"], vals["acc"], normals, mu, body)
             solve_s += time.perf_counter() - t0
             ctx.extra["conic_profile"]["polish_s"] += time.perf_counter() - t0
@@ -245,7 +247,7 @@ def _extract(problem: Problem, ctx: ModelContext, status: str, message: str, sta
     h_sw = swing_height(ctx)
     feet = v["feet"].copy()
     contact = np.asarray(ctx.contact) > 0.5
-    rot, rpy = knot_orientations(ctx, v["yaw_deviation_nodes"])
+    rot, rpy = knot_orientations(ctx, v["yaw_deviation_nodes"], v["tilt"])
     fh = v["footholds"]
     for leg in range(4):
         rows = np.nonzero(sch.target_foothold[leg] >= 0)[0]
@@ -283,7 +285,7 @@ def _extract(problem: Problem, ctx: ModelContext, status: str, message: str, sta
     stats["angular_residual_max_nm"] = float(np.max(np.linalg.norm(rate - exact, axis=1)))
     stats["angular_momentum_max_nms"] = float(np.max(np.abs(ang)))
     stats["angular_momentum_bound_nms"] = dynamics.angular_momentum_bound(ctx)
-    body = dynamics.body_angular_momentum(ctx, v["yaw_deviation_nodes"])
+    body = dynamics.body_angular_momentum(ctx, v["yaw_deviation_nodes"], v["tilt"])
     stats["body_rotation_error_max_nms"] = float(np.max(np.abs(ang - body)))  # per component, N·m·s
     stats["body_rotation_tolerance_nms"] = dynamics.rotation_tolerance(problem.robot)
     traj = Trajectory(
@@ -307,11 +309,12 @@ def _extract(problem: Problem, ctx: ModelContext, status: str, message: str, sta
                 goal={"xy": list(problem.goal.xy), "yaw": problem.goal.yaw})
 
 
-def knot_orientations(ctx: ModelContext, deviation_nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """((K,3,3) R_k = R_ref,k Rz(δψ_k), (K,3) roll, pitch, yaw rad) of the knots of a solved stage."""
+def knot_orientations(ctx: ModelContext, deviation_nodes: np.ndarray,
+                      tilt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """((K,3,3) R_k = R_ref,k Rz(δψ_k) Ry(δθ_k) Rx(δφ_k), (K,3) roll, pitch, yaw rad) of a solved stage."""
     dev = ctx.extra["yaw_interp"] @ np.asarray(deviation_nodes, float)
-    zero = np.zeros_like(dev)
-    rot = ctx.ref_rotations() @ rotation_zyx(dev, zero, zero)
+    tilt = np.asarray(tilt, float)
+    rot = ctx.ref_rotations() @ rotation_zyx(dev, tilt[:, 1], tilt[:, 0])
     yaw, pitch, roll = euler_zyx(rot)
     # keep the yaw continuous with the reference (no 2π jumps in a turn)
     ref_yaw = np.asarray(ctx.ref.yaw_rad) + dev
@@ -551,6 +554,8 @@ def _stage1_plan(problem: Problem, milp: ModelContext, conic: ModelContext, fixe
     if conic.foothold_var.shape[0]:
         conic.foothold_var.value = fixed.footholds
     conic.extra["yaw_var"].value = np.asarray(fixed.yaw)[1:]
+    if conic.tilt_deviation is not None:
+        conic.tilt_deviation.value = np.zeros((sch.n_knots, 2))
     zeros = {"ang": np.zeros((sch.n_knots, 3)), "rate": np.zeros((sch.n_knots, 3)),
              "forces": np.stack([np.asarray(f.value) for f in conic.forces])}
     result = _extract(problem, conic, "infeasible", message, stats, zeros)

@@ -93,6 +93,7 @@ class ModelContext:
     region_choice: Any = None  # Variable (n_var, R) or None
     yaw_nodes: Any = None  # (N_t+1,) expression: reference yaw + deviation at the slot boundaries
     yaw_deviation_nodes: Any = None  # (N_t+1,) expression, δψ (0 at the start)
+    tilt_deviation: Any = None  # (K,2) Variable (δφ, δθ) roll and pitch deviation, conic stage; None: 0
     cos_nodes: Any = None
     sin_nodes: Any = None
     yaw_segment_choice: Any = None

@@ -10,9 +10,10 @@ Angular part (conic stage): angular momentum k about the CoM with
 k⁺ = k + Δt k̇, k(0) = 0, k(T) = 0, |k| bounded, and k consistent with the
 body's rotation: |k − I ω| ≤ :func:`rotation_tolerance` at every knot, with
 I ω the composite rigid body's angular momentum for the plan's orientation
-trajectory (linear in the yaw deviation, :func:`body_angular_momentum`); the
-legs' own swing momentum is not modelled separately, it is part of that
-tolerance. The bilinear cross products
+trajectory (linear in the yaw, roll and pitch deviations from the reference,
+:func:`body_angular_momentum`): the body sways about its reference as its
+angular momentum requires. The tolerance covers the first-order rate model
+and the legs' own swing momentum, which is not modelled separately. The bilinear cross products
 are handled by sequential linearization around the previous iterate (the
 MILP solution first): (p − r) × λ ≈ d⁰ × λ + (p − r) × λ⁰ − d⁰ × λ⁰, inside a
 trust region, with an L1-penalized slack on the linearized equation (elastic
@@ -35,9 +36,9 @@ import math
 import cvxpy as cp
 import numpy as np
 
+from ..body_reference import angular_velocity, difference_matrix
 from . import friction as friction_module
 from . import torque
-from ..body_reference import angular_velocity, difference_matrix
 from .context import GRAVITY, ModelContext, abs_le, in_frames
 
 HYQ_COM_HEIGHT_M = 0.527  # the authors' CoM height, the reference for scaling
@@ -96,15 +97,16 @@ def add_linear_dynamics(ctx: ModelContext) -> None:
     cons += abs_le(com[k - 1, :2] - goal, tol)
 
 
-ROTATION_CONSISTENCY_RAD_S = 0.05  # |k − I ω| ≤ this × the largest principal inertia (N·m·s)
+ROTATION_CONSISTENCY_RAD_S = 0.03  # |k − I ω| ≤ this × the largest principal inertia (N·m·s)
 
 
 def body_momentum_terms(ctx: ModelContext) -> tuple[np.ndarray, np.ndarray]:
-    """(c (K,3) N·m·s, a (K,3) N·m·s·s/rad): the body's angular momentum I_k ω_k = c + a·δψ̇_k.
+    """(c (K,3) N·m·s, a (K,3,3) N·m·s²/rad): the body's angular momentum I_k ω_k = c + Σ_j a[:, :, j] ḋ_j.
 
     I_k = R_ref,k I R_ref,kᵀ is the composite inertia at the nominal configuration (URDF) in
-    knot k's reference orientation; ω_k = ω_ref,k + R_ref,k e_z δψ̇_k the angular velocity of
-    R_ref,k Rz(δψ_k), with ω_ref by central differences of the reference rotations.
+    knot k's reference orientation; ω_k = ω_ref,k + R_ref,k ḋ_k the angular velocity of
+    R_ref,k R_dev(d_k) to first order in the deviation d = (δφ, δθ, δψ), with ω_ref by central
+    differences of the reference rotations.
     """
     cached = ctx.extra.get("body_momentum_terms")
     if cached is not None:
@@ -113,20 +115,36 @@ def body_momentum_terms(ctx: ModelContext) -> tuple[np.ndarray, np.ndarray]:
     inertia = rot @ np.asarray(ctx.problem.robot.inertia_kgm2, float) @ np.transpose(rot, (0, 2, 1))
     omega = angular_velocity(rot, ctx.schedule.time)
     const = np.einsum("kij,kj->ki", inertia, omega)
-    coef = np.einsum("kij,kj->ki", inertia, rot[:, :, 2])
+    coef = inertia @ rot  # column j: I_k R_ref,k e_j
     ctx.extra["body_momentum_terms"] = (const, coef)
     return const, coef
 
 
-def body_angular_momentum(ctx: ModelContext, deviation_nodes=None):  # type: ignore[no-untyped-def]
-    """(K,3) the body's angular momentum I ω (expression; numbers when ``deviation_nodes`` is given)."""
+def body_angular_momentum(ctx: ModelContext, deviation_nodes=None, tilt=None):  # type: ignore[no-untyped-def]
+    """(K,3) the body's angular momentum I ω (expression; numbers when the deviations are given).
+
+    ``deviation_nodes``: (N_t+1,) yaw deviation at the slot boundaries; ``tilt``: (K,2) roll and
+    pitch deviation (None: the model's variables, or 0 in a stage without them).
+    """
     const, coef = body_momentum_terms(ctx)
-    dmat = difference_matrix(ctx.schedule.time) @ ctx.extra["yaw_interp"]
+    k = ctx.n_knots
+    diff = difference_matrix(ctx.schedule.time)
     if deviation_nodes is not None:
-        rate = dmat @ np.asarray(deviation_nodes, float)
-        return const + coef * rate[:, None]
-    rate = dmat @ ctx.yaw_deviation_nodes
-    return const + cp.multiply(coef, cp.reshape(rate, (ctx.n_knots, 1), order="C") @ np.ones((1, 3)))
+        rates = np.zeros((k, 3))
+        rates[:, 2] = diff @ (ctx.extra["yaw_interp"] @ np.asarray(deviation_nodes, float))
+        if tilt is not None:
+            rates[:, :2] = diff @ np.asarray(tilt, float)
+        return const + np.einsum("kij,kj->ki", coef, rates)
+    out = const + cp.multiply(coef[:, :, 2], _columns(diff @ ctx.extra["yaw_interp"] @ ctx.yaw_deviation_nodes, k))
+    if ctx.tilt_deviation is not None:
+        for j in range(2):
+            out = out + cp.multiply(coef[:, :, j], _columns(diff @ ctx.tilt_deviation[:, j], k))
+    return out
+
+
+def _columns(x, k: int):  # type: ignore[no-untyped-def]
+    """(K,) expression repeated into (K,3) columns."""
+    return cp.reshape(x, (k, 1), order="C") @ np.ones((1, 3))
 
 
 def rotation_tolerance(robot) -> float:  # type: ignore[no-untyped-def]
@@ -314,12 +332,9 @@ def add_angular_mccormick(ctx: ModelContext) -> None:
         f_lo_z = -fmax * np.sin(tilt)
         n = len(rows)
 
-        def bounds_f(j: int) -> tuple[np.ndarray, float]:
-            return (f_lo_z, fmax) if j == 2 else (np.full(n, -fmax), fmax)
-
         prod = {}
         for i, j in ((1, 2), (2, 1), (2, 0), (0, 2), (0, 1), (1, 0)):
-            flo, fhi = bounds_f(j)
+            flo, fhi = (f_lo_z, fmax) if j == 2 else (np.full(n, -fmax), fmax)
             prod[i, j] = _mccormick(cons, lever[:, i], force[:, j], np.full(n, lo_d[leg, i]),
                                     np.full(n, hi_d[leg, i]), flo, fhi, f"lever{i}_force{j}_{leg}")
         sel = np.zeros((k, n))

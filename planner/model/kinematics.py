@@ -17,7 +17,11 @@ where Rz~ uses the chords. The true base-frame foot is
 horizontal distance from ``c_l``, D the deviation bound, ε the chord error
 bound) keeps that point inside ``P_l`` for every deviation in range. The
 constraint holds at every stance knot (not only at the transition), because
-the verifier runs IK at every knot.
+the verifier runs IK at every knot. In the conic stage the body may also roll
+and pitch by a small deviation d = (δφ, δθ) about the reference
+(``max_tilt_deviation_rad``), linearized about the nominal foot: the term
+``− d × c_l`` joins the left-hand side, and the shrink grows by the
+linearization error ``D_t·ρ3_l + D_ψ·D_t·‖c_l‖``.
 
 Eq. 15, generalized to the current support: the CoM's horizontal position stays
 in a small box around the centroid of the stance feet (all four in the shift
@@ -54,12 +58,21 @@ def heading_xy(rows, yaw: np.ndarray):  # type: ignore[no-untyped-def]
     return cp.vstack([ex, ey]).T
 
 
-def deviation_shrink_m(ctx: ModelContext, radius_m: np.ndarray, centre_xy_m: np.ndarray) -> np.ndarray:
-    """How far (m) a point at horizontal ``radius_m`` from the pivot moves under any yaw deviation,
-    plus the chord error on a lever ``centre_xy_m`` (the nominal foot from the CoM)."""
+def deviation_shrink_m(ctx: ModelContext, radius_m: np.ndarray, centre_xy_m: np.ndarray,
+                       radius3_m: np.ndarray | float = 0.0, centre_m: np.ndarray | float = 0.0) -> np.ndarray:
+    """How far (m) the constrained point can be from where the model puts it.
+
+    A point at horizontal ``radius_m`` from the pivot moves under any yaw deviation; the chord
+    error acts on a lever ``centre_xy_m`` (the nominal foot from the CoM); the roll/pitch
+    deviation d is linearized about the nominal foot (``d × c``), with an error of at most
+    ``D_t·radius3_m`` (the point's 3-D distance from the nominal foot) plus the cross term
+    ``D_ψ·D_t·centre_m``.
+    """
     lo, hi = deviation_range(ctx)
     d = max(abs(lo), abs(hi))
-    return 2 * np.asarray(radius_m) * math.sin(d / 2) + math.sqrt(2) * max_chord_error(ctx) * np.asarray(centre_xy_m)
+    dt = float(ctx.problem.options.max_tilt_deviation_rad)
+    return (2 * np.asarray(radius_m) * math.sin(d / 2) + math.sqrt(2) * max_chord_error(ctx) * np.asarray(centre_xy_m)
+            + dt * np.asarray(radius3_m) + d * dt * np.asarray(centre_m))
 
 
 def constraint_polytopes(ctx: ModelContext) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
@@ -73,7 +86,9 @@ def constraint_polytopes(ctx: ModelContext) -> list[tuple[np.ndarray, np.ndarray
         c = np.asarray(rob.nominal_feet_m[leg], float)
         a = np.asarray(poly.A, float)
         rho = float(np.max(np.linalg.norm(np.asarray(poly.vertices)[:, :2] - c[:2], axis=1)))
-        shrink = np.linalg.norm(a[:, :2], axis=1) * deviation_shrink_m(ctx, rho, np.linalg.norm(c[:2]))
+        rho3 = float(np.max(np.linalg.norm(np.asarray(poly.vertices) - c, axis=1)))
+        shrink = (np.linalg.norm(a[:, :2], axis=1) * deviation_shrink_m(ctx, rho, np.linalg.norm(c[:2]))
+                  + deviation_shrink_m(ctx, 0.0, 0.0, rho3, np.linalg.norm(c)))
         b = np.asarray(poly.b, float) - a @ c - shrink
         if np.any(b <= 0.002):
             raise InvalidInputError("<options>", "max_yaw_deviation_rad",
@@ -83,22 +98,6 @@ def constraint_polytopes(ctx: ModelContext) -> list[tuple[np.ndarray, np.ndarray
         out.append((a, b, c))
     ctx.extra["constraint_polytopes"] = out
     return out
-
-
-def constraint_boxes(ctx: ModelContext) -> tuple[np.ndarray, np.ndarray]:
-    """(centre (4,3), half-width (4,3)) of the robot's inner reach boxes shrunk for the yaw deviation.
-
-    Used where a box is simpler than the polytope and an inner bound is enough: the swing's
-    mid-step reach (:mod:`planner.model.swing`).
-    """
-    rob = ctx.problem.robot
-    lo, hi = np.asarray(rob.reach_lower_m), np.asarray(rob.reach_upper_m)
-    centre = (lo + hi) / 2
-    half = (hi - lo) / 2
-    rho = np.linalg.norm(half[:, :2], axis=1)
-    shrink = deviation_shrink_m(ctx, rho, np.linalg.norm(centre[:, :2], axis=1))
-    d = np.column_stack([half[:, 0] - shrink, half[:, 1] - shrink, half[:, 2]])
-    return centre, np.maximum(d, 0.002)
 
 
 def lever_bounds(ctx: ModelContext) -> tuple[np.ndarray, np.ndarray]:
@@ -194,6 +193,13 @@ def polytope_rows(ctx: ModelContext, leg: int, points, rows: np.ndarray):  # typ
     u = c[0] * a[:, 0] + c[1] * a[:, 1]
     v = c[0] * a[:, 1] - c[1] * a[:, 0]
     lhs = lhs - cp.reshape(cos_k, (n, 1), order="C") @ u[None, :] - cp.reshape(sin_k, (n, 1), order="C") @ v[None, :]
+    if ctx.tilt_deviation is not None:
+        # − A (d × c) with d × c = (c_z δθ, −c_z δφ, c_y δφ − c_x δθ)
+        roll_coef = -c[2] * a[:, 1] + c[1] * a[:, 2]
+        pitch_coef = c[2] * a[:, 0] - c[0] * a[:, 2]
+        tilt = ctx.tilt_deviation[rows]
+        lhs = (lhs - cp.reshape(tilt[:, 0], (n, 1), order="C") @ roll_coef[None, :]
+               - cp.reshape(tilt[:, 1], (n, 1), order="C") @ pitch_coef[None, :])
     rhs = np.tile(b + c[2] * a[:, 2], (n, 1))
     return lhs, rhs
 

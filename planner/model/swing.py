@@ -3,13 +3,17 @@
 With the gait matrix known per slot, eq. 13 ("the leg reaches f_i at the end of
 its slot") and eq. 14 ("a leg that does not step stays put") hold by
 construction: every knot's foot position is the foothold the leg stands on,
-and a foot in swing flies from its lift-off foothold to its next one. The swing
-apex is ``swing_height_m`` above the higher of lift-off and touch-down; the
-model requires that apex, over the midpoint of the step, to be inside the
-leg's kinematic box relative to the CoM at mid-swing, so the swing is
-reachable. :func:`swing_positions` draws the flight between knots for the plan:
+and a foot in swing flies from its lift-off foothold to its next one. The model
+requires the swing to be reachable where it matters: the foot lifted straight
+above its lift-off foothold to the other foothold's height plus
+``EDGE_CLEARANCE_M`` (at the first swing knot), lowered straight onto its
+touch-down foothold from that height (at the last swing knot), and the middle of
+the step at that height (at mid-swing), each inside the leg's reach polytope
+relative to the CoM, so a riser between the footholds is cleared without cutting
+its edge. :func:`swing_positions` draws the flight between knots for the plan:
 horizontal progress by a smoothstep, height rising on a half sine to the apex
-and falling to the touch-down height.
+(``swing_height_m`` above the higher foothold, lowered by the extractor until IK
+reaches every knot) and falling to the touch-down height.
 """
 
 from __future__ import annotations
@@ -19,9 +23,8 @@ import math
 import cvxpy as cp
 import numpy as np
 
-from ..plan import LEGS
 from .context import ModelContext, abs_le
-from .kinematics import constraint_boxes, heading_xy, reach_constraints
+from .kinematics import reach_constraints
 
 # a swing knot next to lift-off (touch-down) is this far above the higher of the two footholds,
 # straight above the lift-off (touch-down) foothold: the foot clears a step's edge next to it
@@ -33,42 +36,13 @@ def swing_height(ctx: ModelContext) -> float:
     return float(h if h is not None else 0.25 * ctx.problem.robot.com_height_m)
 
 
-def lift_reach_m(robot) -> np.ndarray:  # type: ignore[no-untyped-def]
-    """(4,) how far (m) each foot can rise straight above its nominal position (IK, bisection)."""
-    cached = _LIFT_CACHE.get(id(robot))
-    if cached is not None:
-        return cached
-    out = np.zeros(4)
-    for leg in range(4):
-        nominal = np.asarray(robot.nominal_feet_m[leg], float)
-        lo, hi = 0.0, float(robot.com_height_m)
-        for _ in range(14):
-            mid = 0.5 * (lo + hi)
-            _, err = robot.leg_ik(LEGS[leg], nominal + np.array([0.0, 0.0, mid]))
-            if err < 1e-4:
-                lo = mid
-            else:
-                hi = mid
-        out[leg] = 0.9 * lo
-    _LIFT_CACHE[id(robot)] = out
-    return out
-
-
-_LIFT_CACHE: dict[int, np.ndarray] = {}
-
-
 def add_swing(ctx: ModelContext) -> None:
     if ctx.is_free():
         _stay_put_free(ctx)  # the swing-height bound: in the conic stage, where the gait matrix is fixed
         return
     sch = ctx.schedule
-    centre, d = constraint_boxes(ctx)
-    h_sw = swing_height(ctx)
-    yaw = np.asarray(ctx.ref.yaw_rad)
-    rot = ctx.ref_rotations()
     cons = ctx.constraints
     fh = ctx.footholds
-    lift = lift_reach_m(ctx.problem.robot)
     for leg in range(4):
         rows = np.nonzero(sch.target_foothold[leg] >= 0)[0]
         if len(rows) == 0:
@@ -87,21 +61,14 @@ def add_swing(ctx: ModelContext) -> None:
         mids_a = np.array(mids)
         p0 = fh[np.array(prev)]
         p1 = fh[np.array(nxt)]
-        com = ctx.com[mids_a]
+        # the middle of the step, at the higher foothold's height plus the clearance, is within
+        # reach at mid-swing (both heights: the polytope is convex, so the segment between them is)
         mid = (p0 + p1) / 2
-        delta = heading_xy(mid[:, :2] - com[:, :2], yaw[mids_a])
-        cons += abs_le(delta[:, 0] - centre[leg, 0], d[leg, 0])
-        cons += abs_le(delta[:, 1] - centre[leg, 1], d[leg, 1])
-        # apex over the step's midpoint: within the leg's straight-up reach above its nominal foot
-        # (world height of the nominal foot below the CoM for the knot's reference orientation)
-        nominal = np.asarray(ctx.problem.robot.nominal_feet_m[leg], float)
-        top = rot[mids_a] @ nominal
-        top = top[:, 2] + float(lift[leg])
-        cons.append(p0[:, 2] + h_sw - com[:, 2] <= top)
-        cons.append(p1[:, 2] + h_sw - com[:, 2] <= top)
+        up = np.array([0.0, 0.0, EDGE_CLEARANCE_M])
+        for z in (p0[:, 2:3], p1[:, 2:3]):
+            cons += reach_constraints(ctx, leg, cp.hstack([mid[:, :2], z]) + up[None, :], mids_a)
         # lifting straight up from p0 (coming straight down onto p1) to the height of the other
         # foothold plus a clearance: the swing clears a riser between them without cutting its edge
-        up = np.array([0.0, 0.0, EDGE_CLEARANCE_M])
         first_a, last_a = np.array(first), np.array(last)
         for pts, rows in ((cp.hstack([p0[:, :2], p1[:, 2:3]]), first_a), (p0, first_a),
                           (cp.hstack([p1[:, :2], p0[:, 2:3]]), last_a), (p1, last_a)):

@@ -18,9 +18,11 @@ import math
 import cvxpy as cp
 import numpy as np
 
+from ..body_reference import difference_matrix
 from .context import ModelContext, abs_le
 
 SEGMENT_WIDTH_RAD = 0.35
+TILT_RATE_BOUND_RAD_S = 0.25  # roll and pitch deviation rates: a sway, not a rocking body
 
 
 def deviation_range(ctx: ModelContext) -> tuple[float, float]:
@@ -97,6 +99,12 @@ def add_yaw(ctx: ModelContext) -> None:
             cons += abs_le(c - (cs[seg] * dev + ci[seg]), mc * (1 - z[:, seg]))
             cons += abs_le(s - (ss[seg] * dev + si[seg]), ms * (1 - z[:, seg]))
         cons += [c >= -1, c <= 1, s >= -1, s <= 1]
+    if ctx.stage == "conic":  # roll and pitch sway about the reference (see planner.model.kinematics)
+        tilt = cp.Variable((sch.n_knots, 2), name="tilt_deviation")
+        bound = float(p.options.max_tilt_deviation_rad)
+        cons += [tilt[0] == 0] + abs_le(tilt, bound)
+        cons += abs_le(difference_matrix(sch.time) @ tilt, TILT_RATE_BOUND_RAD_S)
+        ctx.tilt_deviation = tilt
     ctx.yaw_deviation_nodes = dev_nodes
     ctx.yaw_nodes = ctx.ref_nodes.yaw_rad + dev_nodes
     ctx.cos_nodes = cp.hstack([np.ones(1), c])
