@@ -37,6 +37,11 @@ from planner.terrain import (
 HYQ_HALF_STANCE_M = (0.37, 0.25)  # half the front-hind and left-right foot spacing
 EXPECTED_TERRAINS = {
     "flat",
+    "turn_in_place",
+    "turn_walking",
+    "ramp_20deg",
+    "ramp_go1_15deg",
+    "stairs_go1_8cm",
     "stairs_10cm",
     "stairs_20cm",
     "stairs_30cm",
@@ -825,7 +830,7 @@ def test_bundled_terrain_is_valid_and_its_task_fits(name: str) -> None:
     for s in raw["surfaces"]:
         assert all(round(c, 4) == c for v in s["vertices"] for c in v)
     task = terrain.task
-    assert task is not None and task.robot == "hyq" and task.gait in ("walk", "trot", "free")
+    assert task is not None and task.robot in ("hyq", "go1") and task.gait in ("walk", "trot", "free")
     assert task.start is not None and task.goal is not None
     for pose in (task.start, task.goal):
         assert terrain.height_at(*pose.xy) is not None
@@ -835,9 +840,13 @@ def test_bundled_terrain_is_valid_and_its_task_fits(name: str) -> None:
     # the start stance stands on one surface
     start_ids = [{s.id for s in terrain.surfaces_under(*f, inset=True)} for f in stance(task.start)]
     assert set.intersection(*start_ids)
-    assert 0.8 <= math.dist(task.start.xy, task.goal.xy) <= 1.7
+    if name.startswith("turn_"):  # a turn: the goal yaw is a quarter turn or more away
+        assert abs(task.goal.yaw - task.start.yaw) >= math.pi / 2 - 1e-9
+        assert math.dist(task.start.xy, task.goal.xy) <= 1.7
+    else:
+        assert 0.8 <= math.dist(task.start.xy, task.goal.xy) <= 3.2
     text = summarize(terrain)
-    assert name in text and f"{len(terrain.surfaces)} surface" in text and "task: robot hyq" in text
+    assert name in text and f"{len(terrain.surfaces)} surface" in text and f"task: robot {task.robot}" in text
 
 
 def test_bundled_terrain_shapes() -> None:
@@ -870,6 +879,16 @@ def test_bundled_terrain_shapes() -> None:
     exp4 = load_terrain("exp4_uneven")
     assert len(exp4.surfaces) == 3 and exp4.task is not None and exp4.task.gait == "walk"
     assert 5.0 <= max(slopes_deg("exp4_uneven")) <= 10.0
+    assert slopes_deg("ramp_20deg") == [0.0, 20.0, 0.0]
+    assert slopes_deg("ramp_go1_15deg") == [0.0, 15.0, 0.0]
+    go1_stairs = load_terrain("stairs_go1_8cm")
+    assert [s.vertices[0, 2] for s in go1_stairs.surfaces] == pytest.approx([0, 0.08, 0.16, 0.24])
+    assert go1_stairs.task is not None and go1_stairs.task.robot == "go1"
+    for name, turn_rad, distance_m in (("turn_in_place", math.pi, 0.0), ("turn_walking", math.pi / 2, 1.1)):
+        task = load_terrain(name).task
+        assert task is not None and task.goal is not None and task.start is not None
+        assert task.goal.yaw == pytest.approx(turn_rad) and math.dist(task.goal.xy, task.start.xy) == pytest.approx(
+            distance_m)
     assert len({round(float(s.centroid[2]), 3) for s in exp4.surfaces}) == 3
 
 
