@@ -19,9 +19,10 @@ GRAVITY = np.array([0.0, 0.0, -9.81])
 TERRAIN_DIR = Path(__file__).resolve().parent.parent / "terrains"
 
 
-def raw_surfaces(terrain_name: str) -> dict[str, dict]:  # type: ignore[type-arg]
-    """id -> {"vertices": (n,3), "normal": (3,), "friction": μ} straight from the bundled JSON file."""
-    data = json.loads((TERRAIN_DIR / f"{terrain_name}.json").read_text())
+def raw_surfaces(terrain: str | dict) -> dict[str, dict]:  # type: ignore[type-arg]
+    """id -> {"vertices": (n,3), "normal": (3,), "friction": μ} straight from the bundled JSON file
+    named ``terrain``, or from a terrain given as its JSON dict (a generated terrain)."""
+    data = terrain if isinstance(terrain, dict) else json.loads((TERRAIN_DIR / f"{terrain}.json").read_text())
     out = {}
     for s in data["surfaces"]:
         v = np.asarray(s["vertices"], float)
@@ -43,10 +44,10 @@ def _inside(poly: np.ndarray, normal: np.ndarray, p: np.ndarray, tol: float) -> 
     return True
 
 
-def check_plan(plan, terrain_name: str, goal_tolerance_m: float = 0.03) -> list[str]:  # type: ignore[no-untyped-def]
-    """Problems found in ``plan`` (an empty list when it is sound)."""
+def check_plan(plan, terrain: str | dict, goal_tolerance_m: float = 0.03) -> list[str]:  # type: ignore[no-untyped-def, type-arg]
+    """Problems found in ``plan`` (an empty list when it is sound); ``terrain``: a bundled name or a JSON dict."""
     problems: list[str] = []
-    surfaces = raw_surfaces(terrain_name)
+    surfaces = raw_surfaces(terrain)
     tr = plan.trajectory
     m = plan.robot_mass_kg + plan.payload_kg
     mg = m * 9.81

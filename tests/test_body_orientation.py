@@ -35,12 +35,13 @@ from planner.terrain import terrain_from_dict
 from planner.verify import verify
 
 
-def _reference(terrain_dict: dict, robot: str, times: np.ndarray, end_s: float):  # type: ignore[no-untyped-def, type-arg]
+def _reference(terrain_dict: dict, robot: str, times: np.ndarray, end_s: float,  # type: ignore[no-untyped-def, type-arg]
+               smooth_s: float = 0.5):
     terr = terrain_from_dict(terrain_dict)
     task = terr.task
     assert task is not None and task.start is not None and task.goal is not None
     return reference_pose(terr, load_robot(robot), np.asarray(task.start.xy), task.start.yaw,
-                          np.asarray(task.goal.xy), task.goal.yaw, times, end_s, 0.5)
+                          np.asarray(task.goal.xy), task.goal.yaw, times, end_s, smooth_s)
 
 
 def test_rotation_convention_matches_scipy_zyx() -> None:
@@ -64,8 +65,9 @@ def test_reference_turns_in_place_at_rest_at_both_ends() -> None:
     t = np.linspace(0.0, 10.0, 201)
     ref = _reference(courses.turn(180, 0.0), "hyq", t, 9.0)
     assert ref.yaw_rad[0] == pytest.approx(0.0)
-    # the shortest way round from 0 to ±π: a half turn either way, reached by the end of the motion
-    assert abs(ref.yaw_rad[-1]) == pytest.approx(math.pi, abs=1e-9)
+    # the shortest way round from 0 to ±π: a half turn either way (the file's yaw has 6 decimals),
+    # reached by the end of the motion
+    assert abs(ref.yaw_rad[-1]) == pytest.approx(math.pi, abs=1e-6)
     assert np.all(np.diff(np.abs(ref.yaw_rad)) >= -1e-12)
     np.testing.assert_allclose(ref.pitch_rad, 0.0, atol=1e-12)
     np.testing.assert_allclose(ref.xy_m, 0.0, atol=1e-12)
@@ -80,7 +82,7 @@ def test_reference_pitches_up_a_ramp(angle_deg: float) -> None:
     goal_x = terr.task.goal.xy[0]  # type: ignore[union-attr]
     # the time at which the reference CoM is in the middle of the ramp: progress is a smoothstep
     t = np.linspace(0.0, 1.0, 2001)
-    ref = _reference(d, "hyq", t, 1.0)
+    ref = _reference(d, "hyq", t, 1.0, smooth_s=0.01)
     i = int(np.argmin(np.abs(ref.xy_m[:, 0] - (0.6 + 1.0))))
     assert 1.2 < ref.xy_m[i, 0] < 2.0 and goal_x > 2.6
     expected = -TILT_FOLLOW * math.radians(angle_deg)  # nose up is negative pitch (ZYX about +y)
@@ -147,12 +149,13 @@ def test_variant_plans_verify(key: str, variant_plans: dict) -> None:  # type: i
     assert p.status in ("optimal", "feasible"), p.message
     assert p.verification is not None and p.verification.passed, [
         (c.name, c.worst, c.detail) for c in p.verification.failed()]
-    assert check_plan(p, terrain_from_dict(d)) == []
+    assert check_plan(p, d) == []
     tr = p.trajectory
     assert tr is not None and tr.roll is not None and tr.pitch is not None and tr.base_position is not None
     goal_yaw = d["task"]["goal"]["yaw"]
     assert tr.yaw[-1] == pytest.approx(goal_yaw, abs=0.1)
-    assert p.stats["body_rotation_error_max_nms"] <= p.stats["body_rotation_tolerance_nms"] + 1e-9
+    # within the model's bound up to the conic solver's precision
+    assert p.stats["body_rotation_error_max_nms"] <= p.stats["body_rotation_tolerance_nms"] * (1 + 1e-5)
 
 
 def test_stairs_variant_pitches_nose_up_and_clears_the_risers(variant_plans: dict) -> None:  # type: ignore[type-arg]

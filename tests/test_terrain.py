@@ -841,7 +841,7 @@ def test_bundled_terrain_is_valid_and_its_task_fits(name: str) -> None:
     start_ids = [{s.id for s in terrain.surfaces_under(*f, inset=True)} for f in stance(task.start)]
     assert set.intersection(*start_ids)
     if name.startswith("turn_"):  # a turn: the goal yaw is a quarter turn or more away
-        assert abs(task.goal.yaw - task.start.yaw) >= math.pi / 2 - 1e-9
+        assert abs(task.goal.yaw - task.start.yaw) >= math.pi / 2 - 1e-6  # yaw written with 6 decimals
         assert math.dist(task.start.xy, task.goal.xy) <= 1.7
     else:
         assert 0.8 <= math.dist(task.start.xy, task.goal.xy) <= 3.2
@@ -887,7 +887,7 @@ def test_bundled_terrain_shapes() -> None:
     for name, turn_rad, distance_m in (("turn_in_place", math.pi, 0.0), ("turn_walking", math.pi / 2, 1.1)):
         task = load_terrain(name).task
         assert task is not None and task.goal is not None and task.start is not None
-        assert task.goal.yaw == pytest.approx(turn_rad) and math.dist(task.goal.xy, task.start.xy) == pytest.approx(
+        assert task.goal.yaw == pytest.approx(turn_rad, abs=1e-6) and math.dist(task.goal.xy, task.start.xy) == pytest.approx(
             distance_m)
     assert len({round(float(s.centroid[2]), 3) for s in exp4.surfaces}) == 3
 

@@ -372,7 +372,9 @@ def test_stance_foot_off_the_plane(walk, hyq, flat, dz):
     plan = replace_step(plan, "RH", 0, position=(f.position[0], f.position[1],
                                                  f.position[2] + dz))
     v = verify(rebalanced(plan), flat, hyq)
-    assert hard_failures(v) == {"stance_on_surface"}, format_report(v)
+    # below the floor, the path from the last stance knot into the swing runs under it too
+    expected = {"stance_on_surface"} | ({"swing_path"} if dz < 0 else set())
+    assert hard_failures(v) == expected, format_report(v)
     assert not v.passed
     c = check(v, "stance_on_surface")
     assert c.worst == pytest.approx(abs(dz), rel=1e-6)
@@ -510,7 +512,10 @@ def test_angular_momentum_rate_produced_by_the_forces_passes(walk, hyq, flat):
     tr.angular_momentum_rate[:] = np.where(down[:, None], [2.0, -3.0, 4.0], 0.0)
     tr.angular_momentum[1:] = DT * np.cumsum(tr.angular_momentum_rate[:-1], axis=0)
     v = verify(rebalanced(plan), flat, hyq)
-    assert v.passed, format_report(v)
+    # the residual is zero: only the body's rotation disagrees (this body does not turn, so
+    # an angular momentum of several N·m·s is not its own)
+    assert hard_failures(v) == {"body_rotation"}, format_report(v)
+    assert check(v, "angular_momentum_residual").worst < 1e-6
     assert np.linalg.norm(tr.angular_momentum[-1]) > 1.0
     # the same forces with Ldot claimed zero: the residual is |Ldot| where it was not zero
     tr.angular_momentum_rate[:] = 0.0
@@ -554,8 +559,9 @@ def test_swing_foot_below_the_floor(walk, hyq, flat):
     k = mid_swing_knot(plan, "LH")
     tr.feet["LH"][k, 2] = -0.01
     v = verify(plan, flat, hyq)
-    assert hard_failures(v) == {"terrain_penetration"}, format_report(v)
+    assert hard_failures(v) == {"terrain_penetration", "swing_path"}, format_report(v)
     assert check(v, "terrain_penetration").worst == pytest.approx(0.01, rel=1e-6)
+    assert check(v, "swing_path").worst == pytest.approx(0.01, rel=1e-6)  # the knot itself, on the path
     assert not check(v, "swing_clearance").passed  # soft: reported, not decisive
 
 
