@@ -178,7 +178,14 @@ class TrajectoryOut(BaseModel):
     com: list[list[float]]
     com_velocity: list[list[float]]
     com_acceleration: list[list[float]]
-    yaw: list[float] | None = None
+    roll: list[float] | None = Field(default=None, description="body roll per knot (rad); "
+                                     "R = Rz(yaw) Ry(pitch) Rx(roll), base axes to world; absent: 0")
+    pitch: list[float] | None = Field(default=None, description="body pitch per knot (rad), "
+                                      "positive nose down (about the base y axis); absent: 0")
+    yaw: list[float] | None = Field(default=None, description="body yaw per knot (rad, about +z)")
+    base_position: list[Point3] | None = Field(default=None, description="per knot, [x, y, z] (m) of the "
+                                               "URDF base frame's origin: com − R·(the robot's CoM offset "
+                                               "in the base frame); absent: at the CoM")
     angular_momentum: list[list[float]]
     angular_momentum_rate: list[list[float]] | None = None
     feet: LegSeries

@@ -116,6 +116,18 @@ def test_plan_is_the_plan_contract_with_verification(walk_plan: dict[str, Any]) 
     assert walk_plan["trajectory"]["com"]
 
 
+def test_plan_carries_the_body_orientation(client: TestClient, walk_plan: dict[str, Any]) -> None:
+    traj = walk_plan["trajectory"]
+    k = len(traj["time"])
+    for key in ("roll", "pitch", "yaw"):
+        assert len(traj[key]) == k and all(isinstance(a, float) for a in traj[key]), key
+    assert len(traj["base_position"]) == k and all(len(p) == 3 for p in traj["base_position"])
+    props = client.get("/openapi.json").json()["components"]["schemas"]["TrajectoryOut"]["properties"]
+    for key in ("roll", "pitch", "yaw", "base_position"):
+        assert key in props and props[key].get("description"), key
+    assert "rad" in props["pitch"]["description"] and "(m)" in props["base_position"]["description"]
+
+
 def test_plan_inline_terrain_and_status_header(client: TestClient) -> None:
     body = {**WALK, "terrain": FLOOR, "start": {"xy": [0.0, 0.0]}}
     r = client.post("/v1/plans", json=body)
