@@ -7,9 +7,12 @@
   numbered in touchdown order (hollow markers: the initial stance), the CoM
   path, the start and the goal;
 * a **side view** (x–z, metres): the surfaces seen from the side, the CoM
-  height, the feet's swing arcs and the footholds;
+  height, the feet's swing arcs and the footholds, and the trunk as a box
+  rotated by the plan's orientation at a few knots;
 * the **gait diagram**: the contact schedule of each leg over time, a bar while
   the foot is in stance (as in the gait figures of Aceituno-Cabezas et al.);
+* the **body orientation** over time: roll, pitch and yaw in degrees
+  (``R = Rz(yaw) Ry(pitch) Rx(roll)``; a plan without roll and pitch reads 0);
 * the **contact forces** per leg (newtons, ground on robot, world frame):
   one panel per leg with the normal-ish vertical component and the two
   horizontal ones;
@@ -23,8 +26,9 @@ failing.
 matplotlib is imported lazily; figures are bare ``Figure`` objects rendered by
 Agg, never pyplot windows, so no display is needed. Artists carry ``gid`` values so callers and tests can find them:
 ``foothold:<leg>:<index>``, ``surface:<id>``, ``com-path``, ``swing:<leg>``,
-``stance:<leg>``, ``force:<leg>:<x|y|z>``, ``margin``; the axes carry the
-``label`` ``top``, ``side``, ``gait``, ``force:<leg>`` and ``margin``.
+``stance:<leg>``, ``orientation:<roll|pitch|yaw>``, ``body:<k>`` (the side
+view's trunk at knot k), ``force:<leg>:<x|y|z>``, ``margin``; the axes carry the
+``label`` ``top``, ``side``, ``gait``, ``orientation``, ``force:<leg>`` and ``margin``.
 """
 
 from __future__ import annotations
@@ -98,14 +102,16 @@ def plot_plan(plan: Plan, terrain: Terrain | None = None) -> Figure:
     top, side = views.subplots(2, 1, height_ratios=(1.45, 1.0))
     top.set_label("top")
     side.set_label("side")
-    grid = series.add_gridspec(6, 1, height_ratios=(1.1, 1, 1, 1, 1, 1.25))
+    grid = series.add_gridspec(7, 1, height_ratios=(1.1, 1.1, 1, 1, 1, 1, 1.25))
     gait = series.add_subplot(grid[0], label="gait")
-    forces = [series.add_subplot(grid[1 + i], sharex=gait, label=f"force:{leg}") for i, leg in enumerate(LEGS)]
-    margin = series.add_subplot(grid[5], sharex=gait, label="margin")
+    orientation = series.add_subplot(grid[1], sharex=gait, label="orientation")
+    forces = [series.add_subplot(grid[2 + i], sharex=gait, label=f"force:{leg}") for i, leg in enumerate(LEGS)]
+    margin = series.add_subplot(grid[6], sharex=gait, label="margin")
 
     _draw_top(top, plan, terrain)
     _draw_side(side, plan, terrain)
     _draw_gait(gait, plan)
+    _draw_orientation(orientation, plan)
     _draw_forces(forces, plan)
     _draw_margin(margin, plan)
     fig.suptitle(_headline(plan), fontsize=12)
@@ -248,6 +254,7 @@ def _draw_side(ax: Axes, plan: Plan, terrain: Terrain | None) -> None:
         for leg in LEGS:
             ax.plot(traj.feet[leg][:, 0], traj.feet[leg][:, 2], color=LEG_COLORS[leg], linewidth=1.0,
                     label=f"{leg} foot", zorder=3, gid=f"swing:{leg}")
+        _draw_side_bodies(ax, plan)
     for f in plan.footsteps:
         color = LEG_COLORS[f.leg]
         ax.plot([f.position[0]], [f.position[2]], marker="o", markersize=5,
@@ -255,8 +262,61 @@ def _draw_side(ax: Axes, plan: Plan, terrain: Terrain | None) -> None:
                 zorder=5, gid=f"foothold:{f.leg}:{f.index}")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("z (m)")
-    ax.set_title("Side view: CoM height and swing arcs", fontsize=10)
+    ax.set_title("Side view: CoM height, swing arcs and the trunk's pitch", fontsize=10)
     ax.legend(loc="center right", fontsize=7, framealpha=0.85)
+    ax.grid(True, linewidth=0.3, alpha=0.5)
+
+
+SIDE_BODIES = 5
+"""Knots at which the side view draws the trunk (evenly spaced, first and last included)."""
+
+
+def _trunk_size(plan: Plan) -> tuple[float, float]:
+    """(length, height) m of the drawn trunk: 0.9 of the initial stance's front-to-hind span, height a fifth."""
+    first = {f.leg: f.position for f in plan.footsteps if f.index == 0}
+    if len(first) == 4:
+        front = 0.5 * (np.asarray(first["LF"]) + np.asarray(first["RF"]))
+        hind = 0.5 * (np.asarray(first["LH"]) + np.asarray(first["RH"]))
+        length = 0.9 * float(np.linalg.norm((front - hind)[:2]))
+    else:
+        length = 0.6
+    length = length if length > 0.05 else 0.6
+    return length, 0.2 * length
+
+
+def _draw_side_bodies(ax: Axes, plan: Plan) -> None:
+    """The trunk at a few knots: a box rotated by (roll, pitch, yaw) about the base origin (else the CoM), on x–z."""
+    from matplotlib.patches import Polygon
+
+    from .body_reference import rotation_zyx
+
+    traj = plan.trajectory
+    assert traj is not None
+    rpy = traj.orientation_rpy()
+    length, height = _trunk_size(plan)
+    corners = np.array([[1, 0, 1], [1, 0, -1], [-1, 0, -1], [-1, 0, 1]], float) * [length / 2, 0.0, height / 2]
+    knots = sorted({int(k) for k in np.linspace(0, traj.n_knots - 1, SIDE_BODIES).round()})
+    rot = rotation_zyx(rpy[knots, 2], rpy[knots, 1], rpy[knots, 0])
+    centre = traj.com if traj.base_position is None else traj.base_position
+    for n, k in enumerate(knots):
+        pts = centre[k] + corners @ rot[n].T
+        ax.add_patch(Polygon(pts[:, [0, 2]], closed=True, facecolor=(0.3, 0.32, 0.36, 0.18), edgecolor="0.2",
+                             linewidth=1.0, zorder=3.5, gid=f"body:{k}",
+                             label="trunk (rotated by roll, pitch, yaw)" if n == 0 else None))
+        nose = centre[k] + rot[n] @ [length / 2, 0.0, 0.0]
+        ax.plot([centre[k][0], nose[0]], [centre[k][2], nose[2]], color="0.2", linewidth=1.0, zorder=3.6)
+
+
+def _draw_orientation(ax: Axes, plan: Plan) -> None:
+    traj = plan.trajectory
+    assert traj is not None
+    deg = np.degrees(traj.orientation_rpy())
+    for i, (name, color) in enumerate((("roll", "#17becf"), ("pitch", "#8c564b"), ("yaw", "#7f7f7f"))):
+        ax.plot(traj.time, deg[:, i], color=color, linewidth=1.3, label=name, gid=f"orientation:{name}")
+    ax.set_ylabel("angle (°)")
+    ax.set_title("Body orientation: roll, pitch, yaw (ZYX, base to world)", fontsize=10)
+    ax.legend(loc="upper right", fontsize=7, ncols=3, framealpha=0.85)
+    ax.tick_params(labelbottom=False)
     ax.grid(True, linewidth=0.3, alpha=0.5)
 
 

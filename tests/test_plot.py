@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import io
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +23,7 @@ from planner.plan import LEGS, Plan, load_plan
 from planner.plot import plot_plan, save_plot, step_order
 from planner.terrain import load_terrain
 
-LABELS = {"top", "side", "gait", "margin", *(f"force:{leg}" for leg in LEGS)}
+LABELS = {"top", "side", "gait", "orientation", "margin", *(f"force:{leg}" for leg in LEGS)}
 
 
 def run(argv: list[str]) -> tuple[int, str, str]:
@@ -144,6 +145,49 @@ def test_force_and_margin_panels_plot_the_plan_data(planned, figure) -> None:  #
     (alpha,) = [a for a in axes["margin"].lines if a.get_gid() == "margin"]
     assert np.allclose(alpha.get_ydata(), traj.margin)
     assert any(t.get_text() == f"min {traj.margin.min():.1f} N" for t in axes["margin"].texts)
+
+
+def test_orientation_panel_plots_roll_pitch_yaw_in_degrees(planned, figure) -> None:  # type: ignore[no-untyped-def]
+    traj = planned[0].trajectory
+    ax = axes_by_label(figure)["orientation"]
+    assert "orientation" in ax.get_title().lower() and ax.get_ylabel() == "angle (°)"
+    for i, name in enumerate(("roll", "pitch", "yaw")):
+        (line,) = [a for a in ax.lines if a.get_gid() == f"orientation:{name}"]
+        assert np.allclose(line.get_xdata(), traj.time)
+        assert np.allclose(line.get_ydata(), np.degrees(traj.orientation_rpy()[:, i]))
+    assert gids(axes_by_label(figure)["side"], "body:")  # the trunk drawn in the side view
+
+
+def test_a_pitched_plan_shows_its_pitch_and_a_pitched_trunk(planned, flat_terrain) -> None:  # type: ignore[no-untyped-def]
+    plan = planned[0]
+    k = plan.trajectory.n_knots
+    pitch = np.linspace(0.0, -0.35, k)  # nose up by 20°, as on a ramp up
+    roll = np.full(k, 0.05)
+    pitched = replace(plan, trajectory=replace(plan.trajectory, pitch=pitch, roll=roll,
+                                               yaw=np.zeros(k), base_position=None))
+    fig = plot_plan(pitched, flat_terrain)
+    axes = axes_by_label(fig)
+    (line,) = [a for a in axes["orientation"].lines if a.get_gid() == "orientation:pitch"]
+    assert np.allclose(line.get_ydata(), np.degrees(pitch))
+    (line,) = [a for a in axes["orientation"].lines if a.get_gid() == "orientation:roll"]
+    assert np.allclose(line.get_ydata(), np.degrees(roll))
+    bodies = [p for p in axes["side"].patches if (p.get_gid() or "").startswith("body:")]
+    assert 3 <= len(bodies) <= 5 and f"body:{k - 1}" in {b.get_gid() for b in bodies}
+    for body in bodies:
+        knot = int(body.get_gid().split(":")[1])
+        xz = body.get_xy()  # front top, front bottom, hind bottom, hind top (closed)
+        front, hind = 0.5 * (xz[0] + xz[1]), 0.5 * (xz[2] + xz[3])
+        assert np.allclose(0.5 * (front + hind), pitched.trajectory.com[knot, [0, 2]])
+        # positive pitch is nose down: the front is higher when the pitch is negative
+        assert np.arctan2(-(front[1] - hind[1]), front[0] - hind[0]) == pytest.approx(pitch[knot], abs=1e-9)
+
+
+def test_plot_of_an_old_plan_without_roll_and_pitch(planned, flat_terrain) -> None:  # type: ignore[no-untyped-def]
+    plan = planned[0]
+    old = replace(plan, trajectory=replace(plan.trajectory, roll=None, pitch=None, base_position=None))
+    ax = axes_by_label(plot_plan(old, flat_terrain))["orientation"]
+    (line,) = [a for a in ax.lines if a.get_gid() == "orientation:pitch"]
+    assert np.allclose(line.get_ydata(), 0.0)
 
 
 def test_plot_without_terrain_still_draws_the_plan(planned) -> None:  # type: ignore[no-untyped-def]
