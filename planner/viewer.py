@@ -11,10 +11,12 @@ What the page shows: the terrain's polygons in 3D (shaded, inset polygons
 dashed), the footholds as discs coloured per leg and numbered in touchdown
 order (hollow: the initial stance), the CoM path, the start and the goal; and,
 animated over the plan's time, the body (the CoM and a trunk sized from the
-initial stance; the plan has no hip positions), the legs, the feet (filled in stance, hollow
+initial stance, turned by the plan's roll, pitch and yaw interpolated between
+knots; the plan has no hip positions), the legs, the feet (filled in stance, hollow
 in swing), the support polygon and the contact forces. Play/pause, a time
 slider, the playback speed, a gait strip under the scene (click to seek) and
-a readout of the CoM, the margin α and the swinging legs. Drag to orbit,
+a readout of the CoM, the body's roll, pitch and yaw, the margin α and the
+swinging legs. Drag to orbit,
 shift-drag or right-drag to pan, wheel to zoom, double-click to reset the view.
 
 A plan without a trajectory (``infeasible``, ``timeout``) gives the page of its

@@ -60,6 +60,23 @@ def flat_plan() -> Plan:
 
 
 @pytest.fixture(scope="module")
+def pitched_plan(flat_plan: Plan) -> Plan:
+    """The flat plan with a body that pitches nose up to 20°, rolls and turns a little (for display, not physics)."""
+    k = flat_plan.trajectory.n_knots
+    traj = replace(flat_plan.trajectory, pitch=np.linspace(0.0, -np.radians(20.0), k),
+                   roll=np.linspace(0.0, np.radians(4.0), k), yaw=np.linspace(0.0, 0.3, k), base_position=None)
+    return replace(flat_plan, trajectory=traj)
+
+
+def old_plan_json(plan: Plan) -> dict[str, Any]:
+    """The plan's JSON as written before the plans carried roll, pitch and the base position."""
+    data = json.loads(plan.to_json())
+    for key in ("roll", "pitch", "base_position"):
+        data["trajectory"].pop(key, None)
+    return data
+
+
+@pytest.fixture(scope="module")
 def infeasible_plan() -> Plan:
     result = solve_plan(make_problem("flat", "hyq", gait="trot", footsteps=4))  # refused by the pre-check
     assert result.trajectory is None
@@ -93,6 +110,14 @@ def test_page_embeds_the_plan_and_the_terrain(flat_plan: Plan) -> None:
     assert np.allclose(data["surfaces"][0]["vertices"], terrain.surfaces[0].vertices)
     assert sorted(data["step_number"].values()) == list(range(1, 9))
     assert set(data["leg_colors"]) == {"LF", "RF", "LH", "RH"}
+
+
+def test_page_embeds_the_body_orientation(pitched_plan: Plan) -> None:
+    traj = embedded(plan_html(pitched_plan, load_terrain("flat")))["plan"]["trajectory"]
+    k = pitched_plan.trajectory.n_knots
+    for i, key in enumerate(("roll", "pitch", "yaw")):
+        assert np.allclose(traj[key], pitched_plan.trajectory.orientation_rpy()[:, i]) and len(traj[key]) == k
+    assert min(traj["pitch"]) < -0.3
 
 
 def test_script_end_tags_in_the_data_cannot_break_out(flat_plan: Plan) -> None:
@@ -309,3 +334,52 @@ def test_a_stored_plan_file_renders_the_same(browser: Any, flat_plan: Plan, tmp_
     open_page(browser, page)
     assert errors(browser) == []
     assert browser.execute_script("return window.gaitplanViewer.state().knots") == flat_plan.trajectory.n_knots
+
+
+def test_a_pitched_plan_renders_its_orientation(browser: Any, pitched_plan: Plan, tmp_path: Path) -> None:
+    page = write_html(pitched_plan, load_terrain("flat"), tmp_path / "pitched.html")
+    open_page(browser, page)
+    assert errors(browser) == []
+    traj = pitched_plan.trajectory
+    k = traj.n_knots - 1
+    browser.execute_script(f"window.gaitplanViewer.setTime({float(traj.time[k])})")
+    body = browser.execute_script("return window.gaitplanViewer.body()")
+    assert body["pitch"] == pytest.approx(traj.pitch[k]) and body["roll"] == pytest.approx(traj.roll[k])
+    readout = browser.find_element("id", "state-readout").text
+    assert f"pitch {np.degrees(traj.pitch[k]):.1f}°" in readout and "roll 4.0°" in readout
+    assert f"yaw {np.degrees(0.3):.1f}°" in readout
+    # the trunk is pitched nose up: its front corners are higher than its hind ones, by the pitch
+    hips = {leg: np.array(p) for leg, p in body["hips"].items()}
+    front, hind = 0.5 * (hips["LF"] + hips["RF"]), 0.5 * (hips["LH"] + hips["RH"])
+    axis = front - hind
+    assert np.arcsin(-axis[2] / np.linalg.norm(axis)) == pytest.approx(traj.pitch[k], abs=1e-6)
+    assert np.arctan2(axis[1], axis[0]) == pytest.approx(0.3, abs=1e-6)
+    left, right = 0.5 * (hips["LF"] + hips["LH"]), 0.5 * (hips["RF"] + hips["RH"])
+    side = left - right  # positive roll (about the body's +x) raises the left side
+    assert np.arcsin(side[2] / np.linalg.norm(side)) == pytest.approx(
+        np.arcsin(np.cos(traj.pitch[k]) * np.sin(traj.roll[k])), abs=1e-6)
+    # halfway between two knots the angles are interpolated
+    browser.execute_script(f"window.gaitplanViewer.setTime({float(traj.time[k - 1] + traj.time[k]) / 2})")
+    body = browser.execute_script("return window.gaitplanViewer.body()")
+    assert body["pitch"] == pytest.approx(0.5 * (traj.pitch[k - 1] + traj.pitch[k]))
+    assert errors(browser) == []
+
+
+def test_an_old_plan_without_roll_and_pitch_renders(browser: Any, flat_plan: Plan, tmp_path: Path) -> None:
+    data = old_plan_json(flat_plan)
+    path = tmp_path / "old.json"
+    path.write_text(json.dumps(data))
+    old = load_plan(path)
+    assert old.trajectory.roll is None and old.trajectory.pitch is None
+    page = tmp_path / "old.html"
+    html = plan_html(old, load_terrain("flat"))
+    # plan_html writes roll and pitch (as 0); embed the old JSON itself, to check the page's own fallback
+    html = html.replace(re.search(r'id="gaitplan-data">(.*?)</script>', html, re.S).group(1),
+                        json.dumps({**embedded(html), "plan": data}).replace("<", "\\u003c"))
+    page.write_text(html, encoding="utf-8")
+    assert "pitch" not in embedded(page.read_text())["plan"]["trajectory"]
+    open_page(browser, page)
+    assert errors(browser) == []
+    assert "roll 0.0°, pitch 0.0°, yaw 0.0°" in browser.find_element("id", "state-readout").text
+    body = browser.execute_script("return window.gaitplanViewer.body()")
+    assert body["pitch"] == 0 and body["roll"] == 0

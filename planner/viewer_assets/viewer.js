@@ -90,15 +90,29 @@
   let playing = false;
   let speed = 1;
 
+  // Body orientation: R = Rz(yaw) Ry(pitch) Rx(roll), base axes to world (rows of R here).
+  // A plan without roll or pitch (written before they existed) reads 0.
+  const angle = (key, k) => (TRAJ && TRAJ[key] ? TRAJ[key][k] : 0);
+  function rotationZYX(roll, pitch, yaw) {
+    const [cr, sr, cp, sp, cy, sy] = [Math.cos(roll), Math.sin(roll), Math.cos(pitch), Math.sin(pitch), Math.cos(yaw), Math.sin(yaw)];
+    return [
+      [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+      [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+      [-sp, cp * sr, cp * cr],
+    ];
+  }
+  const rotate = (R, v) => [dot(R[0], v), dot(R[1], v), dot(R[2], v)];
+  const rotateBack = (R, v) => [0, 1, 2].map((i) => R[0][i] * v[0] + R[1][i] * v[1] + R[2][i] * v[2]);
+
   // Nominal "hip" offsets in the body frame: the initial stance relative to the initial CoM.
   const hips = {};
   if (TRAJ) {
     const c0 = TRAJ.com[0];
-    const y0 = TRAJ.yaw ? TRAJ.yaw[0] : 0;
+    const r0 = rotationZYX(angle("roll", 0), angle("pitch", 0), angle("yaw", 0));
     LEGS.forEach((leg) => {
-      const d = sub(TRAJ.feet[leg][0], c0);
+      const d = rotateBack(r0, sub(TRAJ.feet[leg][0], c0));
       // a trunk a little narrower than the stance, so the legs splay out as on the robot
-      hips[leg] = [0.9 * (Math.cos(y0) * d[0] + Math.sin(y0) * d[1]), 0.6 * (-Math.sin(y0) * d[0] + Math.cos(y0) * d[1]), 0];
+      hips[leg] = [0.9 * d[0], 0.6 * d[1], 0];
     });
   }
 
@@ -111,7 +125,7 @@
     const v = TRAJ.com_velocity[k];
     const a = TRAJ.com_acceleration[k];
     const com = add(TRAJ.com[k], add(scale(v, tau), scale(a, 0.5 * tau * tau)));
-    const yaw = TRAJ.yaw ? TRAJ.yaw[k] + (TRAJ.yaw[k1] - TRAJ.yaw[k]) * s : 0;
+    const [roll, pitch, yaw] = ["roll", "pitch", "yaw"].map((key) => angle(key, k) + (angle(key, k1) - angle(key, k)) * s);
     const kn = Math.min(Math.round(tt / dt), K - 1);
     const feet = {};
     const forces = {};
@@ -121,7 +135,7 @@
       forces[leg] = lerp(TRAJ.forces[leg][k], TRAJ.forces[leg][k1], s);
       contact[leg] = !!TRAJ.contact[leg][kn];
     });
-    return { t: tt, k: kn, com, yaw, feet, forces, contact, margin: TRAJ.margin[kn] };
+    return { t: tt, k: kn, com, roll, pitch, yaw, feet, forces, contact, margin: TRAJ.margin[kn] };
   }
 
   // ------------------------------------------------------------------ drawing
@@ -313,14 +327,18 @@
     return best === null ? groundZ : best;
   }
 
-  function drawRobot(st, opts) {
-    const c = Math.cos(st.yaw);
-    const s = Math.sin(st.yaw);
+  // the trunk's corners ("hips") in the world at state st, rotated by its roll, pitch and yaw
+  function hipsAt(st) {
+    const R = rotationZYX(st.roll, st.pitch, st.yaw);
     const hip = {};
     LEGS.forEach((leg) => {
-      const h = hips[leg];
-      hip[leg] = [st.com[0] + c * h[0] - s * h[1], st.com[1] + s * h[0] + c * h[1], st.com[2]];
+      hip[leg] = add(st.com, rotate(R, hips[leg]));
     });
+    return hip;
+  }
+
+  function drawRobot(st, opts) {
+    const hip = hipsAt(st);
     // support polygon of the stance feet (LF, RF, RH, LH goes round the body)
     const stance = ["LF", "RF", "RH", "LH"].filter((leg) => st.contact[leg]).map((leg) => st.feet[leg]);
     if (stance.length >= 3) polygon(stance, "rgba(46, 111, 209, 0.16)", "rgba(46, 111, 209, 0.7)", 1.5);
@@ -448,7 +466,8 @@
     $("t-readout").textContent = `t = ${st.t.toFixed(2)} s / ${duration.toFixed(2)} s (knot ${st.k})`;
     const swing = LEGS.filter((leg) => !st.contact[leg]);
     $("state-readout").textContent =
-      `CoM (${st.com.map((v) => v.toFixed(3)).join(", ")}) m, yaw ${((st.yaw * 180) / Math.PI).toFixed(1)}°, ` +
+      `CoM (${st.com.map((v) => v.toFixed(3)).join(", ")}) m, ` +
+      ["roll", "pitch", "yaw"].map((key) => `${key} ${((st[key] * 180) / Math.PI).toFixed(1)}°`).join(", ") + ", " +
       `margin α ${st.margin.toFixed(1)} N, swing: ${swing.length ? swing.join(" + ") : "none"}`;
     if (Math.abs(Number(slider.value) - st.t) > 1e-9) slider.value = String(st.t);
   }
@@ -600,6 +619,7 @@
     play: () => setPlaying(true),
     pause: () => setPlaying(false),
     state: () => ({ t, playing, duration, knots: K }),
+    body: () => (TRAJ ? { ...stateAt(t), hips: hipsAt(stateAt(t)) } : null), // orientation (rad) and trunk corners
   };
   render();
 })();
