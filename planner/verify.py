@@ -152,6 +152,7 @@ PENETRATION_TOL_M = 2e-3
 OVER_SURFACE_INSET_M = 1e-6  # a foot is "over" a surface when inside it by more than this
 SWING_CLEARANCE_M = 0.02
 SWING_PATH_STEP_M = 0.005  # sampling of a swing foot's path between knots
+SWING_PATH_EPS_M = 1e-9  # rounding: a path this close to the surface is on it
 BODY_ROTATION_TOL_RAD_S = 0.075  # |L − I ω| ≤ this × λ_max(I)  (N·m·s)
 EQUILIBRIUM_TOL_REL = 1e-6  # × m·g  (N), lowest LP margin allowed
 FREE_FLIGHT_TOL_REL = 1e-3  # × m·g  (N), |m(a − g)| with no stance foot
@@ -662,7 +663,7 @@ def _check_swing_path(ctx: _Ctx) -> Check:
                 worst = float(depth[i])
                 detail = (f"{ctx.at(k, li)}: the path to knot {k + 1} passes {_fmt(worst)} m below the "
                           f"terrain at ({pts[i, 0]:.3f}, {pts[i, 1]:.3f}) m")
-    if n_seg and worst <= 0.0:
+    if n_seg and worst <= SWING_PATH_EPS_M:
         detail = f"{n_seg} swing segments, none below the terrain"
     return Check("swing_path", bool(worst <= PENETRATION_TOL_M), worst, PENETRATION_TOL_M, "m", True, detail)
 

@@ -139,7 +139,8 @@ VARIANTS = {
 
 @pytest.fixture(scope="module")
 def variant_plans() -> dict:  # type: ignore[type-arg]
-    return {key: plan(make_problem(terrain_from_dict(d), robot, gait=gait)) for key, (d, robot, gait) in VARIANTS.items()}
+    return {key: plan(make_problem(terrain_from_dict(d), robot, gait=gait))
+            for key, (d, robot, gait) in VARIANTS.items()}
 
 
 @pytest.mark.parametrize("key", list(VARIANTS))
@@ -176,7 +177,8 @@ def test_turn_plan_carries_the_rotation_in_its_angular_momentum(variant_plans: d
     peak = int(np.argmax(np.abs(rate)))
     # the body spins at up to tens of degrees per second: L_z follows I_zz·ψ̇ there
     assert abs(rate[peak]) > 0.1
-    assert tr.angular_momentum[peak, 2] == pytest.approx(inertia_zz * rate[peak], abs=0.1 * abs(inertia_zz * rate[peak]) + 0.7)
+    spin = inertia_zz * rate[peak]
+    assert tr.angular_momentum[peak, 2] == pytest.approx(spin, abs=0.1 * abs(spin) + 0.7)
     # zeroing the angular momentum (a plan that turns without the momentum to do it) fails the verifier
     d = p.to_dict()
     d["trajectory"]["angular_momentum"] = [[0.0, 0.0, 0.0]] * len(tr.time)

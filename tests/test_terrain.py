@@ -887,8 +887,8 @@ def test_bundled_terrain_shapes() -> None:
     for name, turn_rad, distance_m in (("turn_in_place", math.pi, 0.0), ("turn_walking", math.pi / 2, 1.1)):
         task = load_terrain(name).task
         assert task is not None and task.goal is not None and task.start is not None
-        assert task.goal.yaw == pytest.approx(turn_rad, abs=1e-6) and math.dist(task.goal.xy, task.start.xy) == pytest.approx(
-            distance_m)
+        assert task.goal.yaw == pytest.approx(turn_rad, abs=1e-6)
+        assert math.dist(task.goal.xy, task.start.xy) == pytest.approx(distance_m)
     assert len({round(float(s.centroid[2]), 3) for s in exp4.surfaces}) == 3
 
 

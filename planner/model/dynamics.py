@@ -285,11 +285,11 @@ def polish_forces(ctx: ModelContext, feet: list[np.ndarray], com: np.ndarray, ac
 
 
 def _mccormick(cons: list, a, b, lo_a: np.ndarray, hi_a: np.ndarray,  # type: ignore[no-untyped-def, type-arg]
-               lo_b: np.ndarray | float, hi_b: float, name: str) -> cp.Variable:
+               lo_b_in: np.ndarray | float, hi_b_in: float, name: str) -> cp.Variable:
     """w ≈ a·b by its McCormick envelope (a ∈ [lo_a, hi_a], b ∈ [lo_b, hi_b], per row)."""
     w = cp.Variable(a.shape[0], name=name)
-    lo_b = np.broadcast_to(np.asarray(lo_b, float), lo_a.shape)
-    hi_b = np.broadcast_to(np.asarray(hi_b, float), lo_a.shape)
+    lo_b = np.broadcast_to(np.asarray(lo_b_in, float), lo_a.shape)
+    hi_b = np.broadcast_to(np.asarray(hi_b_in, float), lo_a.shape)
     cons += [
         w >= cp.multiply(lo_a, b) + cp.multiply(lo_b, a) - lo_a * lo_b,
         w >= cp.multiply(hi_a, b) + cp.multiply(hi_b, a) - hi_a * hi_b,

@@ -58,7 +58,7 @@ def heading_xy(rows, yaw: np.ndarray):  # type: ignore[no-untyped-def]
     return cp.vstack([ex, ey]).T
 
 
-def deviation_shrink_m(ctx: ModelContext, radius_m: np.ndarray, centre_xy_m: np.ndarray,
+def deviation_shrink_m(ctx: ModelContext, radius_m: np.ndarray | float, centre_xy_m: np.ndarray | float,
                        radius3_m: np.ndarray | float = 0.0, centre_m: np.ndarray | float = 0.0) -> np.ndarray:
     """How far (m) the constrained point can be from where the model puts it.
 
@@ -87,8 +87,8 @@ def constraint_polytopes(ctx: ModelContext) -> list[tuple[np.ndarray, np.ndarray
         a = np.asarray(poly.A, float)
         rho = float(np.max(np.linalg.norm(np.asarray(poly.vertices)[:, :2] - c[:2], axis=1)))
         rho3 = float(np.max(np.linalg.norm(np.asarray(poly.vertices) - c, axis=1)))
-        shrink = (np.linalg.norm(a[:, :2], axis=1) * deviation_shrink_m(ctx, rho, np.linalg.norm(c[:2]))
-                  + deviation_shrink_m(ctx, 0.0, 0.0, rho3, np.linalg.norm(c)))
+        shrink = (np.linalg.norm(a[:, :2], axis=1) * deviation_shrink_m(ctx, rho, float(np.linalg.norm(c[:2])))
+                  + deviation_shrink_m(ctx, 0.0, 0.0, rho3, float(np.linalg.norm(c))))
         b = np.asarray(poly.b, float) - a @ c - shrink
         if np.any(b <= 0.002):
             raise InvalidInputError("<options>", "max_yaw_deviation_rad",
