@@ -215,8 +215,9 @@ def _scp(model: Model, fixed: Fixed, problem: Problem) -> tuple[str, int, float,
             return "optimal", it, worst, solve_s, "", None
         if worst < POLISH_BELOW * tol or it == o.scp_iterations:
             t0 = time.perf_counter()
-            body = dynamics.body_angular_momentum(ctx, vals["yaw_deviation_nodes"], vals["tilt"])
-            pol = dynamics.polish_forces(ctx, feet, vals["com"], vals["acc"], normals, mu, body)
+            orientation = {"yaw_deviation_nodes": vals["yaw_deviation_nodes"], "tilt": vals["tilt"],
+                           "cos_nodes": np.asarray(ctx.cos_nodes.value), "sin_nodes": np.asarray(ctx.sin_nodes.value)}
+            pol = dynamics.polish_forces(ctx, feet, vals["com"], vals["acc"], normals, mu, orientation)
             solve_s += time.perf_counter() - t0
             ctx.extra["conic_profile"]["polish_s"] += time.perf_counter() - t0
             if pol is not None:
@@ -240,6 +241,8 @@ def _extract(problem: Problem, ctx: ModelContext, status: str, message: str, sta
     v = _values(ctx)
     if polished is not None:
         v["forces"] = polished["forces"]
+        if "tilt" in polished:
+            v["tilt"] = polished["tilt"]
     ang_model = np.asarray(polished["ang"] if polished is not None else ctx.ang_mom.value)
     rate_model = np.asarray(polished["rate"] if polished is not None else ctx.ang_rate.value)
     k = sch.n_knots

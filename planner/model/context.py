@@ -13,6 +13,7 @@ from typing import Any
 
 import cvxpy as cp
 import numpy as np
+import scipy.sparse as sp
 
 from ..problem import Problem
 from .gait import Schedule
@@ -20,17 +21,28 @@ from .gait import Schedule
 GRAVITY = np.array([0.0, 0.0, -9.81])
 
 
+def block_map(mats: np.ndarray) -> sp.csr_matrix:
+    """Sparse (n·m, 3n) matrix applying ``mats[k]ᵀ`` (mats (n,3,m)) to row k of a C-order flattened (n,3) array.
+
+    ``(block_map(M) @ vec(X))[k·m + j] = Σ_i M[k, i, j] X[k, i]``: one linear operator for
+    every knot instead of per-coordinate products (cvxpy canonicalizes it in one step).
+    """
+    n, three, m = mats.shape
+    rows = (np.arange(n)[:, None, None] * m + np.arange(m)[None, None, :]).repeat(three, axis=1)
+    cols = (np.arange(n)[:, None, None] * three + np.arange(three)[None, :, None]).repeat(m, axis=2)
+    return sp.csr_matrix((mats.ravel(), (rows.ravel(), cols.ravel())), shape=(n * m, n * three))
+
+
+def flat(rows: Any) -> Any:
+    """A (n,3) expression flattened row by row (C order)."""
+    n, w = rows.shape
+    return cp.reshape(rows, (n * w,), order="C")
+
+
 def in_frames(rows: Any, rotations: np.ndarray) -> Any:
     """(K,3) components R_kᵀ v_k of the rows v_k of a (K,3) expression, for constant R_k (K,3,3)."""
-    cols = []
-    for j in range(3):
-        col = 0
-        for i in range(3):
-            coef = rotations[:, i, j]
-            if np.any(coef != 0.0):
-                col = col + cp.multiply(coef, rows[:, i])
-        cols.append(col if not isinstance(col, int) else np.zeros(rows.shape[0]))
-    return cp.vstack(cols).T
+    k = rows.shape[0]
+    return cp.reshape(block_map(rotations) @ flat(rows), (k, 3), order="C")
 
 
 def abs_le(x: Any, bound: Any) -> list[Any]:

@@ -100,13 +100,22 @@ def add_linear_dynamics(ctx: ModelContext) -> None:
 ROTATION_CONSISTENCY_RAD_S = 0.03  # |k − I ω| ≤ this × the largest principal inertia (N·m·s)
 
 
-def body_momentum_terms(ctx: ModelContext) -> tuple[np.ndarray, np.ndarray]:
-    """(c (K,3) N·m·s, a (K,3,3) N·m·s²/rad): the body's angular momentum I_k ω_k = c + Σ_j a[:, :, j] ḋ_j.
+def _skew(v: np.ndarray) -> np.ndarray:
+    """(K,3,3) cross-product matrices of (K,3) vectors."""
+    out = np.zeros(v.shape[:-1] + (3, 3))
+    out[..., 0, 1], out[..., 0, 2], out[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
+    out[..., 1, 0], out[..., 2, 0], out[..., 2, 1] = v[..., 2], -v[..., 1], v[..., 0]
+    return out
 
-    I_k = R_ref,k I R_ref,kᵀ is the composite inertia at the nominal configuration (URDF) in
-    knot k's reference orientation; ω_k = ω_ref,k + R_ref,k ḋ_k the angular velocity of
-    R_ref,k R_dev(d_k) to first order in the deviation d = (δφ, δθ, δψ), with ω_ref by central
-    differences of the reference rotations.
+
+def body_momentum_terms(ctx: ModelContext) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(c (K,3), a (K,3,3), g (K,3,3)): the body's angular momentum I_k ω_k ≈ c + a ḋ_k + g d_k, N·m·s.
+
+    To first order in the deviation d = (δφ, δθ, δψ) of R_k = R_ref,k R_dev(d_k) from the
+    reference: ω_k = ω_ref,k + R_ref,k ḋ_k (ω_ref by central differences of the reference
+    rotations) and I_k = I_ref,k + [α]× I_ref,k − I_ref,k [α]× with α = R_ref,k d_k and
+    I_ref,k = R_ref,k I R_ref,kᵀ (I the composite inertia of the URDF at the nominal
+    configuration), so c = I_ref ω_ref, a = I_ref R_ref and g = (I_ref [ω_ref]× − [c]×) R_ref.
     """
     cached = ctx.extra.get("body_momentum_terms")
     if cached is not None:
@@ -116,29 +125,41 @@ def body_momentum_terms(ctx: ModelContext) -> tuple[np.ndarray, np.ndarray]:
     omega = angular_velocity(rot, ctx.schedule.time)
     const = np.einsum("kij,kj->ki", inertia, omega)
     coef = inertia @ rot  # column j: I_k R_ref,k e_j
-    ctx.extra["body_momentum_terms"] = (const, coef)
-    return const, coef
+    tilt_coef = (inertia @ _skew(omega) - _skew(const)) @ rot
+    ctx.extra["body_momentum_terms"] = (const, coef, tilt_coef)
+    return const, coef, tilt_coef
 
 
 def body_angular_momentum(ctx: ModelContext, deviation_nodes=None, tilt=None):  # type: ignore[no-untyped-def]
     """(K,3) the body's angular momentum I ω (expression; numbers when the deviations are given).
 
     ``deviation_nodes``: (N_t+1,) yaw deviation at the slot boundaries; ``tilt``: (K,2) roll and
-    pitch deviation (None: the model's variables, or 0 in a stage without them).
+    pitch deviation, numbers or an expression (None: the model's variables, or 0 in a stage
+    without them).
     """
-    const, coef = body_momentum_terms(ctx)
+    const, coef, gcoef = body_momentum_terms(ctx)
     k = ctx.n_knots
     diff = difference_matrix(ctx.schedule.time)
-    if deviation_nodes is not None:
-        rates = np.zeros((k, 3))
-        rates[:, 2] = diff @ (ctx.extra["yaw_interp"] @ np.asarray(deviation_nodes, float))
+    interp = ctx.extra["yaw_interp"]
+    numeric_tilt = tilt is None or isinstance(tilt, np.ndarray)
+    if deviation_nodes is not None and numeric_tilt:
+        dev = np.zeros((k, 3))
+        dev[:, 2] = interp @ np.asarray(deviation_nodes, float)
         if tilt is not None:
-            rates[:, :2] = diff @ np.asarray(tilt, float)
-        return const + np.einsum("kij,kj->ki", coef, rates)
-    out = const + cp.multiply(coef[:, :, 2], _columns(diff @ ctx.extra["yaw_interp"] @ ctx.yaw_deviation_nodes, k))
-    if ctx.tilt_deviation is not None:
+            dev[:, :2] = np.asarray(tilt, float)
+        return const + np.einsum("kij,kj->ki", coef, diff @ dev) + np.einsum("kij,kj->ki", gcoef, dev)
+    if deviation_nodes is not None:  # numbers for the yaw, an expression for the sway
+        yaw_dev = interp @ np.asarray(deviation_nodes, float)
+        out = const + coef[:, :, 2] * (diff @ yaw_dev)[:, None] + gcoef[:, :, 2] * yaw_dev[:, None]
+    else:
+        yaw_dev = interp @ ctx.yaw_deviation_nodes
+        out = (const + cp.multiply(coef[:, :, 2], _columns(diff @ yaw_dev, k))
+               + cp.multiply(gcoef[:, :, 2], _columns(yaw_dev, k)))
+        tilt = ctx.tilt_deviation
+    if tilt is not None:
         for j in range(2):
-            out = out + cp.multiply(coef[:, :, j], _columns(diff @ ctx.tilt_deviation[:, j], k))
+            out = (out + cp.multiply(coef[:, :, j], _columns(diff @ tilt[:, j], k))
+                   + cp.multiply(gcoef[:, :, j], _columns(tilt[:, j], k)))
     return out
 
 
@@ -155,7 +176,7 @@ def rotation_tolerance(robot) -> float:  # type: ignore[no-untyped-def]
 def angular_momentum_bound(ctx: ModelContext) -> float:
     """|k| bound in N·m·s: the body's inertia times 0.5 rad/s, plus the reference rotation's I ω."""
     inertia = np.asarray(ctx.problem.robot.inertia_kgm2)
-    const, _ = body_momentum_terms(ctx)
+    const = body_momentum_terms(ctx)[0]
     return float(0.5 * np.max(np.diag(inertia)) + np.max(np.abs(const)))
 
 
@@ -221,7 +242,7 @@ def exact_rate(feet: list[np.ndarray], com: np.ndarray, forces: list[np.ndarray]
 
 def polish_forces(ctx: ModelContext, feet: list[np.ndarray], com: np.ndarray, acc: np.ndarray,
                   normals: np.ndarray, friction: np.ndarray,
-                  body_momentum: np.ndarray) -> dict[str, np.ndarray] | None:
+                  orientation: dict[str, np.ndarray]) -> dict[str, np.ndarray] | None:
     """Forces and angular momentum for a fixed motion, with exact angular dynamics.
 
     With the feet p_l and the CoM r fixed (the last SCP iterate), k̇ = Σ (p_l − r) × λ_l is
@@ -233,8 +254,12 @@ def polish_forces(ctx: ModelContext, feet: list[np.ndarray], com: np.ndarray, ac
     Args:
         feet: per leg (K,3) foot positions (m); com, acc: (K,3) CoM position (m) and acceleration (m/s²).
         normals: (4,K,3) unit normal of the surface under each stance foot; friction: (4,K) μ.
-        body_momentum: (K,3) the body's I ω for the fixed orientation (N·m·s): k stays within
-            :func:`rotation_tolerance` of it, as in the conic stage.
+        orientation: the last iterate's ``yaw_deviation_nodes`` (N_t+1,), ``cos_nodes``,
+            ``sin_nodes`` (N_t+1,) and ``tilt`` (K,2). The yaw stays fixed; the body sway
+            (roll and pitch deviation) is re-solved with the forces, within its bounds and the
+            stance feet's reach polytopes (linear in it once the motion is fixed), so that k
+            stays within :func:`rotation_tolerance` of the body's I ω as in the conic stage:
+            with two feet down, the motion alone fixes k̇ about the line through them.
 
     Returns None when the fixed motion admits no such forces (the SCP iterate is kept then).
     """
@@ -252,6 +277,22 @@ def polish_forces(ctx: ModelContext, feet: list[np.ndarray], com: np.ndarray, ac
     dt = sch.dt[:, None]
     bound = angular_momentum_bound(ctx)
     cons += [ang[1:] == ang[:-1] + cp.multiply(dt, rate[:-1]), ang[0] == 0, ang[k - 1] == 0]  # type: ignore[index]
+    tilt = None
+    if ctx.tilt_deviation is not None:
+        from . import kinematics, yaw
+
+        tilt = cp.Variable((k, 2), name="polish_tilt")
+        cons += [tilt[0] == 0] + abs_le(tilt, float(ctx.problem.options.max_tilt_deviation_rad))
+        cons += abs_le(difference_matrix(sch.time) @ tilt, yaw.TILT_RATE_BOUND_RAD_S)
+        for leg in range(4):
+            rows = np.nonzero(contact[:, leg])[0]
+            if len(rows):
+                lhs, rhs = kinematics.polytope_rows(ctx, leg, feet[leg][rows], rows, com=com,
+                                                    cos_nodes=orientation["cos_nodes"],
+                                                    sin_nodes=orientation["sin_nodes"], tilt=tilt)
+                cons.append(lhs <= rhs)
+    body_momentum = body_angular_momentum(ctx, orientation["yaw_deviation_nodes"],
+                                          tilt if tilt is not None else None)
     cons += abs_le(ang, bound) + abs_le(ang - body_momentum, rotation_tolerance(ctx.problem.robot))
     for leg in range(4):
         f = forces[leg]
@@ -280,8 +321,11 @@ def polish_forces(ctx: ModelContext, feet: list[np.ndarray], com: np.ndarray, ac
     if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
         return None
     rate_v = exact_rate(feet, com, [np.asarray(f.value) for f in forces])
-    return {"forces": np.stack([np.asarray(f.value) for f in forces]), "margin": np.asarray(margin.value),
-            "ang": np.asarray(ang.value), "rate": rate_v}
+    out = {"forces": np.stack([np.asarray(f.value) for f in forces]), "margin": np.asarray(margin.value),
+           "ang": np.asarray(ang.value), "rate": rate_v}
+    if tilt is not None:
+        out["tilt"] = np.asarray(tilt.value)
+    return out
 
 
 def _mccormick(cons: list, a, b, lo_a: np.ndarray, hi_a: np.ndarray,  # type: ignore[no-untyped-def, type-arg]

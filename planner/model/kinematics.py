@@ -37,10 +37,11 @@ import math
 
 import cvxpy as cp
 import numpy as np
+import scipy.sparse as sp
 
 from ..body_reference import rotation_zyx
 from ..errors import InvalidInputError
-from .context import ModelContext, abs_le
+from .context import ModelContext, abs_le, block_map, flat
 from .gait import TROT_PAIRS
 from .yaw import deviation_range, max_chord_error
 
@@ -171,36 +172,39 @@ def stability_radii(ctx: ModelContext) -> tuple[float, float, float]:
     return 0.45 * r4 / math.sqrt(2), 0.6 * r3 / math.sqrt(2), TROT_LINE_FRACTION * h
 
 
-def polytope_rows(ctx: ModelContext, leg: int, points, rows: np.ndarray):  # type: ignore[no-untyped-def]
-    """(lhs (n,m) expression, rhs (n,m)) of eq. 12 for (n,3) foot ``points`` at knots ``rows``.
+def polytope_rows(ctx: ModelContext, leg: int, points, rows: np.ndarray, com=None,  # type: ignore[no-untyped-def]
+                  cos_nodes=None, sin_nodes=None, tilt=None):
+    """(lhs (n·m,) expression, rhs (n·m,)) of eq. 12 for (n,3) foot ``points`` at knots ``rows``.
 
-    ``lhs ≤ rhs`` is ``A(R_refᵀ(p − r) − Rz~(δψ) c) ≤ b'``, written as
-    ``Σ_i (p − r)_i M_i − cos δψ·u − sin δψ·v ≤ b' + c_z A_z`` with ``M_k = R_ref,k Aᵀ``,
-    ``u = c_x A_x + c_y A_y`` and ``v = c_x A_y − c_y A_x``: three products per
-    coordinate instead of a rotation and a matrix product (a smaller cvxpy tree).
+    ``lhs ≤ rhs`` (flattened row by row, (n·m,)) is ``A(R_refᵀ(p − r) − Rz~(δψ) c) ≤ b'``,
+    written as ``M_kᵀ(p − r)_k − cos δψ·u − sin δψ·v ≤ b' + c_z A_z`` with
+    ``M_k = R_ref,k Aᵀ``, ``u = c_x A_x + c_y A_y`` and ``v = c_x A_y − c_y A_x``: one
+    sparse operator over all rows (cvxpy canonicalizes it in one step). ``com``,
+    ``cos_nodes``, ``sin_nodes`` and ``tilt`` default to the model's variables; numbers
+    fix them (the force polish keeps only the body sway free).
     """
     a, b, c = constraint_polytopes(ctx)[leg]
-    n, m = len(rows), a.shape[0]
+    n = len(rows)
     w = ctx.extra["yaw_interp"][rows]
-    cos_k = w @ ctx.cos_nodes
-    sin_k = w @ ctx.sin_nodes
     mats = ctx.ref_rotations()[rows] @ a.T  # (n,3,m)
-    delta = points - ctx.com[rows]
-    ones = np.ones((1, m))
-    lhs = 0
-    for i in range(3):
-        lhs = lhs + cp.multiply(mats[:, i, :], cp.reshape(delta[:, i], (n, 1), order="C") @ ones)
+    com = ctx.com if com is None else com
+    cos_nodes = ctx.cos_nodes if cos_nodes is None else cos_nodes
+    sin_nodes = ctx.sin_nodes if sin_nodes is None else sin_nodes
+    tilt = ctx.tilt_deviation if tilt is None else tilt
+    lhs = block_map(mats) @ flat(points - com[rows])
     u = c[0] * a[:, 0] + c[1] * a[:, 1]
     v = c[0] * a[:, 1] - c[1] * a[:, 0]
-    lhs = lhs - cp.reshape(cos_k, (n, 1), order="C") @ u[None, :] - cp.reshape(sin_k, (n, 1), order="C") @ v[None, :]
-    if ctx.tilt_deviation is not None:
+    # the chords' cos δψ·u + sin δψ·v at each row, as constant maps of the yaw nodes
+    lhs = (lhs - sp.csr_matrix(np.kron(w, u[:, None])) @ cos_nodes
+           - sp.csr_matrix(np.kron(w, v[:, None])) @ sin_nodes)
+    if tilt is not None:
         # − A (d × c) with d × c = (c_z δθ, −c_z δφ, c_y δφ − c_x δθ)
         roll_coef = -c[2] * a[:, 1] + c[1] * a[:, 2]
         pitch_coef = c[2] * a[:, 0] - c[0] * a[:, 2]
-        tilt = ctx.tilt_deviation[rows]
-        lhs = (lhs - cp.reshape(tilt[:, 0], (n, 1), order="C") @ roll_coef[None, :]
-               - cp.reshape(tilt[:, 1], (n, 1), order="C") @ pitch_coef[None, :])
-    rhs = np.tile(b + c[2] * a[:, 2], (n, 1))
+        pick = sp.csr_matrix((np.ones(n), (np.arange(n), rows)), shape=(n, ctx.n_knots))
+        lhs = (lhs - sp.kron(pick, sp.csr_matrix(roll_coef[:, None])) @ tilt[:, 0]
+               - sp.kron(pick, sp.csr_matrix(pitch_coef[:, None])) @ tilt[:, 1])
+    rhs = np.tile(b + c[2] * a[:, 2], n)
     return lhs, rhs
 
 
@@ -218,8 +222,9 @@ def add_kinematics(ctx: ModelContext) -> None:
         if free:
             every = np.arange(ctx.n_knots)
             lhs, rhs = polytope_rows(ctx, leg, ctx.feet(leg), every)
-            relax = cp.reshape(big * (1 - ctx.contact[:, leg]), (ctx.n_knots, 1), order="C")
-            cons.append(lhs <= rhs + relax @ np.ones((1, rhs.shape[1])))
+            m = len(rhs) // ctx.n_knots
+            relax = sp.csr_matrix(np.kron(np.eye(ctx.n_knots), np.ones((m, 1)))) @ (big * (1 - ctx.contact[:, leg]))
+            cons.append(lhs <= rhs + relax)
         else:
             rows = np.nonzero(ctx.contact[:, leg] > 0.5)[0]
             cons += reach_constraints(ctx, leg, ctx.feet(leg)[rows], rows)

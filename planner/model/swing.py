@@ -69,10 +69,13 @@ def add_swing(ctx: ModelContext) -> None:
             cons += reach_constraints(ctx, leg, cp.hstack([mid[:, :2], z]) + up[None, :], mids_a)
         # lifting straight up from p0 (coming straight down onto p1) to the height of the other
         # foothold plus a clearance: the swing clears a riser between them without cutting its edge
-        first_a, last_a = np.array(first), np.array(last)
-        for pts, rows in ((cp.hstack([p0[:, :2], p1[:, 2:3]]), first_a), (p0, first_a),
-                          (cp.hstack([p1[:, :2], p0[:, 2:3]]), last_a), (p1, last_a)):
-            cons += reach_constraints(ctx, leg, pts + up[None, :], rows)
+        # (on a grid with at least three knots per swing: with fewer, the first and last swing
+        # knots are the same instant and these points would bound the whole step at once)
+        if sch.timing.swing_knots >= 3:
+            first_a, last_a = np.array(first), np.array(last)
+            for pts, rows in ((cp.hstack([p0[:, :2], p1[:, 2:3]]), first_a), (p0, first_a),
+                              (cp.hstack([p1[:, :2], p0[:, 2:3]]), last_a), (p1, last_a)):
+                cons += reach_constraints(ctx, leg, pts + up[None, :], rows)
 
 
 def swing_positions(p0: np.ndarray, p1: np.ndarray, phase: np.ndarray, apex_z: float,

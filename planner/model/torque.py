@@ -15,7 +15,7 @@ from __future__ import annotations
 import cvxpy as cp
 import numpy as np
 
-from .context import ModelContext, abs_le
+from .context import ModelContext, abs_le, block_map, flat
 
 
 def torque_rows(ctx: ModelContext, leg: int, force):  # type: ignore[no-untyped-def]
@@ -32,8 +32,7 @@ def torque_rows(ctx: ModelContext, leg: int, force):  # type: ignore[no-untyped-
     else:
         m = ctx.ref_rotations() @ np.asarray(rob.foot_jacobians[leg])
     k = m.shape[0]
-    ones = np.ones((1, 3))
-    return sum(cp.multiply(m[:, i, :], cp.reshape(force[:, i], (k, 1), order="C") @ ones) for i in range(3))
+    return cp.reshape(block_map(m) @ flat(force), (k, 3), order="C")
 
 
 def torque_bounds(ctx: ModelContext, leg: int) -> np.ndarray:
