@@ -80,7 +80,7 @@ VERIFIED_STATUSES = ("optimal", "feasible")
 FAILED = "failed"
 COLUMNS: tuple[str, ...] = (
     "terrain", "file", "robot", "gait", "status", "verified", "footsteps", "duration_s",
-    "min_margin_n", "build_s", "solve_s", "verify_s", "total_s", "wall_s", "reused", "plan", "reason",
+    "min_margin_n", "build_s", "solve_s", "verify_s", "total_s", "wall_s", "reused", "plan", "reason", "worker",
 )
 """Columns of ``summary.csv`` (and keys of each ``results`` entry of ``summary.json``)."""
 
@@ -114,6 +114,9 @@ class TerrainResult:
         plan: the plan file name, inside the output folder ("" when none was written).
         reason: why there is no verified plan (the planner's message, the validation
             error or the crash), or a note on a feasible plan.
+        worker: where it was planned: ``local:<pid>`` for a worker process of this
+            machine, the Dask worker's address (``tcp://host:port``) for a batch on a
+            cluster; "" when nothing ran (kept from an earlier run, refused input).
     """
 
     terrain: str
@@ -133,6 +136,7 @@ class TerrainResult:
     reused: bool = False
     plan: str = ""
     reason: str = ""
+    worker: str = ""
 
     @property
     def ok(self) -> bool:
@@ -373,7 +377,7 @@ def _num(value: Any, digits: int = 3) -> float | None:
     return round(float(value), digits)
 
 
-def _row_from_plan(task: _Task, plan: Any, reused: bool, wall_s: float | None) -> TerrainResult:
+def _row_from_plan(task: _Task, plan: Any, reused: bool, wall_s: float | None, worker: str = "") -> TerrainResult:
     stats = plan.stats or {}
     has_motion = plan.trajectory is not None
     solve = [stats.get(k) for k in ("milp_s", "conic_s")]
@@ -388,13 +392,13 @@ def _row_from_plan(task: _Task, plan: Any, reused: bool, wall_s: float | None) -
         min_margin_n=_num(plan.min_margin, 2) if has_motion else None,
         build_s=_num(stats.get("build_s")), solve_s=_num(solve_s), verify_s=_num(stats.get("verify_s")),
         total_s=_num(stats.get("total_s")), wall_s=_num(wall_s), reused=reused,
-        plan=Path(task.plan_path).name, reason=" ".join(str(plan.message).split()),
+        plan=Path(task.plan_path).name, reason=" ".join(str(plan.message).split()), worker=worker,
     )
 
 
-def _failed_row(task: _Task, reason: str, wall_s: float | None = None) -> TerrainResult:
+def _failed_row(task: _Task, reason: str, wall_s: float | None = None, worker: str = "") -> TerrainResult:
     return TerrainResult(terrain=task.terrain, file=task.file, robot=task.robot, gait=task.gait,
-                         status=FAILED, wall_s=_num(wall_s), reason=" ".join(reason.split()))
+                         status=FAILED, wall_s=_num(wall_s), reason=" ".join(reason.split()), worker=worker)
 
 
 def _reusable(task: _Task, retry_infeasible: bool) -> Any:
@@ -430,19 +434,21 @@ def _plan_task(task: _Task) -> TerrainResult:
     from .problem import make_problem
 
     t0 = time.perf_counter()
+    here = f"local:{os.getpid()}"
     try:
         problem = make_problem(task.file, robot=task.robot_ref, gait=task.gait, **task.options)
         result = solve.plan(problem)
         result = replace(result, stats={**result.stats, "input_sha256": task.key})
         result.write(task.plan_path)
     except InvalidInputError as exc:
-        return _failed_row(task, str(exc), time.perf_counter() - t0)
+        return _failed_row(task, str(exc), time.perf_counter() - t0, worker=here)
     except OSError as exc:
         return _failed_row(task, f"cannot write the plan {task.plan_path}: {exc.strerror or exc}",
-                           time.perf_counter() - t0)
+                           time.perf_counter() - t0, worker=here)
     except Exception as exc:  # an error inside the planner: this terrain fails, the batch goes on
-        return _failed_row(task, f"internal error: {type(exc).__name__}: {exc}", time.perf_counter() - t0)
-    return _row_from_plan(task, result, reused=False, wall_s=time.perf_counter() - t0)
+        return _failed_row(task, f"internal error: {type(exc).__name__}: {exc}", time.perf_counter() - t0,
+                           worker=here)
+    return _row_from_plan(task, result, reused=False, wall_s=time.perf_counter() - t0, worker=here)
 
 
 def _worker_main(conn: Connection, log_path: str, debug: bool) -> None:
@@ -715,6 +721,7 @@ def run_batch(
     force: bool = False,
     retry_infeasible: bool = False,
     progress: str = "auto",
+    scheduler: str | None = None,
 ) -> BatchSummary:
     """Plan every terrain file of ``paths`` into ``outdir``; returns the summary (also written there).
 
@@ -730,16 +737,26 @@ def run_batch(
         retry_infeasible: re-plan terrains whose earlier result is ``infeasible``.
         progress: ``"auto"`` (a bar when stderr is a terminal, else lines), ``"bar"``,
             ``"lines"`` or ``"off"``.
+        scheduler: a Dask scheduler's address (``tcp://host:port``) or scheduler file: plan
+            on that cluster instead of local worker processes (see :mod:`planner.dask_batch`);
+            ``jobs`` must then be None.
 
     Raises:
         InvalidInputError: no terrain file found, an unwritable ``outdir``, an
             unknown robot or a bad option (nothing is planned then).
         BatchInterrupted: Ctrl-C; the summary of what was done is written and attached.
     """
-    from .problem import make_problem
     from .robot import load_robot
-    from .terrain import load_terrain
 
+    if scheduler is not None:
+        if jobs is not None:
+            raise InvalidInputError("<arguments>", "--jobs", "sets local worker processes; with --scheduler the "
+                                    "cluster's workers plan (leave --jobs out)")
+        from .dask_batch import run_dask_batch
+
+        return run_dask_batch(paths, outdir, scheduler, robot=robot, gait=gait, time_limit_s=time_limit_s,
+                              footsteps=footsteps, payload_kg=payload_kg, force=force,
+                              retry_infeasible=retry_infeasible, progress=progress)
     t_start = time.perf_counter()
     out = Path(outdir)
     n_jobs = default_jobs() if jobs is None else jobs
@@ -750,13 +767,7 @@ def run_batch(
     _prepare_outdir(out)
     if robot is not None:
         load_robot(robot)  # an unknown robot is a bad argument, not a failure of every terrain
-    options: dict[str, Any] = {}
-    if footsteps is not None:
-        options["footsteps"] = footsteps
-    if time_limit_s is not None:
-        options["time_limit_s"] = float(time_limit_s)
-    if payload_kg is not None:
-        options["payload_kg"] = float(payload_kg)
+    options = _planner_options(footsteps, time_limit_s, payload_kg)
     batch_options = {"robot": robot, "gait": gait, "footsteps": footsteps, "time_limit_s": time_limit_s,
                      "payload_kg": payload_kg, "force": force, "retry_infeasible": retry_infeasible}
 
@@ -775,34 +786,7 @@ def run_batch(
 
     try:
         # 1. load and validate each terrain here (fast); resume what is already planned
-        prepared: list[tuple[int, Path, Any, bytes]] = []
-        for i, f in enumerate(files):
-            stub = _Task(i, str(f), f.stem, robot, robot or "", gait or "", options, "", "")
-            try:
-                blob = f.read_bytes()
-                terrain = load_terrain(f)
-                stub.terrain = terrain.name
-                problem = make_problem(terrain, robot=robot, gait=gait, **options)
-            except InvalidInputError as exc:
-                results[i] = _failed_row(stub, str(exc))
-                continue
-            except OSError as exc:
-                results[i] = _failed_row(stub, f"{f}: cannot read the file: {exc.strerror or exc}")
-                continue
-            prepared.append((i, f, problem, blob))
-        plan_names = _plan_names([p[1] for p in prepared], [p[2].robot.name for p in prepared],
-                                 [p[2].gait for p in prepared])
-        names = {p[0]: name for p, name in zip(prepared, plan_names, strict=True)}
-        refused = len(results)
-        for i, f, problem, blob in prepared:
-            task = _Task(index=i, file=str(f), terrain=problem.terrain.name, robot_ref=robot,
-                         robot=problem.robot.name, gait=problem.gait, options=options,
-                         plan_path=str(out / names[i]), key=input_key(blob, problem, robot))
-            old = None if force else _reusable(task, retry_infeasible)
-            if old is not None:
-                results[i] = _row_from_plan(task, old, reused=True, wall_s=None)
-            else:
-                queue.append(task)
+        refused = _prepare_tasks(files, out, robot, gait, options, force, retry_infeasible, results, queue)
         write_summary(summary())
 
         # 2. plan the rest in worker processes
@@ -849,7 +833,7 @@ def run_batch(
                 wall = time.perf_counter() - w.started
                 reason = (f"{w.death_reason()} while planning {dead.file}; the batch went on "
                           f"(see {log_path} for its last output)")
-                finish(w, _failed_row(dead, reason, wall))
+                finish(w, _failed_row(dead, reason, wall, worker=f"local:{w.proc.pid}"))
                 w.stop(terminate=True)
                 workers.remove(w)
         for w in workers:
@@ -871,7 +855,8 @@ def run_batch(
                 if last is None and _written_since(running, w.started_epoch):  # complete, not yet reported
                     plan = _reusable(running, retry_infeasible=False)
                     if plan is not None:
-                        last = _row_from_plan(running, plan, reused=False, wall_s=time.perf_counter() - w.started)
+                        last = _row_from_plan(running, plan, reused=False, wall_s=time.perf_counter() - w.started,
+                                              worker=f"local:{w.proc.pid}")
                 if last is not None:
                     results[running.index] = last
             workers.clear()
@@ -889,6 +874,62 @@ def run_batch(
     result = summary()
     write_summary(result)
     return result
+
+
+def _planner_options(footsteps: int | None, time_limit_s: float | None, payload_kg: float | None) -> dict[str, Any]:
+    """The planner options every terrain of a batch gets (only those given)."""
+    options: dict[str, Any] = {}
+    if footsteps is not None:
+        options["footsteps"] = footsteps
+    if time_limit_s is not None:
+        options["time_limit_s"] = float(time_limit_s)
+    if payload_kg is not None:
+        options["payload_kg"] = float(payload_kg)
+    return options
+
+
+def _prepare_tasks(files: Sequence[Path], out: Path, robot: str | None, gait: str | None, options: dict[str, Any],
+                   force: bool, retry_infeasible: bool, results: dict[int, TerrainResult],
+                   queue: deque[_Task]) -> int:
+    """Load and validate every terrain file (fast, in this process) and sort them out.
+
+    A file that cannot be read or refuses validation gets its ``failed`` row in
+    ``results``; a plan already written for the same inputs (see :func:`_reusable`)
+    gets its ``reused`` row; every other file becomes a :class:`_Task` appended to
+    ``queue``. Returns the number of files refused.
+    """
+    from .problem import make_problem
+    from .terrain import load_terrain
+
+    prepared: list[tuple[int, Path, Any, bytes]] = []
+    for i, f in enumerate(files):
+        stub = _Task(i, str(f), f.stem, robot, robot or "", gait or "", options, "", "")
+        try:
+            blob = f.read_bytes()
+            terrain = load_terrain(f)
+            stub.terrain = terrain.name
+            problem = make_problem(terrain, robot=robot, gait=gait, **options)
+        except InvalidInputError as exc:
+            results[i] = _failed_row(stub, str(exc))
+            continue
+        except OSError as exc:
+            results[i] = _failed_row(stub, f"{f}: cannot read the file: {exc.strerror or exc}")
+            continue
+        prepared.append((i, f, problem, blob))
+    plan_names = _plan_names([p[1] for p in prepared], [p[2].robot.name for p in prepared],
+                             [p[2].gait for p in prepared])
+    names = {p[0]: name for p, name in zip(prepared, plan_names, strict=True)}
+    refused = len(results)
+    for i, f, problem, blob in prepared:
+        task = _Task(index=i, file=str(f), terrain=problem.terrain.name, robot_ref=robot,
+                     robot=problem.robot.name, gait=problem.gait, options=options,
+                     plan_path=str(out / names[i]), key=input_key(blob, problem, robot))
+        old = None if force else _reusable(task, retry_infeasible)
+        if old is not None:
+            results[i] = _row_from_plan(task, old, reused=True, wall_s=None)
+        else:
+            queue.append(task)
+    return refused
 
 
 def _drop_stale_plan(task: _Task) -> None:

@@ -306,7 +306,7 @@ def cmd_batch(args: argparse.Namespace) -> int:
             args.paths, args.output, robot=args.robot, gait=args.gait, jobs=args.jobs,
             time_limit_s=args.time_limit, footsteps=args.footsteps, payload_kg=args.payload,
             force=args.force, retry_infeasible=args.retry_infeasible,
-            progress="off" if args.quiet else "auto",
+            progress="off" if args.quiet else "auto", scheduler=args.scheduler,
         )
     except BatchInterrupted as exc:
         summary, interrupted = exc.summary, True
@@ -320,7 +320,8 @@ def cmd_batch(args: argparse.Namespace) -> int:
     c = summary.counts
     print(f"\n{c['terrains']} terrain(s): {c['done']} verified plan(s), {c['infeasible']} infeasible or timeout, "
           f"{c['failed']} failed, {c['pending']} not done; {c['reused']} kept from an earlier run; "
-          f"{summary.wall_s:.1f} s on {summary.jobs} worker(s)")
+          f"{summary.wall_s:.1f} s on {summary.jobs} worker(s)"
+          + (f" of the Dask cluster at {args.scheduler}" if args.scheduler else ""))
     print(f"summary written to {summary.summary_csv} and {summary.summary_json}")
     if interrupted:
         print(f"{PROG}: interrupted: {len(summary.pending)} terrain(s) not done; the plans written are kept "
@@ -528,6 +529,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--robot", metavar="ROBOT", help="hyq, go1 or a robot TOML file (default: each task's robot)")
     p.add_argument("--gait", choices=("walk", "trot", "free"), help="default: each task's gait, else walk")
     p.add_argument("--jobs", "-j", type=int, metavar="N", help="worker processes (default: the CPUs available)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="plan on a Dask cluster: the scheduler's address (tcp://HOST:PORT) or scheduler file, "
+                   "instead of local worker processes")
     p.add_argument("--time-limit", type=float, metavar="S", help="MILP time limit per terrain, seconds")
     p.add_argument("--footsteps", type=int, metavar="N", help="footsteps per plan (default: task's or estimated)")
     p.add_argument("--payload", type=float, metavar="KG", help="extra mass at the CoM, kg")

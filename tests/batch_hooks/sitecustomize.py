@@ -5,7 +5,8 @@ When this folder is on PYTHONPATH and GAITPLAN_TEST_CRASH is set, e.g.
 ``planner.solve.plan`` so that planning the terrain named ``crash_exit`` ends
 the process with ``os._exit(3)`` and ``crash_segv`` kills it with SIGSEGV: a
 worker that dies without a word, as one hit by a solver segfault or the OOM
-killer would.
+killer would. ``hang`` sleeps (a plan that never ends, until its process is
+killed); the name ``*`` stands for every terrain.
 """
 
 import os
@@ -21,7 +22,11 @@ if _SPEC:
     _real_plan = _solve.plan
 
     def _crashing_plan(problem):  # type: ignore[no-untyped-def]
-        mode = _MODES.get(problem.terrain.name)
+        mode = _MODES.get(problem.terrain.name, _MODES.get("*"))
+        if mode == "hang":
+            import time
+
+            time.sleep(3600)
         if mode == "exit":
             os._exit(3)
         if mode == "segv":
