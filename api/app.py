@@ -17,6 +17,7 @@ codes (the README's "HTTP service" has the table):
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import re
 import time
@@ -35,7 +36,11 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from planner import __version__
 
+from .auth import ENV_VAR as KEYS_ENV_VAR
+from .auth import ApiKeys, challenge, is_protected
 from .logs import request_id_var
+from .metrics import CONTENT_TYPE as METRICS_CONTENT_TYPE
+from .metrics import Metrics
 from .pool import QueueFull
 from .problems import (
     PROBLEM_MEDIA_TYPE,
@@ -83,16 +88,49 @@ def _is_json(content_type: str) -> bool:
     return media == "application/json" or (media.startswith("application/") and media.endswith("+json"))
 
 
-class Gatekeeper:
-    """Pure ASGI middleware: request id, access log, body size limit (413), JSON only (415).
+_PLAIN_ROUTES = ("/openapi.json", "/docs", "/docs/oauth2-redirect", "/redoc", "/problems/{slug}")
 
-    The body is read here, at most ``max_body_bytes`` of it, before any route
-    sees it, then replayed to the app.
+
+def _route_matchers(app: Any) -> list[tuple[re.Pattern[str], str]]:
+    """(regex, template) of every route: the OpenAPI paths and the pages outside the schema."""
+    templates = [*list(app.openapi().get("paths", {})), *_PLAIN_ROUTES]
+    return [(re.compile("^" + re.sub(r"\\\{[^/]+?\\\}", "[^/]+", re.escape(t)) + "$"), t) for t in templates]
+
+
+def _route_of(scope: Scope, matchers: list[tuple[re.Pattern[str], str]]) -> str:
+    """The route template of a request (``/v1/jobs/{job_id}``), for bounded metric labels."""
+    path = getattr(scope.get("route"), "path", None)
+    if isinstance(path, str):
+        return path
+    for pattern, template in matchers:
+        if pattern.match(scope["path"]):
+            return template
+    return "unmatched"
+
+
+def _unauthorized(reason: str, path: str) -> JSONResponse:
+    detail = ("this server needs an API key: send 'Authorization: Bearer <key>'" if reason == "missing" else
+              "the API key sent is not one this server accepts (mistyped or revoked?)")
+    return _problem_response(401, "unauthorized", detail, instance=path,
+                             headers={"WWW-Authenticate": challenge(reason)})
+
+
+class Gatekeeper:
+    """Pure ASGI middleware: request id, API keys (401), access log and request metrics, body size
+    limit (413), JSON only (415).
+
+    The API key is checked first (``/v1/...`` and ``/metrics``, when the server has keys), so an
+    unauthenticated request's body is never read. The body is read here, at most ``max_body_bytes``
+    of it, before any route sees it, then replayed to the app.
     """
 
-    def __init__(self, app: ASGIApp, max_body_bytes: int) -> None:
+    def __init__(self, app: ASGIApp, max_body_bytes: int, keys: ApiKeys | None = None,
+                 metrics: Metrics | None = None) -> None:
         self.app = app
         self.max_body_bytes = max_body_bytes
+        self.keys = keys
+        self.metrics = metrics
+        self._matchers: list[tuple[re.Pattern[str], str]] | None = None
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
@@ -104,6 +142,7 @@ class Gatekeeper:
         token = request_id_var.set(rid)
         started = time.perf_counter()
         status = [500]
+        key, refused = "", ""
 
         async def send_with_id(message: Message) -> None:
             if message["type"] == "http.response.start":
@@ -112,6 +151,13 @@ class Gatekeeper:
             await send(message)
 
         try:
+            if self.keys is not None and is_protected(scope["path"]):
+                verdict = self.keys.check(headers.get("authorization"))
+                if not verdict.ok:
+                    refused = verdict.reason
+                    await _unauthorized(verdict.reason, scope["path"])(scope, receive, send_with_id)
+                    return
+                key = verdict.key_id
             if scope["method"] in _BODY_METHODS:
                 body, early = await self._read_body(scope, receive, headers)
                 if early is not None:
@@ -130,10 +176,18 @@ class Gatekeeper:
             else:
                 await self.app(scope, receive, send_with_id)
         finally:
+            seconds = time.perf_counter() - started
             access_log.info("request", extra={
                 "method": scope["method"], "path": scope["path"], "status": status[0],
-                "duration_ms": round((time.perf_counter() - started) * 1e3, 1),
-                "client": (scope.get("client") or ("?",))[0]})
+                "duration_ms": round(seconds * 1e3, 1), "client": (scope.get("client") or ("?",))[0],
+                "key_id": key or None, "auth": refused or None})
+            if self.metrics is not None:
+                with contextlib.suppress(Exception):
+                    if self._matchers is None:
+                        self._matchers = _route_matchers(scope["app"])
+                    self.metrics.request(_route_of(scope, self._matchers), scope["method"], status[0], seconds)
+                    if refused:
+                        self.metrics.auth_failures.labels(reason=refused).inc()
             request_id_var.reset(token)
 
     async def _read_body(self, scope: Scope, receive: Receive, headers: Headers) -> tuple[bytes, Any]:
@@ -400,6 +454,15 @@ def _install_plain_routes(app: FastAPI) -> None:
         info = service.readiness()
         return JSONResponse(info, status_code=200 if info["ready"] else 503)
 
+    @app.get("/metrics", response_class=PlainTextResponse, tags=["health"],
+             summary="Metrics in the Prometheus text format (every metric named gaitplan_...)",
+             description="Requests by route and status, solve and queue-wait histograms, plans by status, queue "
+             "depth, jobs by state (counted in the job database), worker restarts. Needs an API key when the "
+             "server has keys.",
+             responses={200: {"content": {"text/plain": {"schema": {"type": "string"}}}}})
+    async def metrics(service: ServiceDep) -> Response:
+        return Response(await service.metrics_text(), media_type=METRICS_CONTENT_TYPE)
+
     @app.get("/problems/{slug}", response_class=PlainTextResponse, include_in_schema=False)
     async def problem_type(slug: str) -> PlainTextResponse:
         if slug not in PROBLEM_TYPES:
@@ -411,14 +474,36 @@ def _install_plain_routes(app: FastAPI) -> None:
 # --------------------------------------------------------------------------- the app
 
 
+def _document_api_keys(schema: dict[str, Any]) -> None:
+    """The bearer scheme and the 401 answer on every operation that needs a key."""
+    schema["components"]["securitySchemes"] = {"apiKey": {
+        "type": "http", "scheme": "bearer",
+        "description": "an API key of the server's GAITPLAN_API_KEYS_FILE: Authorization: Bearer <key>"}}
+    for path, operations in schema.get("paths", {}).items():
+        if not is_protected(path):
+            continue
+        for operation in operations.values():
+            operation["security"] = [{"apiKey": []}]
+            operation.setdefault("responses", {}).update({str(k): v for k, v in problem_responses(401).items()})
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     """The gaitplan HTTP service (settings default: the environment)."""
     settings = settings or Settings.from_env()
+    keys = ApiKeys(settings.api_keys_file) if settings.api_keys_file else None  # a bad file: InvalidInputError
+    metrics = Metrics()
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        service = Service(settings)
+        service = Service(settings, metrics=metrics)
         app.state.service = service
+        if keys is not None:
+            log.info("API keys required on /v1 and /metrics", extra={
+                "file": str(keys.path), "keys": len(keys.ids), "key_ids": keys.ids})
+        else:
+            log.warning(f"unauthenticated: {KEYS_ENV_VAR} is not set, so every client that reaches this port "
+                        f"can plan, read and cancel jobs and read /metrics; set {KEYS_ENV_VAR} to a file of API "
+                        "keys to require them")
         await service.start()
         try:
             yield
@@ -438,7 +523,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     _install_error_handlers(app)
     app.include_router(build_router())
     _install_plain_routes(app)
-    app.add_middleware(Gatekeeper, max_body_bytes=settings.max_body_bytes)
+    app.add_middleware(Gatekeeper, max_body_bytes=settings.max_body_bytes, keys=keys, metrics=metrics)
 
     def openapi() -> dict[str, Any]:
         if app.openapi_schema is None:
@@ -446,6 +531,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                                  description=app.description, routes=app.routes)
             schema.setdefault("components", {}).setdefault("schemas", {})["ProblemDetail"] = \
                 ProblemDetail.model_json_schema(ref_template="#/components/schemas/{model}")
+            if keys is not None:
+                _document_api_keys(schema)
             app.openapi_schema = schema
         return app.openapi_schema
 

@@ -49,12 +49,14 @@ def outcome_problem(outcome: Outcome) -> tuple[int, str, str]:
 class JobService:
     """Jobs over a :class:`JobStore` and a :class:`Pool`."""
 
-    def __init__(self, store: JobStore, pool: Pool, settings: Settings) -> None:
+    def __init__(self, store: JobStore, pool: Pool, settings: Settings, metrics: Any = None) -> None:
         self.store = store
         self.pool = pool
         self.settings = settings
+        self.metrics = metrics
         self._db_thread = ThreadPoolExecutor(1, thread_name_prefix="gaitplan-db")
         self._pending_writes: set[asyncio.Future[Any]] = set()
+        self._pruner: asyncio.Task[None] | None = None
 
     async def _db(self, fn: Any, *args: Any) -> Any:
         return await asyncio.get_running_loop().run_in_executor(self._db_thread, fn, *args)
@@ -78,9 +80,35 @@ class JobService:
             self._enqueue(job)
         if jobs:
             log.info("jobs recovered", extra={"jobs": len(jobs)})
+        await self._db(self._prune)
+        self._pruner = asyncio.create_task(self._prune_every(min(60.0, max(1.0, self.settings.job_ttl_s / 10))))
         return len(jobs)
 
+    # ---------------------------------------------------------------- retention
+    def _prune(self) -> dict[str, int]:
+        """Delete the finished jobs past GAITPLAN_JOB_TTL_S or GAITPLAN_MAX_JOBS (runs on the store thread)."""
+        deleted = self.store.prune(self.settings.job_ttl_s, self.settings.max_jobs)
+        if any(deleted.values()):
+            log.info("jobs deleted", extra={"expired": deleted["ttl"], "over_max_jobs": deleted["max_jobs"],
+                                            "job_ttl_s": self.settings.job_ttl_s,
+                                            "max_jobs": self.settings.max_jobs})
+            if self.metrics is not None:
+                self.metrics.deleted(deleted)
+        return deleted
+
+    async def _prune_every(self, interval_s: float) -> None:
+        """Finished jobs also expire while nothing happens."""
+        while True:
+            await asyncio.sleep(interval_s)
+            try:
+                await self._db(self._prune)
+            except Exception:
+                log.exception("job retention failed")
+
     async def close(self) -> None:
+        if self._pruner is not None:
+            self._pruner.cancel()
+            await asyncio.gather(self._pruner, return_exceptions=True)
         if self._pending_writes:
             await asyncio.gather(*list(self._pending_writes), return_exceptions=True)
         self._db_thread.shutdown(wait=True)
@@ -95,6 +123,7 @@ class JobService:
                              time_limit + self.settings.solve_grace_s, request_id)
         self._enqueue(job)
         log.info("job accepted", extra={"job_id": job["id"], "time_limit_s": time_limit})
+        self._db_later(self._prune)  # over GAITPLAN_MAX_JOBS now? the oldest finished job goes
         return job
 
     async def get(self, job_id: str) -> dict[str, Any] | None:
@@ -115,6 +144,7 @@ class JobService:
                                  "nothing to cancel")
             stopped = self.pool.cancel(job_id)
             log.info("job cancelled", extra={"job_id": job_id, "was": job["state"], "task_stopped": stopped})
+            self._db_later(self._prune)
         out = await self.get(job_id)
         assert out is not None
         return out
@@ -138,7 +168,8 @@ class JobService:
             return
         if outcome.kind == "plan":
             self._db_later(self.store.finish, job_id, "done", outcome.plan_json, None)
-            return
-        status, slug, detail = outcome_problem(outcome)
-        extra = {k: v for k, v in (outcome.info or {}).items() if k in ("field", "pointer", "source")}
-        self._db_later(self.store.finish, job_id, "failed", None, problem_body(status, slug, detail, **extra))
+        else:
+            status, slug, detail = outcome_problem(outcome)
+            extra = {k: v for k, v in (outcome.info or {}).items() if k in ("field", "pointer", "source")}
+            self._db_later(self.store.finish, job_id, "failed", None, problem_body(status, slug, detail, **extra))
+        self._db_later(self._prune)

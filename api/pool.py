@@ -112,6 +112,9 @@ class Pool:
         self._closing = False
         self._run_s_avg = 5.0  # running mean of solve times, for Retry-After
         self.fatal_error: str | None = None
+        # observers (the metrics): a task ended (with the plan's status, if a plan); a worker was replaced
+        self.on_outcome: Callable[[Task, Outcome, str | None], None] | None = None
+        self.on_restart: Callable[[str], None] | None = None
 
     # ---------------------------------------------------------------- public
     async def start(self) -> None:
@@ -257,6 +260,7 @@ class Pool:
                 proc.kill()
             self._reap(proc)
         log.info("worker stopped", extra={"slot": slot.index, "worker_pid": slot.pid, "reason": why})
+        self._notify_restart(why)
         self._spawn(slot)
         self._kick()
 
@@ -277,6 +281,7 @@ class Pool:
         if self._closing:
             return
         log.warning("worker died", extra={"slot": slot.index, "worker_pid": slot.pid, "exit_code": exitcode})
+        self._notify_restart("crash")
         if was_starting:
             slot.failures += 1
             delay = min(30.0, 0.5 * 2 ** slot.failures)
@@ -284,6 +289,13 @@ class Pool:
             self._loop.call_later(delay, self._respawn_if_dead, slot)
         else:
             self._spawn(slot)
+
+    def _notify_restart(self, reason: str) -> None:
+        if self.on_restart is not None:
+            try:
+                self.on_restart(reason)
+            except Exception:
+                log.exception("restart observer failed")
 
     def _respawn_if_dead(self, slot: _Slot) -> None:
         if slot.state == "dead" and slot.conn is None:
@@ -383,6 +395,11 @@ class Pool:
             "run_s": round(outcome.run_s, 3), "milp_s": stats.get("milp_s"), "conic_s": stats.get("conic_s"),
             "verify_s": stats.get("verify_s"), "total_s": stats.get("total_s"), "worker_pid": outcome.worker_pid,
             "detail": outcome.message or None})
+        if self.on_outcome is not None:
+            try:
+                self.on_outcome(task, outcome, plan.get("status"))
+            except Exception:
+                log.exception("outcome observer failed", extra={"task_id": task.id})
         if not task.future.done():
             task.future.set_result(outcome)
 

@@ -31,6 +31,8 @@ PROBLEM_TYPES: dict[str, tuple[str, str]] = {
     "limit-exceeded": ("Limit exceeded", "The inline terrain has more surfaces, or a surface more vertices, than "
                        "this server accepts (GAITPLAN_MAX_SURFACES, GAITPLAN_MAX_VERTICES)."),
     "unsupported-media-type": ("Unsupported media type", "Send the body as application/json."),
+    "unauthorized": ("Unauthorized", "This server needs an API key: send it as 'Authorization: Bearer <key>'. "
+                     "Ask the server's operator for a key (GAITPLAN_API_KEYS_FILE)."),
     "not-found": ("Not found", "No such resource: check the name or the job id."),
     "method-not-allowed": ("Method not allowed", "This resource does not support that HTTP method."),
     "conflict": ("Conflict", "The resource is not in a state that allows this (e.g. cancelling a finished job, "
@@ -109,7 +111,8 @@ def json_pointer(path: str) -> str:
 def problem_responses(*codes: int) -> dict[int | str, dict[str, Any]]:
     """OpenAPI ``responses`` entries for error codes, answered as problem+json."""
     described = {
-        400: "malformed JSON", 404: "not found", 409: "conflict with the resource's state",
+        400: "malformed JSON", 401: "no API key or an unknown one (when the server requires keys)",
+        404: "not found", 409: "conflict with the resource's state",
         413: "request body over the size limit", 415: "body is not application/json",
         422: "invalid input (the field and the reason), or an inline terrain over a count limit", 500: "internal error",
         503: "queue full (see Retry-After), or the server is shutting down", 504: "solve deadline exceeded",
@@ -123,5 +126,8 @@ def problem_responses(*codes: int) -> dict[int | str, dict[str, Any]]:
         if code == 503:
             entry["headers"] = {"Retry-After": {"description": "seconds to wait before retrying",
                                                 "schema": {"type": "integer"}}}
+        if code == 401:
+            entry["headers"] = {"WWW-Authenticate": {"description": "Bearer (RFC 6750)",
+                                                     "schema": {"type": "string"}}}
         out[code] = entry
     return out

@@ -17,7 +17,8 @@ from typing import Any
 from planner.errors import InvalidInputError
 
 from .jobs import JobService, outcome_problem
-from .pool import Outcome, Pool, QueueFull
+from .metrics import Metrics
+from .pool import Outcome, Pool, QueueFull, Task
 from .problems import ApiProblem
 from .schemas import PlanRequest
 from .settings import Settings
@@ -30,22 +31,40 @@ log = logging.getLogger("gaitplan.api")
 class Service:
     """Everything a route needs; ``start()`` and ``stop()`` bracket the app's life."""
 
-    def __init__(self, settings: Settings) -> None:
+    def __init__(self, settings: Settings, metrics: Metrics | None = None) -> None:
         self.settings = settings
         self.store: JobStore | None = None
         self.pool = Pool(settings.workers, settings.queue_size, settings.retry_after_s)
+        self.metrics = metrics or Metrics()
+        self.pool.on_outcome = self._observe
+        self.pool.on_restart = self.metrics.restart
         self.jobs: JobService | None = None
         self._warm: asyncio.Task[None] | None = None
+
+    def _observe(self, task: Task, outcome: Outcome, plan_status: str | None) -> None:
+        self.metrics.outcome(task.kind, outcome.kind, plan_status, task.started is not None, outcome.wait_s,
+                             outcome.run_s)
+
+    async def metrics_text(self) -> bytes:
+        """The Prometheus exposition, jobs by state counted in the database now."""
+        counts: dict[str, int] = {}
+        size: int | None = None
+        if self.jobs is not None and self.store is not None:
+            counts = await self.jobs._db(self.store.counts)
+            size = self.store.size_bytes()
+        return self.metrics.render(self.pool, counts, size)
 
     async def start(self) -> None:
         self.store = JobStore(self.settings.db)
         await self.pool.start()
-        self.jobs = JobService(self.store, self.pool, self.settings)
+        self.jobs = JobService(self.store, self.pool, self.settings, metrics=self.metrics)
         await self.jobs.start()
         self._warm = asyncio.create_task(asyncio.to_thread(_warm_up))  # not awaited: start answering now
         log.info("service started", extra={"workers": self.settings.workers, "db": str(self.store.path),
                                            "queue_size": self.settings.queue_size,
-                                           "job_queue_size": self.settings.job_queue_size})
+                                           "job_queue_size": self.settings.job_queue_size,
+                                           "job_ttl_s": self.settings.job_ttl_s,
+                                           "max_jobs": self.settings.max_jobs})
 
     async def stop(self) -> None:
         await self.pool.close()

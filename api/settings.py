@@ -57,6 +57,12 @@ class Settings:
         retry_after_s: smallest Retry-After sent with a 503 (the service estimates
             more from recent solve times when the queue is long).
         log_level: DEBUG, INFO, WARNING or ERROR.
+        api_keys_file: file of API keys (one a line, # comments); when set, ``/v1/...`` and
+            ``/metrics`` need ``Authorization: Bearer <key>`` (see ``api.auth``). Empty: no
+            authentication (the server says so at start-up).
+        job_ttl_s: finished jobs older than this (since they finished) are deleted; default 7 days.
+        max_jobs: most jobs kept in the database; beyond it the oldest finished ones are deleted
+            (queued and running jobs never are).
     """
 
     host: str = "127.0.0.1"
@@ -73,6 +79,9 @@ class Settings:
     max_vertices: int = 64
     retry_after_s: int = 2
     log_level: str = "INFO"
+    api_keys_file: str = ""
+    job_ttl_s: float = 7 * 24 * 3600.0
+    max_jobs: int = 10_000
 
     @classmethod
     def from_env(cls, env: Mapping[str, str] | None = None, **overrides: Any) -> Settings:
@@ -97,7 +106,7 @@ class Settings:
         def bad(name: str, why: str) -> None:
             raise InvalidInputError("environment", f"GAITPLAN_{name.upper()}", why)
 
-        for name in ("workers", "max_body_bytes", "max_surfaces", "max_vertices"):
+        for name in ("workers", "max_body_bytes", "max_surfaces", "max_vertices", "max_jobs"):
             if getattr(self, name) < 1:
                 bad(name, f"must be at least 1, got {getattr(self, name)}")
         for name in ("queue_size", "job_queue_size", "retry_after_s"):
@@ -105,7 +114,7 @@ class Settings:
                 bad(name, f"must be 0 or more, got {getattr(self, name)}")
         if not 0 <= self.port <= 65535:
             bad("port", f"must be in 0..65535, got {self.port}")
-        for name in ("default_time_limit_s", "max_time_limit_s", "solve_grace_s"):
+        for name in ("default_time_limit_s", "max_time_limit_s", "solve_grace_s", "job_ttl_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 bad(name, f"must be a positive number of seconds, got {v}")

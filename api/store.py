@@ -21,7 +21,7 @@ import json
 import os
 import sqlite3
 import threading
-from datetime import UTC, datetime
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
 from typing import Any
 
@@ -44,9 +44,12 @@ CREATE TABLE IF NOT EXISTS jobs (
     error        TEXT
 );
 CREATE INDEX IF NOT EXISTS jobs_by_state ON jobs (state, seq);
+CREATE INDEX IF NOT EXISTS jobs_by_finish ON jobs (finished_at);
 """
 SCHEMA_VERSION = 1
 FINISHED = ("done", "failed", "cancelled")
+_WAL_LIMIT_BYTES = 4 * 1024 * 1024  # the write-ahead log is truncated to this after a checkpoint
+_INCREMENTAL = 2  # PRAGMA auto_vacuum value
 
 
 def now_rfc3339() -> str:
@@ -77,7 +80,9 @@ class JobStore:
         try:
             self._db = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None, timeout=10)
             self._db.row_factory = sqlite3.Row
+            self._space_reclaimed()
             self._db.execute("PRAGMA journal_mode=WAL")
+            self._db.execute(f"PRAGMA journal_size_limit = {_WAL_LIMIT_BYTES}")
             self._db.execute("PRAGMA synchronous=FULL")
             self._db.executescript(_SCHEMA)
             version = self._db.execute("PRAGMA user_version").fetchone()[0]
@@ -89,6 +94,20 @@ class JobStore:
             self._lock_fh.close()
             raise InvalidInputError(str(self.path), "GAITPLAN_DB", f"not a usable SQLite database: {exc}") from None
         self._mutex = threading.Lock()
+
+    def _space_reclaimed(self) -> None:
+        """Make the file give deleted rows' pages back (``auto_vacuum = INCREMENTAL``).
+
+        A new database gets it before its first table; an older one without it is
+        converted once, by a VACUUM (this server holds the lock file, so nobody else
+        is using the file).
+        """
+        if int(self._db.execute("PRAGMA auto_vacuum").fetchone()[0]) == _INCREMENTAL:
+            return
+        has_tables = self._db.execute("SELECT COUNT(*) FROM sqlite_master").fetchone()[0] > 0
+        self._db.execute(f"PRAGMA auto_vacuum = {_INCREMENTAL}")
+        if has_tables:
+            self._db.execute("VACUUM")
 
     def close(self) -> None:
         with self._mutex:
@@ -144,7 +163,44 @@ class JobStore:
             rows = self._db.execute("SELECT * FROM jobs WHERE state = 'queued' ORDER BY seq").fetchall()
         return [self._row(r, with_result=False) for r in rows]
 
+    def prune(self, ttl_s: float, max_jobs: int, now: datetime | None = None) -> dict[str, int]:
+        """Delete finished jobs (done, failed, cancelled) past the retention: those that finished more
+        than ``ttl_s`` seconds before ``now``, then, while more than ``max_jobs`` jobs are stored, the
+        oldest finished ones (by finish time). Queued and running jobs are never deleted (they may keep
+        the count over ``max_jobs``). The freed pages go back to the file system. Returns the number
+        deleted by reason (``ttl``, ``max_jobs``)."""
+        cutoff = ((now or datetime.now(UTC)) - timedelta(seconds=ttl_s)).isoformat(timespec="milliseconds")
+        cutoff = cutoff.replace("+00:00", "Z")
+        finished = ", ".join(f"'{s}'" for s in FINISHED)
+        with self._mutex:
+            expired = self._db.execute(
+                f"DELETE FROM jobs WHERE state IN ({finished}) AND finished_at < ?", (cutoff,)).rowcount
+            total = int(self._db.execute("SELECT COUNT(*) FROM jobs").fetchone()[0])
+            over = 0
+            if total > max_jobs:
+                over = self._db.execute(
+                    f"DELETE FROM jobs WHERE seq IN (SELECT seq FROM jobs WHERE state IN ({finished}) "
+                    "ORDER BY finished_at, seq LIMIT ?)", (total - max_jobs,)).rowcount
+            if expired or over:
+                self._db.execute("PRAGMA incremental_vacuum")
+                self._db.execute("PRAGMA wal_checkpoint(TRUNCATE)")
+        return {"ttl": max(0, expired), "max_jobs": max(0, over)}
+
+    def size_bytes(self) -> int:
+        """The database file and its write-ahead log, bytes."""
+        total = 0
+        for suffix in ("", "-wal"):
+            with contextlib.suppress(OSError):
+                total += os.stat(f"{self.path}{suffix}").st_size
+        return total
+
     # ---------------------------------------------------------------- reads
+    def counts(self) -> dict[str, int]:
+        """Jobs by state."""
+        with self._mutex:
+            rows = self._db.execute("SELECT state, COUNT(*) FROM jobs GROUP BY state").fetchall()
+        return {str(r[0]): int(r[1]) for r in rows}
+
     def get(self, job_id: str, with_result: bool = True) -> dict[str, Any] | None:
         with self._mutex:
             row = self._db.execute("SELECT * FROM jobs WHERE id = ?", (job_id,)).fetchone()
