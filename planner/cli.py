@@ -1,4 +1,5 @@
-"""Command-line interface: ``gaitplan terrains | robots | check | plan | verify | plot | view | batch | bench | serve``.
+"""Command-line interface: ``gaitplan terrains | robots | check | plan | verify | plot | view | export | batch |
+bench | serve``.
 
 A thin shell over the library (:func:`planner.problem.make_problem`,
 :func:`planner.solve.plan`, :func:`planner.verify.verify`). Exit codes, as in
@@ -419,6 +420,34 @@ def cmd_view(args: argparse.Namespace) -> int:
     return _report_written(args.plan, plan, "3D view", out, " (open it in a browser; it works offline)")
 
 
+def cmd_export(args: argparse.Namespace) -> int:
+    """Write a plan for a controller: an ocs2 mode schedule (.info) or a CSV of footsteps and CoM knots."""
+    from .export import SUFFIXES, ExportError, mode_schedule, write_export
+    from .plan import load_plan
+
+    try:
+        plan = load_plan(args.plan)
+    except UnicodeDecodeError:
+        raise PlanFileError(args.plan, "", "not a text file (not UTF-8), so not a plan") from None
+    out = Path(args.output) if args.output else _default_output(args.plan, SUFFIXES[args.format])
+    try:
+        write_export(plan, out, args.format, source=args.plan)
+    except ExportError as exc:
+        _error(str(exc))
+        return EXIT_NO_PLAN
+    if plan.verification is not None and not plan.verification.passed:
+        failed = ", ".join(c.name for c in plan.verification.failed())
+        print(f"{PROG}: warning: {args.plan}: the plan failed verification ({failed}); exported all the same",
+              file=sys.stderr)
+    if args.format == "ocs2":
+        phases = len(mode_schedule(plan, args.plan).phases)
+        print(f"mode schedule ({phases} phases, {phases - 1} event times) written to {out}")
+    else:
+        knots = len(plan.trajectory.time)
+        print(f"{len(plan.footsteps)} footsteps and {knots} CoM knots written to {out}")
+    return EXIT_OK
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     """Run the benchmark suites: a Markdown table on stdout, every run's raw stats in a JSON file."""
     from . import bench
@@ -576,6 +605,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", metavar="PLAN.html",
                    help="page file (default: the plan's path with .html)")
     p.set_defaults(func=cmd_view)
+
+    p = sub.add_parser(
+        "export",
+        help="write a plan for a controller: ocs2 mode schedule or CSV",
+        description="ocs2: the contact phases as ocs2's ModeSchedule (eventTimes and modeSequence, boost INFO "
+        "text that loadModeSchedule(file, \"initialModeSchedule\") reads, with a table of each phase's contact "
+        "flags). csv: the footsteps and the CoM knots in one table (a 'record' column tells them apart). A plan "
+        "without a usable motion (infeasible, timeout) exits 1 and writes nothing.",
+    )
+    p.add_argument("plan", metavar="PLAN.json")
+    p.add_argument("--format", required=True, choices=("ocs2", "csv"), help="ocs2 (.info) or csv")
+    p.add_argument("-o", "--output", metavar="FILE", help="output file (default: the plan's path with .info or .csv)")
+    p.set_defaults(func=cmd_export)
 
     p = sub.add_parser(
         "bench",
