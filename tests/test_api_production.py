@@ -167,6 +167,7 @@ def test_api_keys_guard_v1_and_metrics_and_are_never_logged(server: Server) -> N
         assert key not in text  # never a key, valid or not, in the log
 
 
+@pytest.mark.slow
 def test_bad_keys_file_stops_serve_and_no_file_says_unauthenticated(tmp_path: Path) -> None:
     bad = tmp_path / "keys"
     bad.write_text("# the second key is too short\n" + KEY_A + "\nshort-key-123\n")
@@ -225,6 +226,7 @@ def test_client_plans_submits_waits_cancels_with_typed_errors(server: Server) ->
         assert c.wait(long["id"], timeout_s=5)["state"] == "cancelled"
 
 
+@pytest.mark.slow
 def test_client_retries_503_after_retry_after_and_stops_at_its_bound(server: Server) -> None:
     wait_idle(server)  # the cancel above replaced a worker
     with Client(server.url, api_key=KEY_A) as busy, concurrent.futures.ThreadPoolExecutor(2) as pool:

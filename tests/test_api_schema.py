@@ -40,7 +40,8 @@ def test_schemathesis_finds_no_server_error_and_no_schema_violation(tmp_path: Pa
     with running(tmp_path / "jobs.sqlite3", workers=1, queue_size=2, job_queue_size=4, max_time_limit_s=1,
                  solve_grace_s=20, default_time_limit_s=1) as server:
         r = subprocess.run(
-            [_schemathesis(), "--config-file", str(CONFIG), "run", f"{server.url}/openapi.json", "--checks", CHECKS, "--max-examples", "10",
+            [_schemathesis(), "--config-file", str(CONFIG), "run", f"{server.url}/openapi.json", "--checks", CHECKS,
+             "--max-examples", "10",
              "--max-time", "25", "--phases", "examples,coverage,fuzzing", "--workers", "1", "--seed", "5",
              "--request-timeout", "60", "--suppress-health-check", "all", "--no-color",
              "--generation-database", "none", "--report-dir", str(tmp_path / "report")],
