@@ -3,6 +3,9 @@
 # Multi-arch: every dependency has manylinux wheels for linux/amd64 and linux/arm64, except
 # pycddlib-standalone (source only on PyPI), which the build stage compiles.
 #   docker buildx build --platform linux/arm64 -t gaitplan:0.1.0 .
+# The wheel's dependencies (pyproject.toml) include what the service needs beyond the planner:
+# prometheus-client (/metrics), httpx (api.client) and distributed (a batch worker on a Dask cluster).
+# API keys: mount a keys file and set GAITPLAN_API_KEYS_FILE to its path (README, "API keys").
 ARG PYTHON_IMAGE=python:3.11-slim-bookworm
 
 FROM ${PYTHON_IMAGE} AS build

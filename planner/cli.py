@@ -443,7 +443,7 @@ def cmd_export(args: argparse.Namespace) -> int:
         phases = len(mode_schedule(plan, args.plan).phases)
         print(f"mode schedule ({phases} phases, {phases - 1} event times) written to {out}")
     else:
-        knots = len(plan.trajectory.time)
+        knots = 0 if plan.trajectory is None else len(plan.trajectory.time)
         print(f"{len(plan.footsteps)} footsteps and {knots} CoM knots written to {out}")
     return EXIT_OK
 

@@ -397,14 +397,14 @@ def _outcome_row(future: Any, task: _Task, deaths: int, log: _Log) -> TerrainRes
             row = dataclasses.replace(row, reason="; ".join(p for p in (row.reason, note) if p))
         return row
     if status == "error":
-        exc = future.exception()
-        if isinstance(exc, KilledWorker):
-            last = getattr(getattr(exc, "last_worker", None), "address", "")
-            reason = (f"{exc.allowed_failures + 1} Dask workers died while planning {task.file} (the scheduler's "
-                      f"allowed-failures is {exc.allowed_failures}); the last was {last}: see its log")
+        error = future.exception()
+        if isinstance(error, KilledWorker):
+            last = getattr(getattr(error, "last_worker", None), "address", "")
+            reason = (f"{error.allowed_failures + 1} Dask workers died while planning {task.file} (the scheduler's "
+                      f"allowed-failures is {error.allowed_failures}); the last was {last}: see its log")
             return _failed_row(task, reason, worker=str(last))
-        if isinstance(exc, ModuleNotFoundError | ImportError):
-            return _failed_row(task, f"the Dask worker cannot run gaitplan ({type(exc).__name__}: {exc}); install "
-                               f"gaitplan {__version__} on every worker")
-        return _failed_row(task, f"the Dask task failed: {type(exc).__name__}: {exc}")
+        if isinstance(error, ModuleNotFoundError | ImportError):
+            return _failed_row(task, f"the Dask worker cannot run gaitplan ({type(error).__name__}: {error}); "
+                               f"install gaitplan {__version__} on every worker")
+        return _failed_row(task, f"the Dask task failed: {type(error).__name__}: {error}")
     return _failed_row(task, f"the Dask task was {status} on the cluster (scheduler restarted or connection lost?)")
