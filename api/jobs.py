@@ -126,6 +126,11 @@ class JobService:
         self._db_later(self._prune)  # over GAITPLAN_MAX_JOBS now? the oldest finished job goes
         return job
 
+    async def counts(self) -> dict[str, int]:
+        """Jobs in the database by state (for the metrics)."""
+        counts: dict[str, int] = await self._db(self.store.counts)
+        return counts
+
     async def get(self, job_id: str) -> dict[str, Any] | None:
         return await self._db(self.store.get, job_id)
 

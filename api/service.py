@@ -50,7 +50,7 @@ class Service:
         counts: dict[str, int] = {}
         size: int | None = None
         if self.jobs is not None and self.store is not None:
-            counts = await self.jobs._db(self.store.counts)
+            counts = await self.jobs.counts()
             size = self.store.size_bytes()
         return self.metrics.render(self.pool, counts, size)
 
