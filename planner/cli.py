@@ -1,4 +1,5 @@
-"""Command-line interface: ``gaitplan terrains | robots | check | plan | verify | plot | view | batch | bench | serve``.
+"""Command-line interface: ``gaitplan terrains | robots | check | plan | verify | plot | view | export | batch |
+bench | serve``.
 
 A thin shell over the library (:func:`planner.problem.make_problem`,
 :func:`planner.solve.plan`, :func:`planner.verify.verify`). Exit codes, as in
@@ -316,7 +317,7 @@ def cmd_batch(args: argparse.Namespace) -> int:
             args.paths, args.output, robot=args.robot, gait=args.gait, jobs=args.jobs,
             time_limit_s=args.time_limit, footsteps=args.footsteps, payload_kg=args.payload,
             force=args.force, retry_infeasible=args.retry_infeasible,
-            progress="off" if args.quiet else "auto",
+            progress="off" if args.quiet else "auto", scheduler=args.scheduler,
         )
     except BatchInterrupted as exc:
         summary, interrupted = exc.summary, True
@@ -330,7 +331,8 @@ def cmd_batch(args: argparse.Namespace) -> int:
     c = summary.counts
     print(f"\n{c['terrains']} terrain(s): {c['done']} verified plan(s), {c['infeasible']} infeasible or timeout, "
           f"{c['failed']} failed, {c['pending']} not done; {c['reused']} kept from an earlier run; "
-          f"{summary.wall_s:.1f} s on {summary.jobs} worker(s)")
+          f"{summary.wall_s:.1f} s on {summary.jobs} worker(s)"
+          + (f" of the Dask cluster at {args.scheduler}" if args.scheduler else ""))
     print(f"summary written to {summary.summary_csv} and {summary.summary_json}")
     if interrupted:
         print(f"{PROG}: interrupted: {len(summary.pending)} terrain(s) not done; the plans written are kept "
@@ -426,6 +428,34 @@ def cmd_view(args: argparse.Namespace) -> int:
     plan, terrain = _plan_and_terrain(args.plan, args.terrain, "view")
     write_html(plan, terrain, out)
     return _report_written(args.plan, plan, "3D view", out, " (open it in a browser; it works offline)")
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    """Write a plan for a controller: an ocs2 mode schedule (.info) or a CSV of footsteps and CoM knots."""
+    from .export import SUFFIXES, ExportError, mode_schedule, write_export
+    from .plan import load_plan
+
+    try:
+        plan = load_plan(args.plan)
+    except UnicodeDecodeError:
+        raise PlanFileError(args.plan, "", "not a text file (not UTF-8), so not a plan") from None
+    out = Path(args.output) if args.output else _default_output(args.plan, SUFFIXES[args.format])
+    try:
+        write_export(plan, out, args.format, source=args.plan)
+    except ExportError as exc:
+        _error(str(exc))
+        return EXIT_NO_PLAN
+    if plan.verification is not None and not plan.verification.passed:
+        failed = ", ".join(c.name for c in plan.verification.failed())
+        print(f"{PROG}: warning: {args.plan}: the plan failed verification ({failed}); exported all the same",
+              file=sys.stderr)
+    if args.format == "ocs2":
+        phases = len(mode_schedule(plan, args.plan).phases)
+        print(f"mode schedule ({phases} phases, {phases - 1} event times) written to {out}")
+    else:
+        knots = 0 if plan.trajectory is None else len(plan.trajectory.time)
+        print(f"{len(plan.footsteps)} footsteps and {knots} CoM knots written to {out}")
+    return EXIT_OK
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
@@ -538,6 +568,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--robot", metavar="ROBOT", help="hyq, go1 or a robot TOML file (default: each task's robot)")
     p.add_argument("--gait", choices=("walk", "trot", "free"), help="default: each task's gait, else walk")
     p.add_argument("--jobs", "-j", type=int, metavar="N", help="worker processes (default: the CPUs available)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="plan on a Dask cluster: the scheduler's address (tcp://HOST:PORT) or scheduler file, "
+                   "instead of local worker processes")
     p.add_argument("--time-limit", type=float, metavar="S", help="MILP time limit per terrain, seconds")
     p.add_argument("--footsteps", type=int, metavar="N", help="footsteps per plan (default: task's or estimated)")
     p.add_argument("--payload", type=float, metavar="KG", help="extra mass at the CoM, kg")
@@ -582,6 +615,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", metavar="PLAN.html",
                    help="page file (default: the plan's path with .html)")
     p.set_defaults(func=cmd_view)
+
+    p = sub.add_parser(
+        "export",
+        help="write a plan for a controller: ocs2 mode schedule or CSV",
+        description="ocs2: the contact phases as ocs2's ModeSchedule (eventTimes and modeSequence, boost INFO "
+        "text that loadModeSchedule(file, \"initialModeSchedule\") reads, with a table of each phase's contact "
+        "flags). csv: the footsteps and the CoM knots in one table (a 'record' column tells them apart). A plan "
+        "without a usable motion (infeasible, timeout) exits 1 and writes nothing.",
+    )
+    p.add_argument("plan", metavar="PLAN.json")
+    p.add_argument("--format", required=True, choices=("ocs2", "csv"), help="ocs2 (.info) or csv")
+    p.add_argument("-o", "--output", metavar="FILE", help="output file (default: the plan's path with .info or .csv)")
+    p.set_defaults(func=cmd_export)
 
     p = sub.add_parser(
         "bench",
