@@ -77,7 +77,10 @@ def reach_checks(ctx: ModelContext, footsteps: int, step_reach_m: float, stance_
     # a riser between two surfaces is climbed with one foot above it and its neighbour (same x
     # in the body) below it: the vertical chord of the reach polytope through the nominal foot;
     # the body's pitch takes the front-hind height difference of a whole flight
-    z_reach = riser_reach_m(rob)
+    # (less the clearance a swing keeps above the higher foothold, planner.model.swing)
+    from .model.swing import EDGE_CLEARANCE_M
+
+    z_reach = riser_reach_m(rob) - EDGE_CLEARANCE_M
     n = len(usable)
     adj = [[] for _ in range(n)]  # type: list[list[int]]
     for i in range(n):
@@ -112,8 +115,8 @@ def reach_checks(ctx: ModelContext, footsteps: int, step_reach_m: float, stance_
             dz = max(0.0, max(z_lo[last], z_lo[nxt]) - min(z_hi[last], z_hi[nxt]))
             why = (f"{gap:.2f} m away (one step reaches {step_reach_m:.2f} m)" if gap > step_reach_m
                    else f"{dz:.2f} m higher or lower: a {dz * 100:.0f} cm riser is more than the "
-                   f"{z_reach * 100:.0f} cm {rob.name} climbs (its legs' vertical reach, with the body "
-                   "pitched or level)")
+                   f"{z_reach * 100:.0f} cm {rob.name} climbs (its legs' vertical reach less the swing's "
+                   f"{EDGE_CLEARANCE_M * 100:.0f} cm clearance, with the body pitched or level)")
             return (f"no surface within reach after surface {usable[last].id!r}: the nearest next surface "
                     f"{usable[nxt].id!r} is {why}")
         return "the goal cannot be reached from the start over the terrain's surfaces"

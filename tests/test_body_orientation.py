@@ -27,6 +27,7 @@ from planner.body_reference import (
     total_turn_rad,
 )
 from planner.diagnose import riser_reach_m
+from planner.model.swing import EDGE_CLEARANCE_M
 from planner.plan import plan_from_dict
 from planner.problem import make_problem
 from planner.robot import load_robot
@@ -120,8 +121,8 @@ def test_riser_reach_is_the_polytope_chord_and_names_the_limit() -> None:
                 assert err < 1e-3
     # a riser beyond it is refused at once, naming the height and the limit
     go1 = load_robot("go1")
-    limit_cm = riser_reach_m(go1) * 100
-    too_high = round(riser_reach_m(go1) + 0.04, 2)
+    limit_cm = (riser_reach_m(go1) - EDGE_CLEARANCE_M) * 100  # the swing clears the higher foothold
+    too_high = round(riser_reach_m(go1) + 0.01, 2)
     p = plan(make_problem(terrain_from_dict(courses.stairs(too_high, 0.6, 2, robot="go1")), "go1"))
     assert p.status == "infeasible"
     assert f"a {too_high * 100:.0f} cm riser is more than the {limit_cm:.0f} cm go1 climbs" in p.message

@@ -1,9 +1,9 @@
 """Every bundled terrain, for HyQ and Go1, walking and trotting.
 
 Each case either plans, passes the verifier and the model-independent checks of
-``tests/plan_checks.py``, or, where the robot physically cannot do it with a
-level body, comes back ``infeasible`` with a reason. The infeasible cases and
-why are listed below; everything else must plan.
+``tests/plan_checks.py``, or, where the robot cannot do it, comes back
+``infeasible`` with a reason. The infeasible cases and why are listed below;
+everything else must plan.
 """
 
 from __future__ import annotations
@@ -16,16 +16,18 @@ from planner.robot import load_robot
 from planner.solve import plan
 from planner.terrain import bundled_terrains
 
-# (terrain, robot) -> why no plan exists: risers and gaps beyond the legs' reach
-# (reach boxes from the URDF: HyQ 0.34 x 0.18 x 0.17 m, Go1 0.19 x 0.12 x 0.11 m)
+# (terrain, robot) -> why no plan exists. Reach from the URDF (the reach polytopes: vertical
+# chord through the nominal foot HyQ 0.33 m, Go1 0.22 m; step 0.50 m, 0.28 m). HyQ's 20 and
+# 30 cm risers on 0.35 m treads are within that chord, but a front foot lifting off behind
+# its hip has 0.04–0.07 m of vertical room in the polytope: it cannot rise the riser's height
+# plus a clearance straight above its foothold, which the swing needs to clear the step's edge.
 OUT_OF_REACH = {
-    ("stairs_20cm", "hyq"): "0.20 m risers against 0.17 m of vertical reach",
-    ("stairs_30cm", "hyq"): "0.30 m risers against 0.17 m of vertical reach",
-    ("stairs_20cm", "go1"): "0.20 m risers against 0.11 m of vertical reach",
-    ("stairs_30cm", "go1"): "0.30 m risers against 0.11 m of vertical reach",
-    ("gap_30cm", "go1"): "0.36 m between the insets, more than one Go1 step",
-    ("exp2_gap_and_step", "go1"): "0.26 m between the insets of the gap, more than one Go1 step",
-    ("roof", "go1"): "the roof planes start 0.17 m above the pad where Go1's feet are: 0.11 m of vertical reach",
+    ("stairs_20cm", "hyq"): "a foot cannot lift 0.23 m above its foothold behind the hip (lift-off reach)",
+    ("stairs_30cm", "hyq"): "a foot cannot lift 0.33 m above its foothold behind the hip (lift-off reach)",
+    ("stairs_20cm", "go1"): "0.20 m risers plus the swing's 0.03 m clearance against 0.22 m of vertical reach",
+    ("stairs_30cm", "go1"): "0.30 m risers against 0.22 m of vertical reach",
+    ("gap_30cm", "go1"): "0.36 m between the insets, more than one Go1 step (0.28 m plus the body's travel)",
+    ("exp2_gap_and_step", "go1"): "0.26 m between the insets of the gap and a step up right after it",
 }
 
 CASES = [(t, r, g) for t in bundled_terrains() for r in ("hyq", "go1") for g in ("walk", "trot")]
