@@ -410,11 +410,41 @@ def _footsteps(ctx: ModelContext, fh: np.ndarray, yaw_k: np.ndarray) -> list[Foo
     return steps
 
 
+FOOTSTEP_RETRIES = 2  # estimated footstep counts tried after the first when the MILP has no plan
+FOOTSTEP_RETRY_FACTOR = 1.35  # each retry plans this many times more footsteps (rounded up)
+
+
 def plan(problem: Problem) -> Plan:
-    """Plan contacts, gait and motion for ``problem``; the result carries its verification."""
+    """Plan contacts, gait and motion for ``problem``; the result carries its verification.
+
+    When the footstep count is estimated (``Options.footsteps`` None and no count in the
+    terrain's task) and the MILP proves that no plan has that many footsteps, the plan is tried
+    again with more (shorter steps: a staircase or a gap needs more than its distance says),
+    up to :data:`FOOTSTEP_RETRIES` times; ``stats.footstep_counts_tried`` lists the counts.
+    """
     t_start = time.perf_counter()
-    o = problem.options
     footsteps = choose_footsteps(problem)
+    result = _plan_with(problem, footsteps, t_start)
+    if problem.options.footsteps is not None:
+        return result
+    tried = [footsteps]
+    multiple = 4 if problem.gait in ("walk", "free") else 2
+    while (result.stats.get("milp_status") == "infeasible" and len(tried) <= FOOTSTEP_RETRIES
+           and tried[-1] < 64):
+        n = min(64, int(math.ceil(tried[-1] * FOOTSTEP_RETRY_FACTOR / multiple) * multiple))
+        tried.append(n)
+        result = _plan_with(problem, n, t_start)
+    if len(tried) > 1:
+        result = replace(result, stats={**result.stats, "footstep_counts_tried": tried,
+                                        "total_s": time.perf_counter() - t_start})
+        if result.status == "infeasible" and result.stats.get("milp_status") == "infeasible":
+            result = replace(result, message=_infeasible_reason(problem, tried[-1], tried))
+    return result
+
+
+def _plan_with(problem: Problem, footsteps: int, t_start: float) -> Plan:
+    """:func:`plan` with a given number of footsteps (``t_start``: perf_counter of the call)."""
+    o = problem.options
     stats: dict[str, Any] = {"footsteps": footsteps}
     msg = diagnose.start_stance(problem) or diagnose.torque_capacity(problem)
     if msg:
@@ -450,6 +480,7 @@ def plan(problem: Problem) -> Plan:
                      constraints=ncons, objective_milp=obj1, slots=slot_count(problem.gait, footsteps),
                      milp_swing_knots=knots)
         if st1 == "infeasible":
+            stats["milp_status"] = "infeasible"
             return _empty_plan(problem, "infeasible", _infeasible_reason(problem, footsteps), footsteps, stats, t_start)
         if st1 == "timeout":
             return _empty_plan(problem, "timeout", f"HiGHS found no plan within the {o.time_limit_s:g} s time "
@@ -605,7 +636,8 @@ def _exact_torques(problem: Problem, plan_: Plan) -> tuple[np.ndarray, np.ndarra
     return ratios, maps
 
 
-def _infeasible_reason(problem: Problem, footsteps: int) -> str:
-    return (f"no plan with {footsteps} footsteps satisfies the kinematic, friction and torque limits "
+def _infeasible_reason(problem: Problem, footsteps: int, tried: list[int] | None = None) -> str:
+    counts = f"{', '.join(str(n) for n in tried)} footsteps" if tried and len(tried) > 1 else f"{footsteps} footsteps"
+    return (f"no plan with {counts} satisfies the kinematic, friction and torque limits "
             f"on this terrain for {problem.robot.name} ({problem.gait} gait); try more footsteps, "
             "another gait, or check that consecutive surfaces are within one step")

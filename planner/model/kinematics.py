@@ -114,12 +114,6 @@ def lever_bounds(ctx: ModelContext) -> tuple[np.ndarray, np.ndarray]:
     return lo - pad, hi + pad
 
 
-def ref_rotation3(yaw_ref: float) -> np.ndarray:
-    r = np.eye(3)
-    r[:2, :2] = rot2(yaw_ref)
-    return r
-
-
 SUPPORT_SHIFT = 0.2  # β: the 3-leg target point lies this fraction from the diagonal toward the third leg
 
 
