@@ -418,6 +418,48 @@ def cmd_view(args: argparse.Namespace) -> int:
     return _report_written(args.plan, plan, "3D view", out, " (open it in a browser; it works offline)")
 
 
+def cmd_simulate(args: argparse.Namespace) -> int:
+    """Roll a plan out in MuJoCo under the whole-body controller; write the report."""
+    from .robot import load_robot
+    from .simulate import simulate
+    from .simulate.render import check_rendering, ffmpeg_executable, render_frames, write_frames, write_video
+
+    out = Path(args.output) if args.output else _default_output(args.plan, ".sim.json")
+    if args.plot:
+        _check_figure_path(args.plot, "--plot")
+    if args.video and Path(args.video).suffix.lower() != ".mp4":
+        raise InvalidInputError(args.video, "--video", "the video file must end in .mp4")
+    media_flag = "--video" if args.video else "--frames"
+    ffmpeg = ffmpeg_executable() if args.video else None  # fail before the rollout, not after it
+    if args.video or args.frames:
+        check_rendering(media_flag)
+    plan, terrain = _plan_and_terrain(args.plan, args.terrain, "simulate")
+    if plan.trajectory is None:
+        raise PlanFileError(args.plan, "trajectory", f"the plan has no motion to simulate (status {plan.status})")
+    robot = load_robot(args.robot or plan.robot_name)
+    report = simulate(plan, terrain, robot, record_frames=bool(args.video or args.frames))
+    report.write(out)
+    if args.json:
+        print(json.dumps(report.to_dict(), allow_nan=False))
+    else:
+        print(report.summary())
+        print(f"report written to {out}")
+    if args.plot:
+        from .plot import save_simulation_plot
+
+        save_simulation_plot(report.to_dict(), args.plot)
+        print(f"figure written to {args.plot}", file=sys.stderr if args.json else sys.stdout)
+    if args.video or args.frames:
+        images = render_frames(report.model, report.frames_qpos, media_flag)
+        if args.frames:
+            paths = write_frames(images, args.frames)
+            print(f"{len(paths)} frames written to {args.frames}", file=sys.stderr if args.json else sys.stdout)
+        if args.video:
+            write_video(images, args.video, report.frames_fps, ffmpeg)
+            print(f"video written to {args.video}", file=sys.stderr if args.json else sys.stdout)
+    return EXIT_NO_PLAN if report.fell else EXIT_OK
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     """Run the benchmark suites: a Markdown table on stdout, every run's raw stats in a JSON file."""
     from . import bench
@@ -572,6 +614,28 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", metavar="PLAN.html",
                    help="page file (default: the plan's path with .html)")
     p.set_defaults(func=cmd_view)
+
+    p = sub.add_parser(
+        "simulate",
+        help="roll a plan out in MuJoCo physics with a whole-body controller; report the tracking",
+        description="Physics rollout of a plan (MuJoCo, 1 kHz): the robot compiled from its URDF, the terrain's "
+        "surfaces as thin collision prisms, a whole-body controller (virtual model, QP over accelerations and "
+        "contact forces, joint PD) tracking the plan. Writes a JSON report (fall, CoM and orientation errors, "
+        "slip, contact mismatch, touchdown timing, torques, real-time factor) and prints a summary line. "
+        "Exit 0 tracked without a fall, 1 the robot fell.",
+    )
+    p.add_argument("plan", metavar="PLAN.json")
+    p.add_argument("terrain", metavar="TERRAIN", nargs="?",
+                   help="terrain JSON file or bundled name (default: the plan's terrain)")
+    p.add_argument("--robot", metavar="ROBOT", help="hyq, go1 or a robot TOML file (default: the plan's robot)")
+    p.add_argument("-o", "--output", metavar="REPORT.json",
+                   help="report file (default: the plan's path with .sim.json)")
+    p.add_argument("--plot", metavar="FIG.png", help="also draw planned against simulated CoM and forces")
+    p.add_argument("--json", action="store_true", help="print the report JSON on stdout instead of the summary")
+    media = p.add_mutually_exclusive_group()
+    media.add_argument("--video", metavar="FILE.mp4", help="render an MP4 of the rollout (needs OpenGL and ffmpeg)")
+    media.add_argument("--frames", metavar="DIR", help="render PNG frames of the rollout into DIR (needs OpenGL)")
+    p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser(
         "bench",

@@ -359,3 +359,92 @@ def _plot_no_motion(plan: Plan, terrain: Terrain | None) -> Figure:
             gid="no-plan-reason", zorder=10)
     fig.suptitle(_headline(plan), fontsize=12)
     return fig
+
+
+# --------------------------------------------------------------------------- simulation
+
+
+def plot_simulation(report: dict[str, Any]) -> Figure:
+    """Planned against simulated CoM (x, y, z) and contact forces per leg, from a rollout report.
+
+    ``report`` is the JSON form of :class:`planner.simulate.Report` (``Report.to_dict()``
+    or a report file read back). Axes labels: ``sim-com:<x|y|z>``, ``sim-force:<leg>``;
+    artists ``sim-com-plan:<axis>``, ``sim-com-sim:<axis>``, ``sim-force-plan:<leg>``,
+    ``sim-force-sim:<leg>``, and ``sim-fall`` where the robot fell.
+    """
+    series = report.get("series") if isinstance(report, dict) else None
+    if not isinstance(series, dict) or not series.get("t"):
+        raise InvalidInputError("report", "series", "the simulation report has no time series to plot")
+    t = np.asarray(series["t"], dtype=float)
+    com_plan = np.asarray(series["com_plan"], dtype=float)
+    com_sim = np.asarray(series["com_sim"], dtype=float)
+    f_plan = np.asarray(series["forces_plan"], dtype=float)
+    f_sim = np.asarray(series["forces_sim"], dtype=float)
+    c_plan = np.asarray(series["contact_plan"], dtype=bool)
+    c_sim = np.asarray(series["contact_sim"], dtype=bool)
+    fig = _figure((14.0, 11.0))
+    grid = fig.add_gridspec(7, 1, height_ratios=[1, 1, 1, 0.9, 0.9, 0.9, 0.9], hspace=0.35)
+    fall = report.get("fall_time_s") if report.get("fell") else None
+    axes_com = []
+    for j, name in enumerate("xyz"):
+        ax = fig.add_subplot(grid[j, 0], label=f"sim-com:{name}", sharex=axes_com[0] if axes_com else None)
+        ax.plot(t, com_plan[:, j], color="0.3", linewidth=1.4, linestyle="--", label="plan", gid=f"sim-com-plan:{name}")
+        ax.plot(t, com_sim[:, j], color="black", linewidth=1.1, label="simulated", gid=f"sim-com-sim:{name}")
+        ax.set_ylabel(f"CoM {name} (m)")
+        ax.grid(True, linewidth=0.3, alpha=0.5)
+        ax.tick_params(labelbottom=False)
+        axes_com.append(ax)
+    err = np.linalg.norm(com_sim - com_plan, axis=1)
+    axes_com[0].set_title(f"CoM: plan (dashed) and simulation (solid); error max {np.max(err):.3f} m", fontsize=10)
+    axes_com[0].legend(loc="upper left", fontsize=7, ncols=2)
+    top = max(1.0, float(np.max(np.abs(f_plan[:, :, 2]))), float(np.max(np.abs(f_sim[:, :, 2])))) * 1.08
+    legs = series.get("legs") or list(LEGS)
+    axes_f = []
+    for li, leg in enumerate(legs):
+        ax = fig.add_subplot(grid[3 + li, 0], label=f"sim-force:{leg}", sharex=axes_com[0])
+        color = LEG_COLORS.get(leg, "black")
+        for run in _intervals(~c_plan[:, li], t, float(t[1] - t[0]) if len(t) > 1 else 0.01):
+            ax.axvspan(run[0], run[0] + run[1], color="0.93", zorder=0, linewidth=0)
+        ax.plot(t, f_plan[:, li, 2], color=color, linewidth=1.4, linestyle="--", label="plan $f_z$",
+                gid=f"sim-force-plan:{leg}")
+        ax.plot(t, f_sim[:, li, 2], color=color, linewidth=0.9, label="simulated $f_z$", gid=f"sim-force-sim:{leg}")
+        miss = c_plan[:, li] != c_sim[:, li]
+        if np.any(miss):
+            ax.plot(t[miss], np.full(int(np.count_nonzero(miss)), -0.12 * top), linestyle="none", marker="|",
+                    color="darkred", markersize=4, label="contact mismatch")
+        ax.set_ylim(-0.25 * top, top)
+        ax.set_ylabel(f"{leg} (N)")
+        ax.grid(True, linewidth=0.3, alpha=0.5)
+        ax.tick_params(labelbottom=li == len(legs) - 1)
+        axes_f.append(ax)
+    axes_f[0].set_title("Normal contact force f_z per leg: plan (dashed) and simulation (solid); grey: planned swing; "
+                        "red ticks: contact differs from the plan", fontsize=10)
+    axes_f[0].legend(loc="upper right", fontsize=7, ncols=3)
+    axes_f[-1].set_xlabel("time (s)")
+    if fall is not None:
+        for ax in axes_com + axes_f:
+            ax.axvline(float(fall), color="darkred", linewidth=1.2, gid="sim-fall")
+    verdict = (f"FELL at {fall:.2f} s: {report.get('fall_reason', '')}" if fall is not None
+               else "tracked without a fall")
+    fig.suptitle(f"Rollout of {report.get('terrain', '?')} — {report.get('robot', '?')}, {report.get('gait', '?')} "
+                 f"gait — {verdict}", fontsize=12)
+    return fig
+
+
+def save_simulation_plot(report: dict[str, Any], path: str | Path, dpi: int = _DPI) -> Path:
+    """Draw :func:`plot_simulation` and write it to ``path`` (.png, .pdf or .svg), atomically."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in FORMATS:
+        raise InvalidInputError(str(path), "--plot", f"unsupported figure type {path.suffix or '(none)'!r}; "
+                                f"use one of {', '.join(FORMATS)}")
+    fig = plot_simulation(report)
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(tmp, dpi=dpi, format=suffix[1:])
+        tmp.replace(path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise InvalidInputError(str(path), "-o", f"cannot write the figure: {exc.strerror or exc}") from None
+    return path

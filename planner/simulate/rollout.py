@@ -9,9 +9,11 @@ with perfect state estimation would. The rollout runs the plan's duration plus
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import mujoco
@@ -72,6 +74,17 @@ class Report:
     settings: dict[str, Any]
     series: dict[str, Any] = field(repr=False)
     frames_qpos: list[np.ndarray] = field(default_factory=list, repr=False)
+    frames_fps: float = RENDER_FPS
+    model: Any = field(default=None, repr=False)  # the mujoco.MjModel, for rendering the frames
+
+    def write(self, path: str | Path) -> Path:
+        """Write the report JSON atomically (temp file then rename); returns the path."""
+        out = Path(path)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = out.with_name(out.name + ".tmp")
+        tmp.write_text(json.dumps(self.to_dict(), allow_nan=False))
+        tmp.replace(out)
+        return out
 
     @property
     def tracked(self) -> bool:
@@ -206,7 +219,7 @@ def _run(plan: Plan, robot: Robot, sim: SimModel, ref: Reference, ctrl: WholeBod
     in_contact_prev = np.ones(4, dtype=bool)
     touched = np.ones(4, dtype=bool)
     contact_run = np.zeros(4)  # seconds of the current uninterrupted contact
-    onset_pos = np.zeros((4, 3))
+    onset_pos = np.stack([ref.feet[leg][0] for leg in LEGS])
     slip_max = 0.0
     onsets: list[list[tuple[float, np.ndarray]]] = [[] for _ in LEGS]
     fell, reason, fall_time = False, "", None
@@ -373,4 +386,4 @@ def _run(plan: Plan, robot: Robot, sim: SimModel, ref: Reference, ctrl: WholeBod
                     "touchdown_debounce_s": TOUCHDOWN_DEBOUNCE_S},
         settings={"timestep_s": dt, "control_rate_hz": 1.0 / dt, "settle_s": SETTLE_S,
                   "series_period_s": SERIES_PERIOD_S, "mujoco": mujoco.__version__},
-        series=series, frames_qpos=frames)
+        series=series, frames_qpos=frames, model=mj)
