@@ -330,6 +330,20 @@ def build_router() -> APIRouter:
         page = await asyncio.to_thread(_render_view, plan, job["payload"])
         return HTMLResponse(page)
 
+    @v1.get("/jobs/{job_id}/simulation", tags=["jobs"],
+            summary="Physics rollout of a done job's plan (MuJoCo + whole-body controller), run as a job",
+            description="The first GET of a done job with a motion starts the rollout as a job and answers 202 "
+            "(`Location` and `Retry-After`); 202 while it runs; then 200 with the rollout report (as `gaitplan "
+            "simulate` writes it). 409 when the job is not done or its plan has no motion.",
+            responses={200: {"content": {"application/json": {"schema": {"type": "object"}}}},
+                       202: {"content": {"application/json": {"schema": {"type": "object"}}}},
+                       **problem_responses(404, 409, 503)})
+    async def simulate_job(job_id: str, service: ServiceDep) -> JSONResponse:
+        from .simulation import simulation_response
+
+        assert service.jobs is not None
+        return await simulation_response(service.jobs, _job_id(job_id), request_id_var.get())
+
     @v1.get("/robots", response_model=list[RobotOut], tags=["catalogue"], summary="The bundled robots")
     async def robots() -> list[dict[str, Any]]:
         return await asyncio.to_thread(_robots)

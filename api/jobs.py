@@ -85,13 +85,13 @@ class JobService:
             await asyncio.gather(*list(self._pending_writes), return_exceptions=True)
         self._db_thread.shutdown(wait=True)
 
-    async def submit(self, payload: dict[str, Any], request_id: str) -> dict[str, Any]:
-        """Accept a job (commit it, then queue it), or raise QueueFull."""
+    async def submit(self, payload: dict[str, Any], request_id: str, job_id: str | None = None) -> dict[str, Any]:
+        """Accept a job (commit it, then queue it), or raise QueueFull; ``job_id`` default: a new uuid4."""
         if self.pool.waiting_jobs >= self.settings.job_queue_size:
             raise QueueFull(f"{self.pool.waiting_jobs} jobs queued, the limit is {self.settings.job_queue_size}",
                             self.pool.estimate_retry_after(self.pool.waiting_jobs))
         time_limit = float(payload["options"]["time_limit_s"])
-        job = await self._db(self.store.insert, uuid.uuid4().hex, payload, time_limit,
+        job = await self._db(self.store.insert, job_id or uuid.uuid4().hex, payload, time_limit,
                              time_limit + self.settings.solve_grace_s, request_id)
         self._enqueue(job)
         log.info("job accepted", extra={"job_id": job["id"], "time_limit_s": time_limit})

@@ -60,6 +60,7 @@ def worker_main(conn: Connection, parent_pid: int) -> None:
         from planner.errors import InvalidInputError
         from planner.solve import plan
 
+        from .simulation import run_simulation
         from .translate import build_problem, describe_input_error
     except Exception as exc:  # a broken install: say so, the server reports it on /readyz
         with contextlib.suppress(Exception):
@@ -79,8 +80,11 @@ def worker_main(conn: Connection, parent_pid: int) -> None:
         task_id, payload = msg
         reply: tuple[Any, ...]
         try:
-            result = plan(build_problem(payload))
-            reply = ("plan", task_id, result.to_json())
+            if "simulate" in payload:  # a rollout of a finished job's plan (api/simulation.py)
+                reply = ("plan", task_id, run_simulation(payload))
+            else:
+                result = plan(build_problem(payload))
+                reply = ("plan", task_id, result.to_json())
         except InvalidInputError as exc:
             reply = ("invalid", task_id, describe_input_error(exc, payload))
         except Exception as exc:  # a planner bug: the server answers 500 / a failed job

@@ -392,9 +392,30 @@ def cmd_plot(args: argparse.Namespace) -> int:
     _check_figure_path(out, "-o")
     if not 10 <= args.dpi <= 1200:
         raise _UsageError(f"argument --dpi: {args.dpi} is not in 10..1200")
+    if getattr(args, "simulation", None):
+        return _plot_simulation(args.simulation, str(args.output) if args.output else None, args.dpi)
     plan, terrain = _plan_and_terrain(args.plan, args.terrain, "plot")
     save_plot(plan, out, terrain, dpi=args.dpi)
     return _report_written(args.plan, plan, "figure", out)
+
+
+def _plot_simulation(report_path: str, output: str | None, dpi: int) -> int:
+    """``gaitplan plot PLAN --simulation REPORT.json``: planned against simulated CoM and forces."""
+    from .plot import save_simulation_plot
+
+    out = output or str(_default_output(report_path, ".png"))
+    _check_figure_path(out, "-o")
+    try:
+        report = json.loads(Path(report_path).read_text())
+    except OSError as exc:
+        raise InvalidInputError(report_path, "--simulation", f"cannot read file ({exc.strerror})") from None
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        raise InvalidInputError(report_path, "--simulation", "not a JSON simulation report") from None
+    if not isinstance(report, dict) or "series" not in report:
+        raise InvalidInputError(report_path, "series", "not a simulation report (gaitplan simulate writes one)")
+    save_simulation_plot(report, out, dpi=dpi)
+    print(f"figure written to {out}")
+    return EXIT_OK
 
 
 def _report_written(plan_path: str, plan: Any, what: str, out: Any, hint: str = "") -> int:
@@ -600,6 +621,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", metavar="PLAN.png",
                    help="figure file, .png, .pdf or .svg (default: the plan's path with .png)")
     p.add_argument("--dpi", type=int, default=110, help="resolution of a PNG (default: 110)")
+    p.add_argument("--simulation", metavar="REPORT.json",
+                   help="draw planned against simulated CoM and contact forces from a `gaitplan simulate` report "
+                   "instead (default output: the report's path with .png)")
     p.set_defaults(func=cmd_plot)
 
     p = sub.add_parser(

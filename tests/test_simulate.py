@@ -1,0 +1,214 @@
+"""Physics rollouts (planner.simulate): tracked plans stand, broken plans are caught, the CLI and figure work."""
+
+from __future__ import annotations
+
+import ctypes.util
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from planner.cli import main
+from planner.plan import LEGS, Plan, plan_from_dict
+from planner.problem import make_problem
+from planner.robot import load_robot
+from planner.simulate import simulate
+from planner.simulate.model import build_model
+from planner.solve import plan as make_plan
+from planner.terrain import load_terrain
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def hyq_walk() -> Plan:
+    result = make_plan(make_problem("flat", "hyq", gait="walk", footsteps=4, goal=(0.2, 0.0)))
+    assert result.status in ("optimal", "feasible")
+    return result
+
+
+@pytest.fixture(scope="module")
+def hyq_walk_report(hyq_walk: Plan) -> Any:
+    return simulate(hyq_walk, load_terrain("flat"), load_robot("hyq"))
+
+
+@pytest.fixture(scope="module")
+def gap_trot() -> Plan:
+    result = make_plan(make_problem("gap_30cm", "hyq", gait="trot"))
+    assert result.status in ("optimal", "feasible")
+    return result
+
+
+def test_model_is_the_urdf(hyq_walk: Plan) -> None:
+    """Same mass, joints and effort limits as pinocchio's model; feet and terrain geoms present."""
+    for name in ("hyq", "go1"):
+        robot = load_robot(name)
+        sim = build_model(robot, load_terrain("gap_30cm"))
+        m = sim.model
+        assert m.nq == robot.model.nq and m.nv == robot.model.nv and m.nu == robot.model.nv - 6
+        assert abs(float(np.sum(m.body_mass)) - robot.mass_kg) < 1e-9
+        assert np.allclose(m.actuator_ctrlrange[sim.actuator_of_pin, 1], robot.model.effortLimit[6:])
+        assert set(sim.foot_geoms) == set(LEGS) and len(sim.terrain_geoms) == 2
+        assert m.jnt_type[0] == 0  # mjJNT_FREE: the floating base
+        assert m.neq == 0 and m.nmocap == 0  # no weld, no mocap body
+
+
+def test_flat_walk_is_tracked(hyq_walk: Plan, hyq_walk_report: Any) -> None:
+    rep = hyq_walk_report
+    assert not rep.fell, rep.summary()
+    assert rep.com_error_max_m <= 0.05
+    assert rep.orientation_error_max_rad < 0.1
+    assert rep.contact_mismatch_s < 0.5
+    assert rep.goal_distance_m is not None and rep.goal_distance_m < 0.06
+    assert rep.torque_max_ratio <= 1.2
+    assert rep.simulated_s >= hyq_walk.duration_s
+    # every planned touchdown happened, within 0.1 s of its time
+    for leg in LEGS:
+        errors = rep.touchdown_error_s[leg]
+        assert len(errors) == len([f for f in hyq_walk.footsteps_of(leg) if f.index > 0])
+        assert all(e is not None and abs(e) < 0.1 for e in errors), (leg, errors)
+    data = rep.to_dict()
+    json.dumps(data, allow_nan=False)
+    for key in ("fell", "com_error_max_m", "com_error_rms_m", "orientation_error_max_rad", "foot_slip_max_m",
+                "contact_mismatch_s", "goal_distance_m", "torque_max_ratio", "realtime_factor", "touchdown_error_s",
+                "thresholds", "series"):
+        assert key in data
+    assert len(data["series"]["t"]) == len(data["series"]["com_sim"]) > 100
+
+
+def test_go1_trot_is_tracked() -> None:
+    result = make_plan(make_problem("flat", "go1", gait="trot", footsteps=4, goal=(0.15, 0.0)))
+    rep = simulate(result, load_terrain("flat"), load_robot("go1"))
+    assert not rep.fell, rep.summary()
+    assert rep.com_error_max_m <= 0.05
+
+
+def _foot_into_space(plan: Plan, terrain: Any, shift_m: float = 0.3) -> tuple[Plan, str]:
+    """The plan with one footstep (and its swing and stance) moved ``shift_m`` along x to where no surface is."""
+    data = plan.to_dict()
+    times = np.asarray(data["trajectory"]["time"])
+    for i, step in enumerate(data["footsteps"]):
+        if step["index"] == 0 or step["liftoff"] is None:
+            continue
+        for sign in (1.0, -1.0):
+            x, y, _ = step["position"]
+            nx = x + sign * shift_m
+            if any(s.contains_xy(nx + dx, y + dy) for s in terrain.surfaces for dx in (-0.05, 0, 0.05)
+                   for dy in (-0.05, 0, 0.05)):
+                continue
+            leg = step["leg"]
+            prev = [f for f in data["footsteps"] if f["leg"] == leg and f["index"] == step["index"] - 1][0]
+            start = prev["liftoff"]
+            feet = np.asarray(data["trajectory"]["feet"][leg])
+            ramp = np.clip((times - start) / max(step["touchdown"] - start, 1e-9), 0.0, 1.0)
+            ramp[times >= step["liftoff"]] = 0.0
+            feet[:, 0] += sign * shift_m * ramp
+            data["trajectory"]["feet"][leg] = feet.tolist()
+            data["footsteps"][i]["position"] = [nx, y, step["position"][2]]
+            return plan_from_dict(data), f"{leg} footstep {step['index']} moved to x = {nx:.2f} m"
+    raise AssertionError("no footstep can be moved into empty space")
+
+
+def test_gap_plan_is_tracked_and_a_foot_in_the_gap_is_caught(gap_trot: Plan) -> None:
+    terrain, robot = load_terrain("gap_30cm"), load_robot("hyq")
+    good = simulate(gap_trot, terrain, robot)
+    assert not good.fell, good.summary()
+    assert good.com_error_max_m <= 0.05
+    broken, what = _foot_into_space(gap_trot, terrain)
+    bad = simulate(broken, terrain, robot)
+    assert bad.fell or bad.contact_mismatch_s > 0.5, (what, bad.summary())
+    assert bad.contact_mismatch_s > good.contact_mismatch_s + 0.2, (what, good.summary(), bad.summary())
+
+
+def test_bad_inputs(hyq_walk: Plan) -> None:
+    from planner.errors import InvalidInputError
+
+    with pytest.raises(InvalidInputError, match="robot"):
+        simulate(hyq_walk, load_terrain("flat"), load_robot("go1"))
+    no_motion = plan_from_dict({**hyq_walk.to_dict(), "status": "infeasible", "trajectory": None})
+    with pytest.raises(InvalidInputError, match="no motion"):
+        simulate(no_motion, load_terrain("flat"), load_robot("hyq"))
+
+
+def test_simulation_figure(hyq_walk_report: Any, tmp_path: Path) -> None:
+    from planner.plot import plot_simulation, save_simulation_plot
+
+    fig = plot_simulation(hyq_walk_report.to_dict())
+    labels = {ax.get_label() for ax in fig.axes}
+    assert {"sim-com:x", "sim-com:y", "sim-com:z"} | {f"sim-force:{leg}" for leg in LEGS} <= labels
+    gids = {a.get_gid() for ax in fig.axes for a in ax.lines}
+    assert {"sim-com-plan:x", "sim-com-sim:x", "sim-force-sim:LF", "sim-force-plan:RH"} <= gids
+    out = save_simulation_plot(hyq_walk_report.to_dict(), tmp_path / "sim.png")
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+# --------------------------------------------------------------------------- CLI
+
+
+def test_cli_simulate(hyq_walk: Plan, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    plan_path = hyq_walk.write(tmp_path / "walk.json")
+    code = main(["simulate", str(plan_path), "--plot", str(tmp_path / "walk_sim.png")])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    assert "tracked, no fall" in out and "CoM error max" in out and "x real time" in out
+    report = json.loads((tmp_path / "walk.sim.json").read_text())
+    assert report["fell"] is False and report["schema_version"] == "1"
+    assert (tmp_path / "walk_sim.png").stat().st_size > 1000
+
+
+def test_cli_plot_simulation_report(hyq_walk_report: Any, hyq_walk: Plan, tmp_path: Path) -> None:
+    plan_path = hyq_walk.write(tmp_path / "walk.json")
+    hyq_walk_report.write(tmp_path / "walk.sim.json")
+    code = main(["plot", str(plan_path), "--simulation", str(tmp_path / "walk.sim.json"), "-o",
+                 str(tmp_path / "fig.png")])
+    assert code == 0
+    assert (tmp_path / "fig.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def _run_cli(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "planner.cli", *args], cwd=ROOT, capture_output=True, text=True,
+                          env={**os.environ, **(env or {})}, timeout=300)
+
+
+def test_cli_simulate_bad_input(hyq_walk: Plan, tmp_path: Path) -> None:
+    missing = _run_cli("simulate", str(tmp_path / "nope.json"))
+    assert missing.returncode == 2 and missing.stderr.count("\n") == 1
+    assert "nope.json" in missing.stderr and "Traceback" not in missing.stderr
+    no_motion = tmp_path / "infeasible.json"
+    no_motion.write_text(json.dumps({**hyq_walk.to_dict(), "status": "infeasible", "trajectory": None}))
+    r = _run_cli("simulate", str(no_motion))
+    assert r.returncode == 2 and "trajectory" in r.stderr and "no motion" in r.stderr
+    plan_path = hyq_walk.write(tmp_path / "walk.json")
+    r = _run_cli("simulate", str(plan_path), "--video", str(tmp_path / "walk.avi"))
+    assert r.returncode == 2 and "--video" in r.stderr and ".mp4" in r.stderr
+    r = _run_cli("simulate", str(plan_path), "--video", "a.mp4", "--frames", str(tmp_path / "f"))
+    assert r.returncode == 2 and "not allowed with" in r.stderr
+
+
+@pytest.mark.skipif(ctypes.util.find_library("OSMesa") is not None, reason="OSMesa is installed: it would render")
+def test_cli_frames_without_an_opengl_backend(hyq_walk: Plan, tmp_path: Path) -> None:
+    """With a backend whose library is missing, --frames fails at once, naming what to install."""
+    plan_path = hyq_walk.write(tmp_path / "walk.json")
+    r = _run_cli("simulate", str(plan_path), "--frames", str(tmp_path / "frames"), env={"MUJOCO_GL": "osmesa"})
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.startswith("gaitplan: error: --frames: offscreen rendering is not available")
+    assert "libosmesa6" in r.stderr and r.stderr.count("\n") == 1
+    assert not (tmp_path / "frames").exists() and not (tmp_path / "walk.sim.json").exists()
+
+
+@pytest.mark.skipif(ctypes.util.find_library("EGL") is None, reason="needs EGL (Debian libegl1) to render")
+def test_cli_frames(hyq_walk: Plan, tmp_path: Path) -> None:
+    plan_path = hyq_walk.write(tmp_path / "walk.json")
+    r = _run_cli("simulate", str(plan_path), "--frames", str(tmp_path / "frames"), env={"MUJOCO_GL": "egl"})
+    assert r.returncode == 0, r.stderr
+    frames = sorted((tmp_path / "frames").glob("frame_*.png"))
+    assert len(frames) >= 30 * hyq_walk.duration_s
+    import matplotlib.image
+
+    img = matplotlib.image.imread(frames[len(frames) // 2])
+    assert img.shape[:2] == (480, 640) and float(np.std(img)) > 0.02  # not a blank image
