@@ -57,6 +57,7 @@ class Gains:
         swing_kp, swing_kd: swing-foot tracking, 1/s², 1/s.
         stance_damping: k_c of the stance condition, 1/s.
         w_com, w_rot, w_swing: task weights.
+        w_stance: weight of the stance condition (zero foot acceleration); 0 makes it an equality.
         w_force: weight of the planned-force tracking, per (force / (m·g))².
         w_reg: regularization of q̈ and λ.
         joint_omega_swing, joint_omega_stance: joint PD bandwidth, rad/s.
@@ -74,6 +75,7 @@ class Gains:
     w_com: float = 10.0
     w_rot: float = 5.0
     w_swing: float = 1.0
+    w_stance: float = 1000.0
     w_force: float = 0.5
     w_reg: float = 1e-4
     joint_omega_swing: float = 40.0
@@ -232,8 +234,14 @@ class WholeBodyController:
             rows = slice(6 + 3 * li, 9 + 3 * li)
             frows = slice(3 * li, 3 * li + 3)
             if stance[li]:
-                A[rows, :nv] = Jf[frows]
-                b[rows] = -kin["feet_drift"][frows] - g.stance_damping * kin["feet_vel"][li]
+                if g.w_stance <= 0:  # hard stance condition
+                    A[rows, :nv] = Jf[frows]
+                    b[rows] = -kin["feet_drift"][frows] - g.stance_damping * kin["feet_vel"][li]
+                else:  # a task of high weight: the QP stays feasible when the torque limits bind
+                    jl = Jf[frows]
+                    target = -kin["feet_drift"][frows] - g.stance_damping * kin["feet_vel"][li]
+                    H[:nv, :nv] += g.w_stance * (jl.T @ jl)
+                    c[:nv] -= g.w_stance * (jl.T @ target)
             else:
                 A[rows, nv + 3 * li:nv + 3 * li + 3] = _EYE3
 
