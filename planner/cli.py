@@ -458,7 +458,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if plan.trajectory is None:
         raise PlanFileError(args.plan, "trajectory", f"the plan has no motion to simulate (status {plan.status})")
     robot = load_robot(args.robot or plan.robot_name)
-    report = simulate(plan, terrain, robot, record_frames=bool(args.video or args.frames))
+    if not 1 <= args.fps <= 240:
+        raise _UsageError(f"argument --fps: {args.fps:g} is not in 1..240")
+    report = simulate(plan, terrain, robot, record_frames=bool(args.video or args.frames), frames_fps=args.fps)
     report.write(out)
     if args.json:
         print(json.dumps(report.to_dict(), allow_nan=False))
@@ -659,6 +661,8 @@ def build_parser() -> argparse.ArgumentParser:
     media = p.add_mutually_exclusive_group()
     media.add_argument("--video", metavar="FILE.mp4", help="render an MP4 of the rollout (needs OpenGL and ffmpeg)")
     media.add_argument("--frames", metavar="DIR", help="render PNG frames of the rollout into DIR (needs OpenGL)")
+    p.add_argument("--fps", type=float, default=30.0, metavar="N", help="frames per second of --video/--frames "
+                   "(default 30)")
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser(

@@ -385,7 +385,7 @@ def plot_simulation(report: dict[str, Any]) -> Figure:
     fig = _figure((14.0, 11.0))
     grid = fig.add_gridspec(7, 1, height_ratios=[1, 1, 1, 0.9, 0.9, 0.9, 0.9], hspace=0.35)
     fall = report.get("fall_time_s") if report.get("fell") else None
-    axes_com = []
+    axes_com: list[Axes] = []
     for j, name in enumerate("xyz"):
         ax = fig.add_subplot(grid[j, 0], label=f"sim-com:{name}", sharex=axes_com[0] if axes_com else None)
         ax.plot(t, com_plan[:, j], color="0.3", linewidth=1.4, linestyle="--", label="plan", gid=f"sim-com-plan:{name}")
@@ -399,7 +399,7 @@ def plot_simulation(report: dict[str, Any]) -> Figure:
     axes_com[0].legend(loc="upper left", fontsize=7, ncols=2)
     top = max(1.0, float(np.max(np.abs(f_plan[:, :, 2]))), float(np.max(np.abs(f_sim[:, :, 2])))) * 1.08
     legs = series.get("legs") or list(LEGS)
-    axes_f = []
+    axes_f: list[Axes] = []
     for li, leg in enumerate(legs):
         ax = fig.add_subplot(grid[3 + li, 0], label=f"sim-force:{leg}", sharex=axes_com[0])
         color = LEG_COLORS.get(leg, "black")

@@ -88,7 +88,7 @@ def test_go1_trot_is_tracked() -> None:
     assert rep.com_error_max_m <= 0.05
 
 
-def _foot_into_space(plan: Plan, terrain: Any, shift_m: float = 0.3) -> tuple[Plan, str]:
+def _foot_into_space(plan: Plan, terrain: Any, shift_m: float = 0.3) -> tuple[Plan, float, str]:
     """The plan with one footstep (and its swing and stance) moved ``shift_m`` along x to where no surface is."""
     data = plan.to_dict()
     times = np.asarray(data["trajectory"]["time"])
@@ -110,7 +110,7 @@ def _foot_into_space(plan: Plan, terrain: Any, shift_m: float = 0.3) -> tuple[Pl
             feet[:, 0] += sign * shift_m * ramp
             data["trajectory"]["feet"][leg] = feet.tolist()
             data["footsteps"][i]["position"] = [nx, y, step["position"][2]]
-            return plan_from_dict(data), f"{leg} footstep {step['index']} moved to x = {nx:.2f} m"
+            return plan_from_dict(data), step["touchdown"], f"{leg} footstep {step['index']} moved to x = {nx:.2f} m"
     raise AssertionError("no footstep can be moved into empty space")
 
 
@@ -119,10 +119,11 @@ def test_gap_plan_is_tracked_and_a_foot_in_the_gap_is_caught(gap_trot: Plan) -> 
     good = simulate(gap_trot, terrain, robot)
     assert not good.fell, good.summary()
     assert good.com_error_max_m <= 0.05
-    broken, what = _foot_into_space(gap_trot, terrain)
+    broken, touchdown, what = _foot_into_space(gap_trot, terrain)
     bad = simulate(broken, terrain, robot)
-    assert bad.fell or bad.contact_mismatch_s > 0.5, (what, bad.summary())
-    assert bad.contact_mismatch_s > good.contact_mismatch_s + 0.2, (what, good.summary(), bad.summary())
+    assert bad.fell or bad.contact_mismatch_s > good.contact_mismatch_s + 0.5, (what, bad.summary())
+    if bad.fell:  # because of that foot: not before it should have landed in the gap
+        assert bad.fall_time_s is not None and bad.fall_time_s > touchdown - 0.1, (what, bad.summary())
 
 
 def test_bad_inputs(hyq_walk: Plan) -> None:
@@ -204,10 +205,11 @@ def test_cli_frames_without_an_opengl_backend(hyq_walk: Plan, tmp_path: Path) ->
 @pytest.mark.skipif(ctypes.util.find_library("EGL") is None, reason="needs EGL (Debian libegl1) to render")
 def test_cli_frames(hyq_walk: Plan, tmp_path: Path) -> None:
     plan_path = hyq_walk.write(tmp_path / "walk.json")
-    r = _run_cli("simulate", str(plan_path), "--frames", str(tmp_path / "frames"), env={"MUJOCO_GL": "egl"})
+    r = _run_cli("simulate", str(plan_path), "--frames", str(tmp_path / "frames"), "--fps", "5",
+                 env={"MUJOCO_GL": "egl"})
     assert r.returncode == 0, r.stderr
     frames = sorted((tmp_path / "frames").glob("frame_*.png"))
-    assert len(frames) >= 30 * hyq_walk.duration_s
+    assert len(frames) >= 5 * hyq_walk.duration_s
     import matplotlib.image
 
     img = matplotlib.image.imread(frames[len(frames) // 2])

@@ -228,10 +228,11 @@ def build_reference(plan: Plan, terrain: Terrain, robot: Robot, dt: float) -> Re
         base_ik[j] = base_i
     t_ik = t[ik_idx]
     q_joints = np.stack([np.interp(t, t_ik, q_ik[:, c]) for c in range(q_ik.shape[1])], axis=1)
-    v_ik = np.gradient(q_ik, t_ik, axis=0) if len(t_ik) > 1 else np.zeros_like(q_ik)
+    v_ik: np.ndarray = np.asarray(np.gradient(q_ik, t_ik, axis=0)) if len(t_ik) > 1 else np.zeros_like(q_ik)
     v_joints = np.stack([np.interp(t, t_ik, v_ik[:, c]) for c in range(q_ik.shape[1])], axis=1)
     base_pos = np.stack([np.interp(t, t_ik, base_ik[:, c]) for c in range(3)], axis=1)
     return Reference(dt=dt, t=t, com=com, com_vel=com_vel, com_acc=com_acc, rpy=rpy, omega=omega,
                      omega_dot=omega_dot, base_pos=base_pos, feet=feet, feet_vel=feet_vel, feet_acc=feet_acc,
-                     stance=stance, foothold=foothold, stance_start=stance_start, forces=forces, normals=normals, friction=friction,
+                     stance=stance, foothold=foothold, stance_start=stance_start, forces=forces, normals=normals,
+                     friction=friction,
                      q_joints=q_joints, v_joints=v_joints)

@@ -124,5 +124,6 @@ def write_video(images: list[np.ndarray], path: str | Path, fps: float, ffmpeg: 
     proc = subprocess.run(cmd, input=b"".join(np.ascontiguousarray(img).tobytes() for img in images),
                           capture_output=True, check=False)
     if proc.returncode != 0:
-        raise RenderUnavailable("--video", f"ffmpeg failed ({proc.returncode}): {proc.stderr.decode(errors='replace').strip()}")
+        why = proc.stderr.decode(errors="replace").strip()
+        raise RenderUnavailable("--video", f"ffmpeg failed ({proc.returncode}): {why}")
     return out

@@ -148,7 +148,7 @@ def _goal_xy(plan: Plan) -> np.ndarray | None:
 
 
 def simulate(plan: Plan, terrain: Terrain, robot: Robot, *, gains: Gains | None = None,
-             record_frames: bool = False) -> Report:
+             record_frames: bool = False, frames_fps: float = RENDER_FPS) -> Report:
     """Roll ``plan`` out in MuJoCo on ``terrain`` with ``robot`` under the whole-body controller.
 
     Raises :class:`~planner.errors.InvalidInputError` for a plan without motion, for
@@ -173,7 +173,7 @@ def simulate(plan: Plan, terrain: Terrain, robot: Robot, *, gains: Gains | None 
     d.qvel[0:3] = ref.com_vel[0]
     mujoco.mj_forward(mj, d)
     setup_s = time.perf_counter() - t_setup
-    return _run(plan, robot, sim, ref, ctrl, d, setup_s, record_frames)
+    return _run(plan, robot, sim, ref, ctrl, d, setup_s, record_frames, frames_fps)
 
 
 def _state(sim: SimModel, d: mujoco.MjData, q: np.ndarray, v: np.ndarray) -> None:
@@ -194,7 +194,7 @@ def _ref_index(ref: Reference, i: int) -> int:
 
 
 def _run(plan: Plan, robot: Robot, sim: SimModel, ref: Reference, ctrl: WholeBodyController,
-         d: mujoco.MjData, setup_s: float, record_frames: bool) -> Report:
+         d: mujoco.MjData, setup_s: float, record_frames: bool, frames_fps: float = RENDER_FPS) -> Report:
     mj = sim.model
     dt = TIMESTEP_S
     n_plan = ref.n
@@ -208,7 +208,7 @@ def _run(plan: Plan, robot: Robot, sim: SimModel, ref: Reference, ctrl: WholeBod
     tau_max = sim.torque_limit_nm
     act = sim.actuator_of_pin
     series_stride = int(round(SERIES_PERIOD_S / dt))
-    frame_stride = max(1, int(round(1.0 / (RENDER_FPS * dt))))
+    frame_stride = max(1, int(round(1.0 / (frames_fps * dt))))
 
     sq_err_sum = 0.0
     com_err_max = 0.0
@@ -224,7 +224,8 @@ def _run(plan: Plan, robot: Robot, sim: SimModel, ref: Reference, ctrl: WholeBod
     onsets: list[list[tuple[float, np.ndarray]]] = [[] for _ in LEGS]
     fell, reason, fall_time = False, "", None
     ser: dict[str, list[Any]] = {"t": [], "com_plan": [], "com_sim": [], "orientation_error": [],
-                                 "forces_plan": [], "forces_sim": [], "contact_plan": [], "contact_sim": [], "feet_plan": [], "feet_sim": []}
+                                 "forces_plan": [], "forces_sim": [], "contact_plan": [], "contact_sim": [],
+                                 "feet_plan": [], "feet_sim": []}
     frames: list[np.ndarray] = []
     force6 = np.zeros(6)
     zeros43 = np.zeros((4, 3))
@@ -248,12 +249,12 @@ def _run(plan: Plan, robot: Robot, sim: SimModel, ref: Reference, ctrl: WholeBod
         touched &= planned
         touched |= planned & in_contact_prev
         stance = touched.copy()
-        for li in np.flatnonzero(planned & ~touched):
-            since = t - ref.stance_start[r, li]
-            n_l = ref.normals[r, li]
-            feet_d[li] = feet_d[li] - n_l * SEARCH_SPEED_MPS * since
-            feet_vd[li] = -n_l * SEARCH_SPEED_MPS
-            feet_ad[li] = 0.0
+        for lj in np.flatnonzero(planned & ~touched):
+            since = t - ref.stance_start[r, lj]
+            n_l = ref.normals[r, lj]
+            feet_d[lj] = feet_d[lj] - n_l * SEARCH_SPEED_MPS * since
+            feet_vd[lj] = -n_l * SEARCH_SPEED_MPS
+            feet_ad[lj] = 0.0
         moving = i < n_plan
         out = ctrl.control(
             q, v, com_d=ref.com[r], vcom_d=ref.com_vel[r] if moving else np.zeros(3),
@@ -354,7 +355,8 @@ def _run(plan: Plan, robot: Robot, sim: SimModel, ref: Reference, ctrl: WholeBod
         for j, fs_ in enumerate(steps_leg):
             if fs_.index == 0 or fs_.touchdown > end_t:
                 continue
-            prev_lo = steps_leg[j - 1].liftoff if j > 0 and steps_leg[j - 1].liftoff is not None else 0.0
+            prev_liftoff = steps_leg[j - 1].liftoff if j > 0 else None
+            prev_lo = 0.0 if prev_liftoff is None else float(prev_liftoff)
             nxt = fs_.liftoff if fs_.liftoff is not None else end_t
             cands = [(abs(ts - fs_.touchdown), ts, p) for ts, p in onsets[li] if prev_lo < ts <= nxt]
             if not cands:
@@ -386,4 +388,4 @@ def _run(plan: Plan, robot: Robot, sim: SimModel, ref: Reference, ctrl: WholeBod
                     "touchdown_debounce_s": TOUCHDOWN_DEBOUNCE_S},
         settings={"timestep_s": dt, "control_rate_hz": 1.0 / dt, "settle_s": SETTLE_S,
                   "series_period_s": SERIES_PERIOD_S, "mujoco": mujoco.__version__},
-        series=series, frames_qpos=frames, model=mj)
+        series=series, frames_qpos=frames, frames_fps=1.0 / (frame_stride * dt), model=mj)
