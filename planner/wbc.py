@@ -190,8 +190,8 @@ class WholeBodyController:
         """One control step; arrays per foot are (4, 3) in LEGS order, ``stance`` (4,) bool.
 
         ``searching`` (4,) bool marks swing feet past their planned touchdown that have not
-        touched yet: their reference goes on below the foothold, so their joint PD keeps only
-        its damping (the joint reference is the IK of the foothold itself).
+        touched yet: their reference goes on below the foothold, so their joint PD is off (its
+        reference is the IK of the foothold itself) and the QP's swing task moves them.
         """
         g = self.gains
         kin = self.kinematics(q, v)
@@ -295,7 +295,8 @@ class WholeBodyController:
         omega = np.where(stance[self.leg_of_joint], g.joint_omega_stance, g.joint_omega_swing)
         kp, kd = diag * omega**2, 2.0 * diag * omega
         if searching is not None and np.any(searching):
-            kp = np.where(searching[self.leg_of_joint], 0.0, kp)
+            off = searching[self.leg_of_joint]
+            kp, kd = np.where(off, 0.0, kp), np.where(off, 0.0, kd)
         tau_cmd = tau_ff + kp * (q_jd - qj) + kd * (v_jd - vj)
         tau = np.clip(tau_cmd, -self.tau_max, self.tau_max)
         return ControlOutput(tau=tau, tau_command=tau_cmd, forces=lam.reshape(4, 3), qp_ok=ok, com=kin["com"],
