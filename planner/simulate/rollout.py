@@ -39,6 +39,9 @@ SERIES_PERIOD_S = 0.01
 TOUCHDOWN_DEBOUNCE_S = 0.005
 """A touchdown in simulation is a contact that lasts at least this long."""
 RENDER_FPS = 30
+FOOT_ZONE_RADII = 3.0
+"""A contact of the foot's own link (the shank) within this many foot radii of the foot centre is the foot's:
+the shank's collision shape ends at the foot sphere, and its rim touches an inclined surface or an edge."""
 SEARCH_SPEED_MPS = 0.3
 """A foot planned in stance that has not touched yet keeps moving down its surface normal at this speed."""
 
@@ -202,6 +205,8 @@ def _run(plan: Plan, robot: Robot, sim: SimModel, ref: Reference, ctrl: WholeBod
     nq, nv = robot.model.nq, robot.model.nv
     q, v = np.zeros(nq), np.zeros(nv)
     foot_geom_leg = {g: li for li, g in enumerate(sim.foot_geoms[leg] for leg in LEGS)}
+    foot_body_leg = {int(mj.geom_bodyid[sim.foot_geoms[leg]]): li for li, leg in enumerate(LEGS)}
+    foot_zone = {li: FOOT_ZONE_RADII * sim.foot_radius_m[leg] for li, leg in enumerate(LEGS)}
     terrain_geoms = set(sim.terrain_geoms)
     h_nom = float(robot.com_height_m)
     fall_dz = FALL_HEIGHT_FRACTION * h_nom
@@ -285,8 +290,16 @@ def _run(plan: Plan, robot: Robot, sim: SimModel, ref: Reference, ctrl: WholeBod
             else:
                 continue
             li = foot_geom_leg.get(other)
-            if li is None:
-                other_contact = mujoco.mj_id2name(mj, mujoco.mjtObj.mjOBJ_BODY, int(mj.geom_bodyid[other])) or "?"
+            if li is None:  # the tip of the shank, next to the foot sphere, counts as the foot
+                lf = foot_body_leg.get(int(mj.geom_bodyid[other]))
+                if lf is not None and np.linalg.norm(d.contact.pos[c] - out.feet[lf]) <= foot_zone[lf]:
+                    in_contact[lf] = True
+                    continue
+                body = mujoco.mj_id2name(mj, mujoco.mjtObj.mjOBJ_BODY, int(mj.geom_bodyid[other])) or "?"
+                pos = d.contact.pos[c]
+                surface = sim.terrain_geoms[g1 if g1 in terrain_geoms else g2]
+                other_contact = (f"the {body} body touched surface {surface!r} at ({pos[0]:.2f}, {pos[1]:.2f}, "
+                                 f"{pos[2]:.2f}) m")
             else:
                 in_contact[li] = True
         feet_pos = out.feet
@@ -307,7 +320,7 @@ def _run(plan: Plan, robot: Robot, sim: SimModel, ref: Reference, ctrl: WholeBod
         z_up = rot[:, 2]
         tilt = math.acos(max(-1.0, min(1.0, float(z_up @ rot_d[:, 2]))))
         if other_contact:
-            fell, reason = True, f"the {other_contact} body touched the terrain"
+            fell, reason = True, other_contact
         elif kin_com[2] < ref.com[r][2] - fall_dz:
             fell, reason = True, f"CoM {ref.com[r][2] - kin_com[2]:.3f} m below the plan (threshold {fall_dz:.3f} m)"
         elif tilt > FALL_TILT_RAD:
