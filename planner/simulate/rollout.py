@@ -73,6 +73,7 @@ class Report:
     setup_s: float
     touchdown_error_s: dict[str, list[float | None]]
     touchdown_error_max_s: float | None
+    touchdowns_missed: int
     thresholds: dict[str, float]
     settings: dict[str, Any]
     series: dict[str, Any] = field(repr=False)
@@ -99,7 +100,8 @@ class Report:
                     "com_error_max_m", "com_error_rms_m", "orientation_error_max_rad", "foot_slip_max_m",
                     "foothold_error_max_m", "contact_mismatch_s", "goal_distance_m", "final_com_error_m",
                     "torque_max_ratio", "qp_failures", "realtime_factor", "wall_s", "setup_s",
-                    "touchdown_error_s", "touchdown_error_max_s", "thresholds", "settings", "series"):
+                    "touchdown_error_s", "touchdown_error_max_s", "touchdowns_missed", "thresholds", "settings",
+                    "series"):
             out[key] = _clean(getattr(self, key))
         return out
 
@@ -107,6 +109,8 @@ class Report:
         """One line for the terminal."""
         verdict = f"FELL at {self.fall_time_s:.2f} s ({self.fall_reason})" if self.fell else "tracked, no fall"
         td = "n/a" if self.touchdown_error_max_s is None else f"{self.touchdown_error_max_s * 1000:.0f} ms"
+        if self.touchdowns_missed:
+            td += f" ({self.touchdowns_missed} missed)"
         goal = "n/a" if self.goal_distance_m is None else f"{self.goal_distance_m:.3f} m"
         return (f"{verdict}: {self.robot} {self.gait} on '{self.terrain}', {self.simulated_s:.2f} s simulated; "
                 f"CoM error max {self.com_error_max_m:.3f} m (rms {self.com_error_rms_m:.3f}), "
@@ -176,7 +180,7 @@ def simulate(plan: Plan, terrain: Terrain, robot: Robot, *, gains: Gains | None 
     d.qvel[0:3] = ref.com_vel[0]
     mujoco.mj_forward(mj, d)
     setup_s = time.perf_counter() - t_setup
-    return _run(plan, robot, sim, ref, ctrl, d, setup_s, record_frames, frames_fps)
+    return _run(plan, robot, sim, ref, ctrl, d, setup_s, record_frames, frames_fps, terrain.name)
 
 
 def _state(sim: SimModel, d: mujoco.MjData, q: np.ndarray, v: np.ndarray) -> None:
@@ -197,7 +201,8 @@ def _ref_index(ref: Reference, i: int) -> int:
 
 
 def _run(plan: Plan, robot: Robot, sim: SimModel, ref: Reference, ctrl: WholeBodyController,
-         d: mujoco.MjData, setup_s: float, record_frames: bool, frames_fps: float = RENDER_FPS) -> Report:
+         d: mujoco.MjData, setup_s: float, record_frames: bool, frames_fps: float = RENDER_FPS,
+         terrain_name: str = "") -> Report:
     mj = sim.model
     dt = TIMESTEP_S
     n_plan = ref.n
@@ -380,8 +385,7 @@ def _run(plan: Plan, robot: Robot, sim: SimModel, ref: Reference, ctrl: WholeBod
             all_td.append(abs(ts - fs_.touchdown))
             foothold_err = max(foothold_err, float(np.linalg.norm(p - np.asarray(fs_.position))))
         td_err[leg] = errs
-    missing = any(e is None for errs in td_err.values() for e in errs)
-    td_max = None if missing and not all_td else (max(all_td) if all_td else 0.0)
+    missed = sum(1 for errs in td_err.values() for e in errs if e is None)
     final_com = np.asarray(ser["com_sim"][-1]) if ser["com_sim"] else ref.com[0]
     goal = _goal_xy(plan)
     goal_dist = None if goal is None else float(np.linalg.norm(final_com[:2] - goal))
@@ -389,14 +393,14 @@ def _run(plan: Plan, robot: Robot, sim: SimModel, ref: Reference, ctrl: WholeBod
     series = {k: np.asarray(vals).tolist() for k, vals in ser.items()}
     series["legs"] = list(LEGS)
     return Report(
-        robot=robot.name, terrain=plan.terrain, gait=plan.gait, fell=fell, fall_reason=reason, fall_time_s=fall_time,
+        robot=robot.name, terrain=terrain_name, gait=plan.gait, fell=fell, fall_reason=reason, fall_time_s=fall_time,
         duration_s=plan.duration_s, simulated_s=simulated, com_error_max_m=com_err_max,
         com_error_rms_m=math.sqrt(sq_err_sum / n_meas), orientation_error_max_rad=rot_err_max,
         foot_slip_max_m=slip_max, foothold_error_max_m=foothold_err, contact_mismatch_s=mismatch,
         goal_distance_m=goal_dist, final_com_error_m=final_err, torque_max_ratio=torque_ratio_max,
         qp_failures=qp_failures, realtime_factor=simulated / wall if wall > 0 else float("inf"), wall_s=wall,
         setup_s=setup_s, touchdown_error_s=td_err,
-        touchdown_error_max_s=None if missing else td_max,
+        touchdown_error_max_s=max(all_td) if all_td else None, touchdowns_missed=missed,
         thresholds={"fall_com_drop_m": fall_dz, "fall_tilt_rad": FALL_TILT_RAD,
                     "touchdown_debounce_s": TOUCHDOWN_DEBOUNCE_S},
         settings={"timestep_s": dt, "control_rate_hz": 1.0 / dt, "settle_s": SETTLE_S,
