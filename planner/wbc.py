@@ -149,6 +149,7 @@ class WholeBodyController:
         self.qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
         self._initialized = False
         self._zero_v = np.zeros(self.nv)
+        self._lower = np.tril_indices(self.nv, -1)
         self.last_forces = np.zeros((4, 3))
 
     # ------------------------------------------------------------------ kinematics
@@ -156,8 +157,8 @@ class WholeBodyController:
         """Everything the QP needs at ``(q, v)``: M, h, CoM, foot Jacobians and drifts."""
         model, data = self.model, self.data
         pin.computeAllTerms(model, data, q, v)
-        m = np.triu(data.M)
-        m = m + np.triu(m, 1).T
+        m = data.M.copy()  # pinocchio fills the upper triangle
+        m[self._lower] = m.T[self._lower]
         h = data.nle.copy()
         jcom = data.Jcom.copy()
         com = data.com[0].copy()
