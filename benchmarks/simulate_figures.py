@@ -30,7 +30,7 @@ def main(argv: list[str]) -> int:
     save_simulation_plot(report.to_dict(), f"{prefix}.png", dpi=80)
     picks = [round(i * (len(report.frames_qpos) - 1) / 5) for i in range(6)]
     images = render_frames(report.model, [report.frames_qpos[i] for i in picks])
-    fig = _figure((15.0, 4.2))
+    fig = _figure((15.0, 2.6))
     for k, (i, img) in enumerate(zip(picks, images, strict=True)):
         ax = fig.add_subplot(1, 6, k + 1)
         ax.imshow(img)

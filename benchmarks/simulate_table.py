@@ -9,7 +9,9 @@
 Every plan with a motion (status optimal or feasible) is simulated with
 ``planner.simulate.simulate`` on the bundled terrain it names; a plan without one is
 listed with its status. ``--figures DIR`` also writes each rollout's figure there.
-One worker process per job; each rollout runs on one core.
+One worker process per job; each rollout runs on one core. The real-time factors are
+in the JSON, not the table: rollouts run side by side do not measure speed
+(``simulate_speed.py`` does).
 """
 
 from __future__ import annotations
@@ -69,18 +71,18 @@ def main(argv: list[str] | None = None) -> int:
         rows = list(pool.map(_one, paths, [args.figures] * len(paths)))
     rows.sort(key=lambda r: (r["robot"], r["gait"], r["terrain"]))
     print("| robot | gait | terrain | plan s | fell | CoM err max m | CoM err rms m | orient. err max rad | "
-          "slip max m | contact mismatch s | touchdown err max s | goal dist m | torque/limit | real time × |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "slip max m | contact mismatch s | touchdown err max s | goal dist m | torque/limit |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         if "fell" not in r:
-            print(f"| {r['robot']} | {r['gait']} | {r['terrain']} | – | no plan ({r['status']}) | | | | | | | | | |")
+            print(f"| {r['robot']} | {r['gait']} | {r['terrain']} | – | no plan ({r['status']}) | | | | | | | | |")
             continue
         fell = f"**fell** {r['fall_time_s']:.2f} s ({r['fall_reason']})" if r["fell"] else "no"
         print(f"| {r['robot']} | {r['gait']} | {r['terrain']} | {r['duration_s']:.2f} | {fell} | "
               f"{_fmt(r['com_error_max_m'])} | {_fmt(r['com_error_rms_m'])} | {_fmt(r['orientation_error_max_rad'])} | "
               f"{_fmt(r['foot_slip_max_m'])} | {_fmt(r['contact_mismatch_s'], 2)} | "
               f"{_fmt(r['touchdown_error_max_s'])} | {_fmt(r['goal_distance_m'])} | "
-              f"{_fmt(r['torque_max_ratio'], 2)} | {_fmt(r['realtime_factor'], 2)} |")
+              f"{_fmt(r['torque_max_ratio'], 2)} |")
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(rows, indent=1))

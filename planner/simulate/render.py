@@ -58,9 +58,9 @@ def _renderer(model: mujoco.MjModel, flag: str = "render") -> mujoco.Renderer:
 def _camera(report_qpos: list[np.ndarray]) -> mujoco.MjvCamera:
     cam = mujoco.MjvCamera()
     cam.type = mujoco.mjtCamera.mjCAMERA_FREE
-    cam.distance = 2.6
-    cam.azimuth = 120.0
-    cam.elevation = -20.0
+    cam.distance = 2.4
+    cam.azimuth = 100.0
+    cam.elevation = -12.0
     return cam
 
 
