@@ -214,3 +214,42 @@ def test_cli_frames(hyq_walk: Plan, tmp_path: Path) -> None:
 
     img = matplotlib.image.imread(frames[len(frames) // 2])
     assert img.shape[:2] == (480, 640) and float(np.std(img)) > 0.02  # not a blank image
+
+
+def _ffmpeg() -> str | None:
+    from planner.simulate.render import RenderUnavailable, ffmpeg_executable
+
+    try:
+        return ffmpeg_executable()
+    except RenderUnavailable:
+        return None
+
+
+def test_video_needs_ffmpeg(monkeypatch: pytest.MonkeyPatch) -> None:
+    import builtins
+    import shutil
+
+    from planner.simulate.render import RenderUnavailable, ffmpeg_executable
+
+    real_import = builtins.__import__
+
+    def no_imageio(name: str, *args: Any, **kwargs: Any) -> Any:
+        if name == "imageio_ffmpeg":
+            raise ImportError(name)
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(shutil, "which", lambda _name: None)
+    monkeypatch.setattr(builtins, "__import__", no_imageio)
+    with pytest.raises(RenderUnavailable, match=r"--video: needs ffmpeg.*gaitplan\[video\]"):
+        ffmpeg_executable()
+
+
+@pytest.mark.skipif(ctypes.util.find_library("EGL") is None or _ffmpeg() is None,
+                    reason="needs EGL (Debian libegl1) and ffmpeg (gaitplan[video])")
+def test_cli_video(hyq_walk: Plan, tmp_path: Path) -> None:
+    plan_path = hyq_walk.write(tmp_path / "walk.json")
+    r = _run_cli("simulate", str(plan_path), "--video", str(tmp_path / "walk.mp4"), "--fps", "5",
+                 env={"MUJOCO_GL": "egl"})
+    assert r.returncode == 0, r.stderr
+    data = (tmp_path / "walk.mp4").read_bytes()
+    assert len(data) > 5000 and data[4:8] == b"ftyp"  # an MP4 container
