@@ -253,3 +253,39 @@ def test_cli_video(hyq_walk: Plan, tmp_path: Path) -> None:
     assert r.returncode == 0, r.stderr
     data = (tmp_path / "walk.mp4").read_bytes()
     assert len(data) > 5000 and data[4:8] == b"ftyp"  # an MP4 container
+
+
+def test_reference_uses_body_orientation_and_base_position_when_the_plan_has_them(hyq_walk: Plan) -> None:
+    """Plans that carry roll, pitch and base_position per knot: the reference follows them."""
+    import dataclasses
+
+    from planner.plan import Trajectory
+    from planner.simulate.reference import build_reference, initial_state, rpy_matrix
+
+    @dataclasses.dataclass(frozen=True)
+    class Oriented(Trajectory):
+        roll: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
+        pitch: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
+        base_position: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 3)))
+
+    traj = hyq_walk.trajectory
+    assert traj is not None
+    robot, terrain = load_robot("hyq"), load_terrain("flat")
+    k = traj.n_knots
+    plain = build_reference(hyq_walk, terrain, robot, 0.001)
+    pitch = np.full(k, 0.05)
+    base = traj.com - np.array([robot.com_offset_m[0], robot.com_offset_m[1], robot.com_offset_m[2] + 0.01])
+    oriented = dataclasses.replace(hyq_walk, trajectory=Oriented(
+        **{f.name: getattr(traj, f.name) for f in dataclasses.fields(Trajectory)},
+        roll=np.zeros(k), pitch=pitch, base_position=base))
+    ref = build_reference(oriented, terrain, robot, 0.001)
+    assert np.allclose(ref.rpy[:, 1], 0.05) and np.allclose(ref.rpy[:, 0], 0.0)
+    assert np.allclose(plain.rpy[:, :2], 0.0)
+    assert np.allclose(ref.base_pos[0], base[0], atol=1e-9)
+    # a pitched body needs other joint angles for the same feet
+    assert np.max(np.abs(ref.q_joints[0] - plain.q_joints[0])) > 0.01
+    b0, q0 = initial_state(robot, ref.com[0], ref.rpy[0], {leg: ref.feet[leg][0] for leg in LEGS}, base[0])
+    assert np.allclose(b0, base[0])
+    pose = robot.foot_position("LF", q0[robot.leg_q_index["LF"] - 7])
+    world = b0 + rpy_matrix(*ref.rpy[0]) @ (pose + robot.com_offset_m)
+    assert np.linalg.norm(world - ref.feet["LF"][0]) < 1e-3
