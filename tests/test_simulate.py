@@ -124,6 +124,14 @@ def test_gap_plan_is_tracked_and_a_foot_in_the_gap_is_caught(gap_trot: Plan) -> 
     assert bad.fell or bad.contact_mismatch_s > good.contact_mismatch_s + 0.5, (what, bad.summary())
     if bad.fell:  # because of that foot: not before it should have landed in the gap
         assert bad.fall_time_s is not None and bad.fall_time_s > touchdown - 0.1, (what, bad.summary())
+    # forces halved: the controller still carries the robot (the dynamics are its own), but the
+    # simulated forces are far from the plan's
+    data = gap_trot.to_dict()
+    for leg in LEGS:
+        data["trajectory"]["forces"][leg] = (0.5 * np.asarray(data["trajectory"]["forces"][leg])).tolist()
+    halved = simulate(plan_from_dict(data), terrain, robot)
+    assert halved.force_error_rms_weight > 2 * good.force_error_rms_weight, (good.summary(), halved.summary())
+    assert halved.force_error_rms_weight > 0.15
 
 
 def test_bad_inputs(hyq_walk: Plan) -> None:

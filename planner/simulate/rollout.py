@@ -64,6 +64,8 @@ class Report:
     foot_slip_max_m: float
     foothold_error_max_m: float
     contact_mismatch_s: float
+    force_error_rms_n: float
+    force_error_rms_weight: float
     goal_distance_m: float | None
     final_com_error_m: float
     torque_max_ratio: float
@@ -98,7 +100,8 @@ class Report:
         out: dict[str, Any] = {"schema_version": REPORT_SCHEMA_VERSION}
         for key in ("robot", "terrain", "gait", "fell", "fall_reason", "fall_time_s", "duration_s", "simulated_s",
                     "com_error_max_m", "com_error_rms_m", "orientation_error_max_rad", "foot_slip_max_m",
-                    "foothold_error_max_m", "contact_mismatch_s", "goal_distance_m", "final_com_error_m",
+                    "foothold_error_max_m", "contact_mismatch_s", "force_error_rms_n", "force_error_rms_weight",
+                    "goal_distance_m", "final_com_error_m",
                     "torque_max_ratio", "qp_failures", "realtime_factor", "wall_s", "setup_s",
                     "touchdown_error_s", "touchdown_error_max_s", "touchdowns_missed", "thresholds", "settings",
                     "series"):
@@ -115,7 +118,8 @@ class Report:
         return (f"{verdict}: {self.robot} {self.gait} on '{self.terrain}', {self.simulated_s:.2f} s simulated; "
                 f"CoM error max {self.com_error_max_m:.3f} m (rms {self.com_error_rms_m:.3f}), "
                 f"orientation {self.orientation_error_max_rad:.3f} rad, slip {self.foot_slip_max_m:.3f} m, "
-                f"contact mismatch {self.contact_mismatch_s:.2f} s, touchdown error max {td}, goal {goal}, "
+                f"contact mismatch {self.contact_mismatch_s:.2f} s, touchdown error max {td}, "
+                f"force error rms {self.force_error_rms_n:.0f} N, goal {goal}, "
                 f"torque {self.torque_max_ratio:.2f} of limit, {self.realtime_factor:.2f}x real time")
 
 
@@ -390,6 +394,12 @@ def _run(plan: Plan, robot: Robot, sim: SimModel, ref: Reference, ctrl: WholeBod
     goal = _goal_xy(plan)
     goal_dist = None if goal is None else float(np.linalg.norm(final_com[:2] - goal))
     final_err = float(np.linalg.norm(final_com - ref.com[-1]))
+    # planned against simulated contact forces, over the samples where both have the foot in contact
+    f_plan, f_sim = np.asarray(ser["forces_plan"]), np.asarray(ser["forces_sim"])
+    both = np.asarray(ser["contact_plan"], dtype=bool) & np.asarray(ser["contact_sim"], dtype=bool)
+    f_err = np.linalg.norm(f_sim - f_plan, axis=2)[both] if f_plan.size else np.zeros(0)
+    force_rms = float(np.sqrt(np.mean(f_err**2))) if f_err.size else 0.0
+    weight = float(robot.mass_kg) * 9.81
     series = {k: np.asarray(vals).tolist() for k, vals in ser.items()}
     series["legs"] = list(LEGS)
     return Report(
@@ -397,6 +407,7 @@ def _run(plan: Plan, robot: Robot, sim: SimModel, ref: Reference, ctrl: WholeBod
         duration_s=plan.duration_s, simulated_s=simulated, com_error_max_m=com_err_max,
         com_error_rms_m=math.sqrt(sq_err_sum / n_meas), orientation_error_max_rad=rot_err_max,
         foot_slip_max_m=slip_max, foothold_error_max_m=foothold_err, contact_mismatch_s=mismatch,
+        force_error_rms_n=force_rms, force_error_rms_weight=force_rms / weight,
         goal_distance_m=goal_dist, final_com_error_m=final_err, torque_max_ratio=torque_ratio_max,
         qp_failures=qp_failures, realtime_factor=simulated / wall if wall > 0 else float("inf"), wall_s=wall,
         setup_s=setup_s, touchdown_error_s=td_err,
