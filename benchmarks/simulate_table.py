@@ -71,17 +71,19 @@ def main(argv: list[str] | None = None) -> int:
         rows = list(pool.map(_one, paths, [args.figures] * len(paths)))
     rows.sort(key=lambda r: (r["robot"], r["gait"], r["terrain"]))
     print("| robot | gait | terrain | plan s | fell | CoM err max m | CoM err rms m | orient. err max rad | "
-          "slip max m | contact mismatch s | touchdown err max s | goal dist m | torque/limit |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "slip max m | contact mismatch s | touchdown err max s | force err rms / weight | goal dist m | "
+          "torque/limit |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         if "fell" not in r:
-            print(f"| {r['robot']} | {r['gait']} | {r['terrain']} | – | no plan ({r['status']}) | | | | | | | | |")
+            print(f"| {r['robot']} | {r['gait']} | {r['terrain']} | – | no plan ({r['status']}) | | | | | | | | | |")
             continue
         fell = f"**fell** {r['fall_time_s']:.2f} s ({r['fall_reason']})" if r["fell"] else "no"
         print(f"| {r['robot']} | {r['gait']} | {r['terrain']} | {r['duration_s']:.2f} | {fell} | "
               f"{_fmt(r['com_error_max_m'])} | {_fmt(r['com_error_rms_m'])} | {_fmt(r['orientation_error_max_rad'])} | "
               f"{_fmt(r['foot_slip_max_m'])} | {_fmt(r['contact_mismatch_s'], 2)} | "
-              f"{_fmt(r['touchdown_error_max_s'])} | {_fmt(r['goal_distance_m'])} | "
+              f"{_fmt(r['touchdown_error_max_s'])} | {_fmt(r['force_error_rms_weight'], 2)} | "
+              f"{_fmt(r['goal_distance_m'])} | "
               f"{_fmt(r['torque_max_ratio'], 2)} |")
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)

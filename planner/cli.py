@@ -458,6 +458,12 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if plan.trajectory is None:
         raise PlanFileError(args.plan, "trajectory", f"the plan has no motion to simulate (status {plan.status})")
     robot = load_robot(args.robot or plan.robot_name)
+    if robot.name != plan.robot_name:
+        raise InvalidInputError(args.plan, "robot", f"the plan is for {plan.robot_name!r}; --robot gave "
+                                f"{robot.name!r} (a plan can only be simulated with its own robot)")
+    if plan.payload_kg > 0:
+        raise InvalidInputError(args.plan, "robot.payload_kg", "plans with a payload cannot be simulated yet "
+                                "(the simulated robot carries none)")
     if not 1 <= args.fps <= 240:
         raise _UsageError(f"argument --fps: {args.fps:g} is not in 1..240")
     report = simulate(plan, terrain, robot, record_frames=bool(args.video or args.frames), frames_fps=args.fps)

@@ -197,6 +197,8 @@ def test_cli_simulate_bad_input(hyq_walk: Plan, tmp_path: Path) -> None:
     assert r.returncode == 2 and "--video" in r.stderr and ".mp4" in r.stderr
     r = _run_cli("simulate", str(plan_path), "--video", "a.mp4", "--frames", str(tmp_path / "f"))
     assert r.returncode == 2 and "not allowed with" in r.stderr
+    r = _run_cli("simulate", str(plan_path), "--robot", "go1")
+    assert r.returncode == 2 and r.stderr.startswith(f"gaitplan: error: {plan_path}: robot: the plan is for 'hyq'")
 
 
 @pytest.mark.skipif(ctypes.util.find_library("OSMesa") is not None, reason="OSMesa is installed: it would render")
