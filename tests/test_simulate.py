@@ -272,12 +272,17 @@ def test_reference_uses_body_orientation_and_base_position_when_the_plan_has_the
     from planner.plan import Trajectory
     from planner.simulate.reference import build_reference, initial_state, rpy_matrix
 
-    @dataclasses.dataclass(frozen=True)
-    class Oriented(Trajectory):
-        roll: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
-        pitch: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
-        base_position: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 3)))
+    names = {f.name for f in dataclasses.fields(Trajectory)}
+    cls: Any = Trajectory
+    if not {"roll", "pitch", "base_position"} <= names:  # before the plan contract had them
 
+        @dataclasses.dataclass(frozen=True)
+        class Oriented(Trajectory):
+            roll: np.ndarray | None = None
+            pitch: np.ndarray | None = None
+            base_position: np.ndarray | None = None
+
+        cls = Oriented
     traj = hyq_walk.trajectory
     assert traj is not None
     robot, terrain = load_robot("hyq"), load_terrain("flat")
@@ -285,9 +290,9 @@ def test_reference_uses_body_orientation_and_base_position_when_the_plan_has_the
     plain = build_reference(hyq_walk, terrain, robot, 0.001)
     pitch = np.full(k, 0.05)
     base = traj.com - np.array([robot.com_offset_m[0], robot.com_offset_m[1], robot.com_offset_m[2] + 0.01])
-    oriented = dataclasses.replace(hyq_walk, trajectory=Oriented(
-        **{f.name: getattr(traj, f.name) for f in dataclasses.fields(Trajectory)},
-        roll=np.zeros(k), pitch=pitch, base_position=base))
+    fields = {name: getattr(traj, name) for name in names}
+    fields.update(roll=np.zeros(k), pitch=pitch, base_position=base)
+    oriented = dataclasses.replace(hyq_walk, trajectory=cls(**fields))
     ref = build_reference(oriented, terrain, robot, 0.001)
     assert np.allclose(ref.rpy[:, 1], 0.05) and np.allclose(ref.rpy[:, 0], 0.0)
     assert np.allclose(plain.rpy[:, :2], 0.0)
