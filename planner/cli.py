@@ -466,6 +466,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
                                 "(the simulated robot carries none)")
     if not 1 <= args.fps <= 240:
         raise _UsageError(f"argument --fps: {args.fps:g} is not in 1..240")
+    if plan.status not in ("optimal", "feasible"):
+        print(f"{PROG}: warning: {args.plan}: status {plan.status}: simulating the motion the planner rejected",
+              file=sys.stderr)
     report = simulate(plan, terrain, robot, record_frames=bool(args.video or args.frames), frames_fps=args.fps)
     report.write(out)
     if args.json:

@@ -53,6 +53,7 @@ class Report:
     robot: str
     terrain: str
     gait: str
+    plan_status: str
     fell: bool
     fall_reason: str
     fall_time_s: float | None
@@ -98,7 +99,8 @@ class Report:
 
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {"schema_version": REPORT_SCHEMA_VERSION}
-        for key in ("robot", "terrain", "gait", "fell", "fall_reason", "fall_time_s", "duration_s", "simulated_s",
+        for key in ("robot", "terrain", "gait", "plan_status", "fell", "fall_reason", "fall_time_s", "duration_s",
+                    "simulated_s",
                     "com_error_max_m", "com_error_rms_m", "orientation_error_max_rad", "foot_slip_max_m",
                     "foothold_error_max_m", "contact_mismatch_s", "force_error_rms_n", "force_error_rms_weight",
                     "goal_distance_m", "final_com_error_m",
@@ -403,7 +405,8 @@ def _run(plan: Plan, robot: Robot, sim: SimModel, ref: Reference, ctrl: WholeBod
     series = {k: np.asarray(vals).tolist() for k, vals in ser.items()}
     series["legs"] = list(LEGS)
     return Report(
-        robot=robot.name, terrain=terrain_name, gait=plan.gait, fell=fell, fall_reason=reason, fall_time_s=fall_time,
+        robot=robot.name, terrain=terrain_name, gait=plan.gait, plan_status=plan.status,
+        fell=fell, fall_reason=reason, fall_time_s=fall_time,
         duration_s=plan.duration_s, simulated_s=simulated, com_error_max_m=com_err_max,
         com_error_rms_m=math.sqrt(sq_err_sum / n_meas), orientation_error_max_rad=rot_err_max,
         foot_slip_max_m=slip_max, foothold_error_max_m=foothold_err, contact_mismatch_s=mismatch,
