@@ -10,9 +10,11 @@ reference at that instant:
    ``ω̇ʳ = ω̇ᵈ + K_θ e(Rᵈ Rᵀ) + D_θ (ωᵈ − ω)`` (``e`` = the rotation vector, world frame).
 2. **QP** (eq. 5-6) over ``x = [q̈ (nv), λ (3 per foot)]``:
    ``min ‖J_com q̈ + J̇_com v − r̈ʳ‖²_{W_r} + ‖ω̇_b − ω̇ʳ‖²_{W_θ} + Σ_swing ‖J_f q̈ + J̇_f v − p̈ʳ_f‖²_{W_s}
-   + ‖λ − λᵖˡᵃⁿ‖²_{W_λ} + ε‖x‖²`` subject to (``A x = b``) the floating-base rows of
-   ``M q̈ + h = Jᵀ λ`` (dynamic consistency), ``J_f q̈ + J̇_f v = −k_c J_f v`` for feet in stance
-   (stance condition), ``λ_f = 0`` for feet in swing; (``d ≤ C x ≤ d̄``) an inner friction
+   + ‖λ − λᵖˡᵃⁿ‖²_{W_λ} + Σ_stance ‖J_f q̈ + J̇_f v + k_c J_f v‖²_{W_c} + ε‖x‖²`` (the last
+   term is the stance condition, a task of high weight ``w_stance``, so that the QP stays
+   feasible when the torque limits bind; ``w_stance = 0`` makes it an equality as in the
+   paper) subject to (``A x = b``) the floating-base rows of ``M q̈ + h = Jᵀ λ`` (dynamic
+   consistency) and ``λ_f = 0`` for feet in swing; (``d ≤ C x ≤ d̄``) an inner friction
    pyramid (``μ/√2``) on the normal of each stance foot's surface with a minimum normal
    force, the joint torques of ``M q̈ + h − Jᵀ λ`` within the URDF effort limits, and joint
    accelerations that keep the joints inside their URDF range over ``LIMIT_HORIZON_S``.
@@ -42,7 +44,6 @@ import proxsuite
 
 from planner.robot import LEGS, Robot
 
-GRAVITY = np.array([0.0, 0.0, -9.81])
 LIMIT_HORIZON_S = 0.05
 """Joint accelerations keep ``q + v·T + ½q̈·T²`` inside the URDF range for this ``T``."""
 
