@@ -404,9 +404,30 @@ def cmd_plot(args: argparse.Namespace) -> int:
     _check_figure_path(out, "-o")
     if not 10 <= args.dpi <= 1200:
         raise _UsageError(f"argument --dpi: {args.dpi} is not in 10..1200")
+    if getattr(args, "simulation", None):
+        return _plot_simulation(args.simulation, str(args.output) if args.output else None, args.dpi)
     plan, terrain = _plan_and_terrain(args.plan, args.terrain, "plot")
     save_plot(plan, out, terrain, dpi=args.dpi)
     return _report_written(args.plan, plan, "figure", out)
+
+
+def _plot_simulation(report_path: str, output: str | None, dpi: int) -> int:
+    """``gaitplan plot PLAN --simulation REPORT.json``: planned against simulated CoM and forces."""
+    from .plot import save_simulation_plot
+
+    out = output or str(_default_output(report_path, ".png"))
+    _check_figure_path(out, "-o")
+    try:
+        report = json.loads(Path(report_path).read_text())
+    except OSError as exc:
+        raise InvalidInputError(report_path, "--simulation", f"cannot read file ({exc.strerror})") from None
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        raise InvalidInputError(report_path, "--simulation", "not a JSON simulation report") from None
+    if not isinstance(report, dict) or "series" not in report:
+        raise InvalidInputError(report_path, "series", "not a simulation report (gaitplan simulate writes one)")
+    save_simulation_plot(report, out, dpi=dpi)
+    print(f"figure written to {out}")
+    return EXIT_OK
 
 
 def _report_written(plan_path: str, plan: Any, what: str, out: Any, hint: str = "") -> int:
@@ -456,6 +477,57 @@ def cmd_export(args: argparse.Namespace) -> int:
         knots = 0 if plan.trajectory is None else len(plan.trajectory.time)
         print(f"{len(plan.footsteps)} footsteps and {knots} CoM knots written to {out}")
     return EXIT_OK
+def cmd_simulate(args: argparse.Namespace) -> int:
+    """Roll a plan out in MuJoCo under the whole-body controller; write the report."""
+    from .robot import load_robot
+    from .simulate import simulate
+    from .simulate.render import check_rendering, ffmpeg_executable, render_frames, write_frames, write_video
+
+    out = Path(args.output) if args.output else _default_output(args.plan, ".sim.json")
+    if args.plot:
+        _check_figure_path(args.plot, "--plot")
+    if args.video and Path(args.video).suffix.lower() != ".mp4":
+        raise InvalidInputError(args.video, "--video", "the video file must end in .mp4")
+    media_flag = "--video" if args.video else "--frames"
+    ffmpeg = ffmpeg_executable() if args.video else None  # fail before the rollout, not after it
+    if args.video or args.frames:
+        check_rendering(media_flag)
+    plan, terrain = _plan_and_terrain(args.plan, args.terrain, "simulate")
+    if plan.trajectory is None:
+        raise PlanFileError(args.plan, "trajectory", f"the plan has no motion to simulate (status {plan.status})")
+    robot = load_robot(args.robot or plan.robot_name)
+    if robot.name != plan.robot_name:
+        raise InvalidInputError(args.plan, "robot", f"the plan is for {plan.robot_name!r}; --robot gave "
+                                f"{robot.name!r} (a plan can only be simulated with its own robot)")
+    if plan.payload_kg > 0:
+        raise InvalidInputError(args.plan, "robot.payload_kg", "plans with a payload cannot be simulated yet "
+                                "(the simulated robot carries none)")
+    if not 1 <= args.fps <= 240:
+        raise _UsageError(f"argument --fps: {args.fps:g} is not in 1..240")
+    if plan.status not in ("optimal", "feasible"):
+        print(f"{PROG}: warning: {args.plan}: status {plan.status}: simulating the motion the planner rejected",
+              file=sys.stderr)
+    report = simulate(plan, terrain, robot, record_frames=bool(args.video or args.frames), frames_fps=args.fps)
+    report.write(out)
+    if args.json:
+        print(json.dumps(report.to_dict(), allow_nan=False))
+    else:
+        print(report.summary())
+        print(f"report written to {out}")
+    if args.plot:
+        from .plot import save_simulation_plot
+
+        save_simulation_plot(report.to_dict(), args.plot)
+        print(f"figure written to {args.plot}", file=sys.stderr if args.json else sys.stdout)
+    if args.video or args.frames:
+        images = render_frames(report.model, report.frames_qpos, media_flag)
+        if args.frames:
+            paths = write_frames(images, args.frames)
+            print(f"{len(paths)} frames written to {args.frames}", file=sys.stderr if args.json else sys.stdout)
+        if args.video:
+            write_video(images, args.video, report.frames_fps, ffmpeg)
+            print(f"video written to {args.video}", file=sys.stderr if args.json else sys.stdout)
+    return EXIT_NO_PLAN if report.fell else EXIT_OK
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
@@ -601,6 +673,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", metavar="PLAN.png",
                    help="figure file, .png, .pdf or .svg (default: the plan's path with .png)")
     p.add_argument("--dpi", type=int, default=110, help="resolution of a PNG (default: 110)")
+    p.add_argument("--simulation", metavar="REPORT.json",
+                   help="draw planned against simulated CoM and contact forces from a `gaitplan simulate` report "
+                   "instead (default output: the report's path with .png)")
     p.set_defaults(func=cmd_plot)
 
     p = sub.add_parser(
@@ -628,6 +703,30 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--format", required=True, choices=("ocs2", "csv"), help="ocs2 (.info) or csv")
     p.add_argument("-o", "--output", metavar="FILE", help="output file (default: the plan's path with .info or .csv)")
     p.set_defaults(func=cmd_export)
+
+    p = sub.add_parser(
+        "simulate",
+        help="roll a plan out in MuJoCo physics with a whole-body controller; report the tracking",
+        description="Physics rollout of a plan (MuJoCo, 1 kHz): the robot compiled from its URDF, the terrain's "
+        "surfaces as thin collision prisms, a whole-body controller (virtual model, QP over accelerations and "
+        "contact forces, joint PD) tracking the plan. Writes a JSON report (fall, CoM and orientation errors, "
+        "slip, contact mismatch, touchdown timing, torques, real-time factor) and prints a summary line. "
+        "Exit 0 tracked without a fall, 1 the robot fell.",
+    )
+    p.add_argument("plan", metavar="PLAN.json")
+    p.add_argument("terrain", metavar="TERRAIN", nargs="?",
+                   help="terrain JSON file or bundled name (default: the plan's terrain)")
+    p.add_argument("--robot", metavar="ROBOT", help="hyq, go1 or a robot TOML file (default: the plan's robot)")
+    p.add_argument("-o", "--output", metavar="REPORT.json",
+                   help="report file (default: the plan's path with .sim.json)")
+    p.add_argument("--plot", metavar="FIG.png", help="also draw planned against simulated CoM and forces")
+    p.add_argument("--json", action="store_true", help="print the report JSON on stdout instead of the summary")
+    media = p.add_mutually_exclusive_group()
+    media.add_argument("--video", metavar="FILE.mp4", help="render an MP4 of the rollout (needs OpenGL and ffmpeg)")
+    media.add_argument("--frames", metavar="DIR", help="render PNG frames of the rollout into DIR (needs OpenGL)")
+    p.add_argument("--fps", type=float, default=30.0, metavar="N", help="frames per second of --video/--frames "
+                   "(default 30)")
+    p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser(
         "bench",

@@ -280,6 +280,10 @@ def test_moving_the_slider_changes_the_picture(browser: Any, pages: dict[str, Pa
     assert browser.find_element("id", "t-readout").text.startswith(f"t = {value:.2f} s")
     # the keyboard steps one knot
     browser.find_element("tag name", "body").send_keys("\ue014")  # arrow right
+    # the key event is handled asynchronously: wait for it (a loaded machine lags) rather than race it
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    WebDriverWait(browser, 10).until(lambda b: float(slider.get_attribute("value")) > value)
     assert float(slider.get_attribute("value")) > value
     assert errors(browser) == []
 
