@@ -90,3 +90,48 @@ def turn(turn_deg: float, distance_m: float, robot: str = "hyq", gait: str = "wa
     desc = f"A turn of {turn_deg:g}° {where} on an open floor {2 * half:.1f} m square"
     return _terrain(name or f"turn_{turn_deg:g}deg_{distance_m:g}m", desc, surfaces, robot, gait,
                     (distance_m, 0.0), math.radians(turn_deg))
+
+
+def long_course(robot: str = "hyq", gait: str = "walk", name: str = "long_course") -> dict[str, Any]:
+    """The bundled ``long_course``: floor, stepping stones, floor, a 10 cm step, a 10° ramp, a 90° left bend.
+
+    About 8.8 m along the route (6.0 m along x, then 2.8 m along y); the goal faces +y (yaw 90°) on the
+    arm after the bend. All surfaces 1.2 m wide except the 0.25 m stones.
+    """
+    rise = round(0.8 * math.tan(math.radians(10.0)), 4)
+    top = round(0.10 + rise, 4)
+    surfaces = [_rect("start_floor", -0.6, 1.5, 0.0)]
+    for k, (x0, y0) in enumerate([(1.55, 0.125), (1.85, 0.125), (2.15, 0.125)], start=1):
+        surfaces.append(_rect(f"stone_left_{k}", x0, x0 + 0.25, 0.0, y0=y0, y1=y0 + 0.25))
+    for k, (x0, y0) in enumerate([(1.65, -0.375), (1.95, -0.375), (2.25, -0.375)], start=1):
+        surfaces.append(_rect(f"stone_right_{k}", x0, x0 + 0.25, 0.0, y0=y0, y1=y0 + 0.25))
+    surfaces += [
+        _rect("floor2", 2.55, 3.6, 0.0),
+        _rect("step", 3.6, 4.6, 0.10),
+        _rect("ramp", 4.6, 5.4, 0.10, top),
+        _rect("corner", 5.4, 6.6, top),
+        _rect("arm", 5.4, 6.6, top, y0=0.6, y1=3.4),
+    ]
+    desc = ("Long course, about 8.8 m along the route: start floor x -0.6..1.5 at z = 0; six 0.25 x 0.25 m "
+            "stepping stones in two staggered rows (left y 0.125..0.375: x 1.55, 1.85, 2.15; right "
+            "y -0.375..-0.125: x 1.65, 1.95, 2.25; 5 cm gaps); floor x 2.55..3.6; a 10 cm step up (x 3.6..4.6 "
+            f"at z = 0.1); a 10° ramp x 4.6..5.4 up to z = {top}; a corner x 5.4..6.6 and a 90° left bend into "
+            "an arm x 5.4..6.6, y 0.6..3.4; goal (6.0, 2.8) facing +y.")
+    return _terrain(name, desc, surfaces, robot, gait, (6.0, 2.8), math.pi / 2)
+
+
+def detour(robot: str = "hyq", gait: str = "walk", name: str = "detour") -> dict[str, Any]:
+    """The bundled ``detour``: a 1.2 m hole straight ahead; the only way is a 1.0 m wide corridor to its left.
+
+    Near floor x -0.6..1.0 and far floor x 2.2..3.8 (both y -0.6..1.8), joined by a corridor x 1.0..2.2,
+    y 0.8..1.8; the hole is x 1.0..2.2, y -0.6..0.8. Goal (3.0, 0) facing +x: the straight line from the
+    start crosses the hole, which no step spans.
+    """
+    surfaces = [_rect("near_floor", -0.6, 1.0, 0.0, y0=-0.6, y1=1.8),
+                _rect("corridor", 1.0, 2.2, 0.0, y0=0.8, y1=1.8),
+                _rect("far_floor", 2.2, 3.8, 0.0, y0=-0.6, y1=1.8)]
+    desc = ("Detour around a hole: near floor x -0.6..1.0 and far floor x 2.2..3.8 (y -0.6..1.8, z = 0) joined "
+            "only by a 1.0 m wide corridor x 1.0..2.2, y 0.8..1.8; the hole x 1.0..2.2, y -0.6..0.8 lies on "
+            "the straight line to the goal (3.0, 0) and is wider than any step, so the route goes left "
+            "through the corridor (about 4.4 m).")
+    return _terrain(name, desc, surfaces, robot, gait, (3.0, 0.0), 0.0)

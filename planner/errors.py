@@ -41,3 +41,30 @@ class RobotError(InvalidInputError):
 
 class PlanFileError(InvalidInputError):
     """A plan JSON file that does not follow the plan contract."""
+
+
+class GuideFileError(InvalidInputError):
+    """A guide JSON file that does not follow the guide contract (:mod:`planner.guide`)."""
+
+
+class GuideInfeasibleError(GaitplanError):
+    """No guide path exists: some region between start and goal fails the reachability condition.
+
+    Not an input error: the terrain, robot and poses are valid, but no sequence of
+    root poses joins start and goal with the body clear of the terrain and every
+    leg's reach polytope touching a surface.
+
+    Attributes:
+        reason: one sentence naming the region (and the legs or the surface) that blocks.
+        where_xy: (x, y) of that region in metres, or None.
+        legs: the legs that reach no surface there (may be empty, e.g. a body collision).
+        kind: ``"start"``, ``"goal"`` (that pose itself fails) or ``"route"`` (no path between them).
+    """
+
+    def __init__(self, reason: str, where_xy: tuple[float, float] | None = None,
+                 legs: tuple[str, ...] = (), kind: str = "route") -> None:
+        self.reason = reason
+        self.where_xy = where_xy
+        self.legs = legs
+        self.kind = kind
+        super().__init__(reason)
