@@ -1,4 +1,5 @@
-"""Command-line interface: ``gaitplan terrains | robots | check | plan | verify | plot | view | batch | bench | serve``.
+"""Command-line interface: ``gaitplan terrains | robots | check | plan | guide | verify | plot | view | batch |
+bench | serve``.
 
 A thin shell over the library (:func:`planner.problem.make_problem`,
 :func:`planner.solve.plan`, :func:`planner.verify.verify`). Exit codes, as in
@@ -306,6 +307,55 @@ def _plan_summary(result: Any, out: Path) -> str:
     return " ".join(parts)
 
 
+def cmd_guide(args: argparse.Namespace) -> int:
+    """Compute the root guide path alone: write its JSON, optionally draw it, print a summary."""
+    from .errors import GuideInfeasibleError
+    from .guide import find_guide
+    from .robot import load_robot
+    from .terrain import load_terrain
+
+    terrain = load_terrain(args.terrain)
+    task = terrain.task
+    robot = load_robot(args.robot or (task.robot if task is not None and task.robot else "hyq"))
+    start: Any = _pose(args.start, "--start") or (task.start if task is not None and task.start else (0.0, 0.0))
+    goal: Any = _pose(args.goal, "--goal") or (task.goal if task is not None else None)
+    if goal is None:
+        raise InvalidInputError(terrain.source, "task.goal", "the terrain has no task goal: give --goal X Y [YAW]")
+    out = Path(args.output) if args.output else Path("out") / f"{terrain.name}_{robot.name}_guide.json"
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InvalidInputError(str(out), "-o", f"cannot create the folder: {exc.strerror}") from None
+    if args.plot is not None:
+        _check_figure_path(args.plot, "--plot")
+    try:
+        guide = find_guide(terrain, robot, start, goal)
+    except GuideInfeasibleError as exc:
+        if args.plot is not None:
+            from .guide import _as_pose
+            from .plot import save_guide_plot
+
+            save_guide_plot(None, args.plot, terrain, start=_as_pose(start, "start"), goal=_as_pose(goal, "goal"),
+                            failure=exc)
+        print(f"infeasible: no guide ({robot.name}, terrain '{terrain.name}'): {exc.reason}"
+              + (f"; figure written to {args.plot}" if args.plot else ""))
+        return EXIT_NO_PLAN
+    try:
+        guide.write(out)
+    except OSError as exc:
+        raise InvalidInputError(str(out), "-o", f"cannot write the guide: {exc.strerror}") from None
+    if args.plot is not None:
+        from .plot import save_guide_plot
+
+        save_guide_plot(guide, args.plot, terrain)
+    st = guide.stats
+    print(f"found: guide for {robot.name} on terrain '{terrain.name}': {len(guide)} poses, {guide.length_m:.2f} m, "
+          f"{guide.duration_s:.2f} s at the motion bounds; search {st['total_s']:.2f} s "
+          f"({st['evaluated_poses']} lattice poses tested, grid {st['grid_m']:g} m, {st['yaw_bins']} headings); "
+          f"guide written to {out}" + (f"; figure written to {args.plot}" if args.plot else ""))
+    return EXIT_OK
+
+
 def cmd_batch(args: argparse.Namespace) -> int:
     """Plan every terrain file given, in parallel worker processes; print the summary table."""
     from .batch import BatchInterrupted, reason_lines, run_batch, table_rows
@@ -403,7 +453,12 @@ def cmd_plot(args: argparse.Namespace) -> int:
     if not 10 <= args.dpi <= 1200:
         raise _UsageError(f"argument --dpi: {args.dpi} is not in 10..1200")
     plan, terrain = _plan_and_terrain(args.plan, args.terrain, "plot")
-    save_plot(plan, out, terrain, dpi=args.dpi)
+    guide = None
+    if args.guide is not None:
+        from .guide import load_guide
+
+        guide = load_guide(args.guide)
+    save_plot(plan, out, terrain, dpi=args.dpi, guide=guide)
     return _report_written(args.plan, plan, "figure", out)
 
 
@@ -525,6 +580,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_plan)
 
     p = sub.add_parser(
+        "guide",
+        help="compute the root guide path (reachability condition) from start to goal",
+        description="Search a root guide from start to goal over TERRAIN: base poses (CoM, yaw, pitch, roll) with "
+        "the body box clear of the terrain and every leg's reach polytope on a surface, smoothed and timed under "
+        "the motion bounds. Writes the guide JSON; exit 1 with the reason when no guide exists.",
+    )
+    p.add_argument("terrain", metavar="TERRAIN", help="terrain JSON file or bundled terrain name")
+    p.add_argument("--robot", metavar="ROBOT", help="hyq, go1 or a robot TOML file (default: the task's robot)")
+    p.add_argument("--start", nargs="+", type=float, help="start pose of the CoM: x y in m, optional yaw in rad")
+    p.add_argument("--goal", nargs="+", type=float, help="goal pose of the CoM: x y in m, optional yaw in rad")
+    p.add_argument("-o", "--output", metavar="GUIDE.json",
+                   help="output file (default: out/<terrain>_<robot>_guide.json; the folder is created)")
+    p.add_argument("--plot", metavar="GUIDE.png", help="also draw the guide (.png, .pdf or .svg)")
+    p.set_defaults(func=cmd_guide)
+
+    p = sub.add_parser(
         "batch",
         help="plan every terrain file of folders or globs, in parallel, with a summary",
         description="Plan every terrain file given (a folder gives its *.json files, patterns expand like "
@@ -568,6 +639,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", metavar="PLAN.png",
                    help="figure file, .png, .pdf or .svg (default: the plan's path with .png)")
     p.add_argument("--dpi", type=int, default=110, help="resolution of a PNG (default: 110)")
+    p.add_argument("--guide", metavar="GUIDE.json",
+                   help="also draw this guide path (from 'gaitplan guide') under the plan")
     p.set_defaults(func=cmd_plot)
 
     p = sub.add_parser(

@@ -117,9 +117,12 @@ SCHEMA_VERSION = "1"
 _LATERAL_COST = 1.0  # extra cost per metre walked sideways (relative to the heading)
 _BACKWARD_COST = 1.0  # extra cost per metre walked backwards
 _TURN_COST_M_PER_RAD = 0.4  # a radian of turn costs like 0.4 m of walking
-_SUPPORT_COST = 1.0  # extra cost (fraction) when all 5 support points (4 nominal feet, CoM) are unsupported
+_SUPPORT_COST = 4.0  # extra cost (fraction of the step) when all 13 support points are over no inset
 _WINDOW_SAMPLES = 7
+_N_SUPPORT = 13.0  # support points: CoM, 4 nominal feet, 4 body box corners, 4 side mid-points
 _CHUNK = 4096
+_MOVES = ((1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1),
+          (2, 1), (1, 2), (-1, 2), (-2, 1), (-2, -1), (-1, -2), (1, -2), (2, -1))
 _TURN_LENGTH_M = 0.3  # metres per radian when sampling a path by (position, yaw) length
 
 
@@ -310,7 +313,7 @@ class _Check:
     leg_ok: np.ndarray  # (N,4) bool
     body_ok: np.ndarray  # (N,) bool
     body_hit: np.ndarray  # (N,) surface index the body would hit (−1)
-    unsupported: np.ndarray  # (N,) how many of the 4 nominal feet and the CoM are over no inset
+    unsupported: np.ndarray  # (N,) how many of the 13 support points are over no inset
     surfaces: list[list[tuple[int, ...]]] | None = None  # per pose, per leg: surface indices reached
     footholds: np.ndarray | None = None  # (N,4,3) a reachable foothold per leg (nan: none)
 
@@ -354,6 +357,9 @@ class _Evaluator:
         bx = np.arange(corners[:, 0].min(), corners[:, 0].max() + step / 2, step)
         by = np.arange(corners[:, 1].min(), corners[:, 1].max() + step / 2, step)
         self.body_samples = np.stack(np.meshgrid(bx, by), axis=-1).reshape(-1, 2)
+        b4 = self.bottom[:, :2]
+        mids = 0.5 * (b4 + np.roll(b4, -1, axis=0))
+        self.support_points = np.vstack([[[0.0, 0.0]], self.nom[:, :2], b4, mids])
 
     # ---------------------------------------------------------------- pose from the terrain
 
@@ -486,12 +492,12 @@ class _Evaluator:
         return ok, hit
 
     def _unsupported(self, xy: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+        """How many support points (CoM, nominal feet, body box corners and side mid-points) are over no inset."""
+        sp = self.support_points
         c, s = np.cos(yaw), np.sin(yaw)
-        px = xy[:, 0, None] + c[:, None] * self.nom[None, :, 0] - s[:, None] * self.nom[None, :, 1]
-        py = xy[:, 1, None] + s[:, None] * self.nom[None, :, 0] + c[:, None] * self.nom[None, :, 1]
-        px = np.column_stack([px, xy[:, 0]])
-        py = np.column_stack([py, xy[:, 1]])
-        return np.sum(self.raster.lookup(self.raster.foot, px, py) < 0, axis=1)
+        px = xy[:, 0, None] + c[:, None] * sp[None, :, 0] - s[:, None] * sp[None, :, 1]
+        py = xy[:, 1, None] + s[:, None] * sp[None, :, 0] + c[:, None] * sp[None, :, 1]
+        return np.sum(self.raster.lookup(self.raster.foot, px, py) < 0, axis=1).astype(np.int8)
 
     def evaluate(self, xy: np.ndarray, yaw: np.ndarray, full: bool = False
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, _Check]:
@@ -749,7 +755,13 @@ class _Search:
         return (k * self.ny + j) * self.nx + i
 
     def evaluate(self) -> None:
-        """Evaluate every lattice pose (cells too far from any foothold are invalid for every yaw)."""
+        """Flood fill from the start: evaluate the lattice poses next to valid ones, wave by wave.
+
+        Only the valid poses connected to the start and the invalid ones bordering them are evaluated;
+        cells farther from every foothold than a leg reaches are invalid without a test. The fill first
+        stays inside an ellipse around start and goal (sum of distances <= 1.5 × their distance + 1 m) and
+        grows it (doubling) while the goal is not reached and the fill was cut by the ellipse.
+        """
         from scipy.ndimage import distance_transform_edt
 
         ev, r = self.ev, self.ev.raster
@@ -757,23 +769,79 @@ class _Search:
         reach = min(float(np.max(np.hypot(p.vertices[:, 0], p.vertices[:, 1]))) for p in ev.robot.reach_polytopes)
         X, Y = np.meshgrid(self.xs, self.ys)
         idx, inb = r.index(X, Y)
-        near = inb & (far.ravel()[idx] <= reach + r.cell)
-        jj, ii = np.nonzero(near)
-        n_cells = len(jj)
-        kk = np.repeat(np.arange(self.bins), n_cells)
-        jj_all, ii_all = np.tile(jj, self.bins), np.tile(ii, self.bins)
-        xy = np.column_stack([self.xs[ii_all], self.ys[jj_all]])
-        yaw = self.yaws[kk]
-        valid = np.zeros(self.bins * self.ny * self.nx, bool)
-        unsup = np.zeros(self.bins * self.ny * self.nx, np.int8)
-        ids = (kk * self.ny + jj_all) * self.nx + ii_all
-        for a in range(0, len(yaw), 4 * _CHUNK):
-            sl = slice(a, a + 4 * _CHUNK)
-            _, _, _, chk = ev.evaluate(xy[sl], yaw[sl])
-            valid[ids[sl]] = chk.valid
-            unsup[ids[sl]] = chk.unsupported
-        self.valid, self.unsup = valid, unsup
-        self.n_evaluated = len(yaw)
+        near = (inb & (far.ravel()[idx] <= reach + r.cell)).ravel()
+        ell = (np.hypot(X - self.start[0], Y - self.start[1]) + np.hypot(X - self.goal[0], Y - self.goal[1])).ravel()
+        total = self.bins * self.ny * self.nx
+        state = np.zeros(total, np.int8)  # 0 unknown, 1 valid, 2 invalid
+        unsup = np.zeros(total, np.int8)
+        cell_of = np.arange(total) % (self.ny * self.nx)
+        state[~near[cell_of]] = 2
+        start = self.node(0, self.j_start, self.i_start)
+        _, _, _, chk0 = ev.evaluate(np.array([[self.xs[self.i_start], self.ys[self.j_start]]]), self.yaws[:1])
+        unsup[start] = chk0.unsupported[0]
+        state[start] = 1
+        evaluated = 1
+        sg = math.hypot(self.goal[0] - self.start[0], self.goal[1] - self.start[1])
+        limit = 1.5 * sg + 1.0
+        goal_nodes = self.goal_nodes()
+        frontier = np.array([start])
+        while True:
+            cut = False
+            while len(frontier):
+                nb = np.unique(self.neighbours(frontier))
+                nb = nb[state[nb] == 0]
+                inside = ell[cell_of[nb]] <= limit
+                cut = cut or not inside.all()
+                nb = nb[inside]
+                if not len(nb):
+                    break
+                k = nb // (self.ny * self.nx)
+                j = (nb // self.nx) % self.ny
+                i = nb % self.nx
+                xy = np.column_stack([self.xs[i], self.ys[j]])
+                ok = np.zeros(len(nb), bool)
+                for a in range(0, len(nb), 4 * _CHUNK):
+                    sl = slice(a, a + 4 * _CHUNK)
+                    _, _, _, chk = ev.evaluate(xy[sl], self.yaws[k[sl]])
+                    ok[sl] = chk.valid
+                    unsup[nb[sl]] = chk.unsupported
+                evaluated += len(nb)
+                state[nb] = np.where(ok, 1, 2)
+                frontier = nb[ok]
+            if (len(goal_nodes) and (state[goal_nodes] == 1).any()) or not cut or limit > float(ell.max()):
+                break
+            limit *= 2.0
+            frontier = np.flatnonzero(state == 1)
+        self.valid, self.unsup = state == 1, unsup
+        self.n_evaluated = evaluated
+
+    def goal_nodes(self) -> np.ndarray:
+        """Lattice nodes near the goal pose (±2 cells, ±1 yaw bin), nearest first."""
+        gi, gj = self.cell_of(self.goal[0], self.goal[1])
+        gk = int(round((self.goal[2] - self.start[2]) / (2 * math.pi / self.bins))) % self.bins
+        out = []
+        for dk in (0, 1, -1):
+            for dj in (0, 1, -1, 2, -2):
+                for di in (0, 1, -1, 2, -2):
+                    i, j, k = gi + di, gj + dj, (gk + dk) % self.bins
+                    if 0 <= i < self.nx and 0 <= j < self.ny:
+                        out.append((abs(di) + abs(dj) + abs(dk), self.node(k, j, i)))
+        out.sort()
+        return np.array([n for _, n in out], dtype=np.int64)
+
+    def neighbours(self, nodes: np.ndarray) -> np.ndarray:
+        """Lattice neighbours (the moves and ±1 yaw bin) of ``nodes``, inside the lattice."""
+        k = nodes // (self.ny * self.nx)
+        j = (nodes // self.nx) % self.ny
+        i = nodes % self.nx
+        out = []
+        for dx, dy in _MOVES:
+            i2, j2 = i + dx, j + dy
+            ok = (i2 >= 0) & (i2 < self.nx) & (j2 >= 0) & (j2 < self.ny)
+            out.append(((k * self.ny + j2) * self.nx + i2)[ok])
+        for dk in (1, -1):
+            out.append((((k + dk) % self.bins) * self.ny + j) * self.nx + i)
+        return np.concatenate(out)
 
     def graph(self) -> tuple[Any, np.ndarray]:
         """(csr graph over the valid nodes, their lattice node ids)."""
@@ -785,13 +853,11 @@ class _Search:
         k = vid // (self.ny * self.nx)
         j = (vid // self.nx) % self.ny
         i = vid % self.nx
-        moves = [(1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1),
-                 (2, 1), (1, 2), (-1, 2), (-2, 1), (-2, -1), (-1, -2), (1, -2), (2, -1)]
         src_l, dst_l, w_l = [], [], []
         yaw = self.yaws[k]
         hx, hy = np.cos(yaw), np.sin(yaw)
-        sup = 1.0 + _SUPPORT_COST * self.unsup[vid] / 5.0
-        for dx, dy in moves:
+        sup = 1.0 + _SUPPORT_COST * self.unsup[vid] / _N_SUPPORT
+        for dx, dy in _MOVES:
             i2, j2 = i + dx, j + dy
             ok = (i2 >= 0) & (i2 < self.nx) & (j2 >= 0) & (j2 < self.ny)
             n2 = np.where(ok, (k * self.ny + j2) * self.nx + i2, 0)
@@ -800,7 +866,7 @@ class _Search:
             cos_t = (dx * hx + dy * hy) / math.hypot(dx, dy)
             sin_t = np.sqrt(np.maximum(0.0, 1.0 - cos_t**2))
             factor = 1.0 + _LATERAL_COST * sin_t + _BACKWARD_COST * np.maximum(0.0, -cos_t)
-            sup2 = 1.0 + _SUPPORT_COST * self.unsup[n2] / 5.0
+            sup2 = 1.0 + _SUPPORT_COST * self.unsup[n2] / _N_SUPPORT
             w = length * factor * 0.5 * (sup + sup2)
             src_l.append(pos[vid[ok]])
             dst_l.append(pos[n2[ok]])
@@ -810,7 +876,7 @@ class _Search:
             k2 = (k + dk) % self.bins
             n2 = (k2 * self.ny + j) * self.nx + i
             ok = self.valid[n2]
-            sup2 = 1.0 + _SUPPORT_COST * self.unsup[n2] / 5.0
+            sup2 = 1.0 + _SUPPORT_COST * self.unsup[n2] / _N_SUPPORT
             src_l.append(pos[vid[ok]])
             dst_l.append(pos[n2[ok]])
             w_l.append((turn * 0.5 * (sup + sup2))[ok])
@@ -908,6 +974,10 @@ def _time_path(com: np.ndarray, yaw: np.ndarray, vmax: np.ndarray, amax: np.ndar
         if not bad.any():
             break
         cap[bad] *= 0.85
+        if bad[0] and n > 2:  # at rest at the ends: slow the neighbouring sample instead
+            cap[1] *= 0.85
+        if bad[-1] and n > 2:
+            cap[-2] *= 0.85
         cap[0] = cap[-1] = 0.0
     return times
 
@@ -975,7 +1045,7 @@ def find_guide(terrain: Terrain, robot: Robot | str, start: Pose2D | tuple[float
         terrain: the terrain.
         robot: a :class:`Robot` or a robot name / TOML path.
         start, goal: CoM poses, :class:`Pose2D` or (x, y) / (x, y, yaw), metres and radians.
-        grid_m: lattice spacing (default 0.09 h, at least 2.5 cm: HyQ 4.8 cm, Go1 2.5 cm).
+        grid_m: lattice spacing (default 0.09 h, at least 3 cm: HyQ 4.8 cm, Go1 3 cm).
         yaw_bins: yaw headings of the lattice (default 16, 22.5°).
         clearance_m: body box clearance above the terrain (default 0.05 h).
         speed_fraction: fraction of the velocity and yaw-rate bounds the timing may use (0 < f <= 1).
@@ -990,7 +1060,7 @@ def find_guide(terrain: Terrain, robot: Robot | str, start: Pose2D | tuple[float
     rob = load_robot(robot) if isinstance(robot, str) else robot
     s3, g3 = _as_pose(start, "start"), _as_pose(goal, "goal")
     h = float(rob.com_height_m)
-    grid = max(0.025, round(0.09 * h, 3)) if grid_m is None else float(grid_m)
+    grid = max(0.03, round(0.09 * h, 3)) if grid_m is None else float(grid_m)
     for name, val, ok in (("grid_m", grid, 0.005 <= grid <= 0.5), ("yaw_bins", yaw_bins, 4 <= yaw_bins <= 72),
                           ("speed_fraction", speed_fraction, 0.0 < speed_fraction <= 1.0)):
         if not ok:
@@ -1029,19 +1099,7 @@ def find_guide(terrain: Terrain, robot: Robot | str, start: Pose2D | tuple[float
     dist, pred = dijkstra(graph, indices=int(pos[start_node]), return_predecessors=True)
     t_search = time.perf_counter()
 
-    gi, gj = search.cell_of(g3[0], g3[1])
-    gk = int(round((g3[2] - s3[2]) / (2 * math.pi / yaw_bins))) % yaw_bins
-    cands = []
-    for dk in (0, 1, -1):
-        for dj in (0, 1, -1, 2, -2):
-            for di in (0, 1, -1, 2, -2):
-                i, j, k = gi + di, gj + dj, (gk + dk) % yaw_bins
-                if not (0 <= i < search.nx and 0 <= j < search.ny):
-                    continue
-                nd = search.node(k, j, i)
-                if pos[nd] >= 0 and np.isfinite(dist[pos[nd]]):
-                    cands.append((abs(di) + abs(dj) + abs(dk), float(dist[pos[nd]]), nd))
-    cands.sort()
+    cands = [(0, 0.0, int(nd)) for nd in search.goal_nodes() if pos[nd] >= 0 and np.isfinite(dist[pos[nd]])]
     chosen = None
     for _, _, nd in cands[:12]:
         path_nodes = [nd]
@@ -1101,9 +1159,8 @@ def find_guide(terrain: Terrain, robot: Robot | str, start: Pose2D | tuple[float
         time_s=times, com_m=com, yaw_rad=yaw, pitch_rad=pitch, roll_rad=roll, length_m=length,
         surfaces=surfaces, footholds_m=chk.footholds, terrain=terrain.name, robot=rob.name,
         start=s3, goal=g3,
-        bounds={"velocity_m_s": [round(float(v), 6) for v in vmax_t],
-                "acceleration_m_s2": [round(float(v), 6) for v in amax],
-                "yaw_rate_rad_s": round(wmax_t, 6), "yaw_acceleration_rad_s2": round(alpha, 6),
+        bounds={"velocity_m_s": [float(v) for v in vmax_t], "acceleration_m_s2": [float(v) for v in amax],
+                "yaw_rate_rad_s": float(wmax_t), "yaw_acceleration_rad_s2": float(alpha),
                 "speed_fraction": speed_fraction},
         body={"center_m": [round(float(v), 5) for v in box.center_m],
               "half_extents_m": [round(float(v), 5) for v in box.half_extents_m],
@@ -1157,10 +1214,11 @@ def _finish(ev: _Evaluator, way: np.ndarray, grid: float, smooth: float
     n = len(raw)
     half = int(round(smooth / grid))
     sm = _moving_average(raw, half)
+    _, _, _, raw_chk = ev.evaluate(raw[:, :2], raw[:, 2])
     _, _, _, chk = ev.evaluate(sm[:, :2], sm[:, 2])
     reverted = 0
     for _ in range(3):
-        bad = np.flatnonzero(~chk.valid)
+        bad = np.flatnonzero(~chk.valid | (chk.unsupported > raw_chk.unsupported))
         if not len(bad):
             break
         mask = np.zeros(n, bool)

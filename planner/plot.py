@@ -42,6 +42,7 @@ if TYPE_CHECKING:  # matplotlib is imported lazily at run time
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
+    from .guide import Guide
     from .terrain import Terrain
 
 LEG_COLORS: dict[str, str] = {"LF": "#1f77b4", "RF": "#d62728", "LH": "#2ca02c", "RH": "#ff7f0e"}
@@ -83,15 +84,20 @@ def step_order(plan: Plan) -> list[Footstep]:
 # --------------------------------------------------------------------------- public API
 
 
-def plot_plan(plan: Plan, terrain: Terrain | None = None) -> Figure:
+def plot_plan(plan: Plan, terrain: Terrain | None = None, guide: Guide | None = None) -> Figure:
     """One figure of ``plan`` (see the module docstring); ``terrain`` adds the surfaces.
+
+    ``guide`` (a :class:`planner.guide.Guide`) is drawn under the footholds in the top and side views.
 
     Returns a :class:`matplotlib.figure.Figure` not registered with pyplot; save
     it with ``fig.savefig(path)`` or use :func:`save_plot`.
     """
     _require_matplotlib()
     if plan.trajectory is None:
-        return _plot_no_motion(plan, terrain)
+        fig = _plot_no_motion(plan, terrain)
+        if guide is not None:
+            _draw_guide_top(fig.axes[0], guide)
+        return fig
     fig = _figure(_FIG_SIZE_IN)
     # two columns laid out independently: the views (left) and the time series (right)
     views, series = fig.subfigures(1, 2, width_ratios=(1.35, 1.0))  # type: ignore[misc]  # an array of 2
@@ -103,6 +109,9 @@ def plot_plan(plan: Plan, terrain: Terrain | None = None) -> Figure:
     forces = [series.add_subplot(grid[1 + i], sharex=gait, label=f"force:{leg}") for i, leg in enumerate(LEGS)]
     margin = series.add_subplot(grid[5], sharex=gait, label="margin")
 
+    if guide is not None:
+        _draw_guide_top(top, guide)
+        _draw_guide_side(side, guide)
     _draw_top(top, plan, terrain)
     _draw_side(side, plan, terrain)
     _draw_gait(gait, plan)
@@ -112,7 +121,8 @@ def plot_plan(plan: Plan, terrain: Terrain | None = None) -> Figure:
     return fig
 
 
-def save_plot(plan: Plan, path: str | Path, terrain: Terrain | None = None, dpi: int = _DPI) -> Path:
+def save_plot(plan: Plan, path: str | Path, terrain: Terrain | None = None, dpi: int = _DPI,
+              guide: Guide | None = None) -> Path:
     """Draw ``plan`` with :func:`plot_plan` and write it to ``path`` (.png, .pdf or .svg).
 
     The file is written to a temporary name and renamed, so a reader never sees
@@ -124,7 +134,15 @@ def save_plot(plan: Plan, path: str | Path, terrain: Terrain | None = None, dpi:
     if suffix not in FORMATS:
         raise InvalidInputError(str(path), "-o", f"unsupported figure type {path.suffix or '(none)'!r}; "
                                 f"use one of {', '.join(FORMATS)}")
-    fig = plot_plan(plan, terrain)
+    fig = plot_plan(plan, terrain, guide)
+    return _save_figure(fig, path, dpi)
+
+
+def _save_figure(fig: Figure, path: Path, dpi: int) -> Path:
+    suffix = path.suffix.lower()
+    if suffix not in FORMATS:
+        raise InvalidInputError(str(path), "-o", f"unsupported figure type {path.suffix or '(none)'!r}; "
+                                f"use one of {', '.join(FORMATS)}")
     tmp = path.with_name(path.name + ".tmp")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -359,3 +377,120 @@ def _plot_no_motion(plan: Plan, terrain: Terrain | None) -> Figure:
             gid="no-plan-reason", zorder=10)
     fig.suptitle(_headline(plan), fontsize=12)
     return fig
+
+
+# --------------------------------------------------------------------------- guide paths
+
+GUIDE_COLOR = "#7b3fa0"
+
+
+def _draw_guide_top(ax: Axes, guide: Guide, arrows: bool = True) -> None:
+    """The guide's CoM path (thick, translucent, under the footholds) and heading arrows every ~0.3 m."""
+    com = guide.com_m
+    ax.plot(com[:, 0], com[:, 1], color=GUIDE_COLOR, linewidth=4.0, alpha=0.35, zorder=2.2, solid_capstyle="round",
+            label="guide path", gid="guide-path")
+    if arrows and len(com) > 1:
+        s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(com[:, :2], axis=0).T) + 0.3 * np.abs(
+            np.diff(guide.yaw_rad)))])
+        picks = np.unique(np.searchsorted(s, np.arange(0.0, s[-1] + 1e-9, 0.3)).clip(0, len(com) - 1))
+        ax.quiver(com[picks, 0], com[picks, 1], np.cos(guide.yaw_rad[picks]), np.sin(guide.yaw_rad[picks]),
+                  color=GUIDE_COLOR, angles="xy", scale_units="xy", scale=8.0, width=0.004, alpha=0.8,
+                  zorder=2.3, gid="guide-yaw")
+
+
+def _draw_guide_side(ax: Axes, guide: Guide) -> None:
+    ax.plot(guide.com_m[:, 0], guide.com_m[:, 2], color=GUIDE_COLOR, linewidth=3.0, alpha=0.35, zorder=2.2,
+            label="guide CoM", gid="guide-side")
+
+
+def _mark_poses(ax: Axes, poses: list[tuple[str, tuple[float, float, float]]]) -> None:
+    for name, (x, y, yaw) in poses:
+        marker = "*" if name == "goal" else "o"
+        ax.plot([x], [y], marker=marker, markersize=13 if marker == "*" else 9, color="black",
+                markerfacecolor="gold" if name == "goal" else "white", linestyle="none", zorder=6, label=name,
+                gid=name)
+        ax.annotate("", xy=(x + 0.15 * math.cos(yaw), y + 0.15 * math.sin(yaw)), xytext=(x, y),
+                    arrowprops={"arrowstyle": "->", "color": "black", "lw": 1.0}, zorder=6)
+
+
+def plot_guide(guide: Guide | None, terrain: Terrain | None = None, *,
+               start: tuple[float, float, float] | None = None, goal: tuple[float, float, float] | None = None,
+               failure: Any = None) -> Figure:
+    """A guide path: top view (surfaces, CoM path, heading arrows, body outlines) and side view (z, pitch, roll).
+
+    With ``guide`` None, ``failure`` (a :class:`planner.errors.GuideInfeasibleError`) is drawn instead: the
+    terrain, start, goal, the region that blocks (a red cross) and the reason.
+    """
+    _require_matplotlib()
+    from matplotlib.patches import Polygon
+
+    fig = _figure((12.0, 9.0))
+    top, side = fig.subplots(2, 1, height_ratios=(1.6, 1.0))
+    top.set_label("top")
+    side.set_label("side")
+    if terrain is not None:
+        _draw_surfaces_top(top, terrain)
+    if guide is not None:
+        start, goal = guide.start, guide.goal
+        _draw_guide_top(top, guide)
+        half = np.asarray(guide.body.get("half_extents_m", [0.0, 0.0, 0.0]), float)
+        centre = np.asarray(guide.body.get("center_m", [0.0, 0.0, 0.0]), float)
+        if half[0] > 0 and len(guide.com_m) > 1:
+            s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(guide.com_m[:, :2], axis=0).T))])
+            for i in np.unique(np.searchsorted(s, np.arange(0.0, s[-1] + 1e-9, 0.75)).clip(0, len(s) - 1)):
+                c, sn = math.cos(guide.yaw_rad[i]), math.sin(guide.yaw_rad[i])
+                corners = [(centre[0] + sx * half[0], centre[1] + sy * half[1])
+                           for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+                pts = [(guide.com_m[i, 0] + c * x - sn * y, guide.com_m[i, 1] + sn * x + c * y) for x, y in corners]
+                top.add_patch(Polygon(pts, closed=True, fill=False, edgecolor=GUIDE_COLOR, linewidth=0.7,
+                                      alpha=0.6, zorder=2.4, gid="guide-body"))
+    marks = [(n, p) for n, p in (("start", start), ("goal", goal)) if p is not None]
+    _mark_poses(top, marks)
+    if failure is not None and getattr(failure, "where_xy", None) is not None:
+        x, y = failure.where_xy
+        top.plot([x], [y], marker="X", markersize=14, color="darkred", linestyle="none", zorder=7,
+                 label="blocked here", gid="guide-blocked")
+    top.set_aspect("equal", adjustable="datalim")
+    top.autoscale_view()
+    top.set_xlabel("x (m)")
+    top.set_ylabel("y (m)")
+    top.grid(True, linewidth=0.3, alpha=0.5)
+    top.legend(loc="upper left", fontsize=7, framealpha=0.85)
+    if guide is None:
+        import textwrap
+
+        reason = str(failure) if failure is not None else "no guide"
+        top.set_title("No guide path: infeasible", fontsize=12, color="darkred")
+        top.text(0.5, 0.04, "\n".join(textwrap.wrap(reason, 100)), transform=top.transAxes, ha="center",
+                 va="bottom", fontsize=8.5, color="darkred", zorder=10, gid="guide-reason",
+                 bbox={"facecolor": "white", "alpha": 0.9, "edgecolor": "darkred"})
+        side.set_axis_off()
+        return fig
+    top.set_title(f"Guide path: {guide.robot} on {guide.terrain}, {guide.length_m:.2f} m, {guide.duration_s:.1f} s "
+                  "(arrows: heading; outlines: body box)", fontsize=10)
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(guide.com_m[:, :2], axis=0).T))])
+    side.plot(s, guide.com_m[:, 2], color=GUIDE_COLOR, linewidth=1.8, label="CoM z", gid="guide-z")
+    if terrain is not None:
+        ground = [terrain.height_at(float(x), float(y)) for x, y in guide.com_m[:, :2]]
+        side.plot(s, [np.nan if g is None else g for g in ground], color="0.35", linewidth=1.2,
+                  label="terrain under the CoM", gid="guide-ground")
+    side.set_xlabel("distance along the path (m)")
+    side.set_ylabel("z (m)")
+    twin = side.twinx()
+    twin.plot(s, np.degrees(guide.pitch_rad), color="tab:blue", linewidth=1.0, linestyle="--", label="pitch",
+              gid="guide-pitch")
+    twin.plot(s, np.degrees(guide.roll_rad), color="tab:green", linewidth=1.0, linestyle=":", label="roll",
+              gid="guide-roll")
+    twin.set_ylabel("pitch, roll (deg)")
+    lines = side.get_legend_handles_labels()
+    more = twin.get_legend_handles_labels()
+    side.legend(lines[0] + more[0], lines[1] + more[1], loc="upper left", fontsize=7, framealpha=0.85)
+    side.set_title("Side view along the path: CoM height, terrain, pitch (nose down +) and roll", fontsize=10)
+    side.grid(True, linewidth=0.3, alpha=0.5)
+    return fig
+
+
+def save_guide_plot(guide: Guide | None, path: str | Path, terrain: Terrain | None = None, dpi: int = _DPI,
+                    **kwargs: Any) -> Path:
+    """Draw :func:`plot_guide` and write it to ``path`` (.png, .pdf or .svg), atomically."""
+    return _save_figure(plot_guide(guide, terrain, **kwargs), Path(path), dpi)

@@ -11,10 +11,11 @@ from __future__ import annotations
 import pytest
 from plan_checks import check_plan
 
+from planner.guide import find_guide
 from planner.problem import make_problem
 from planner.robot import load_robot
 from planner.solve import plan
-from planner.terrain import bundled_terrains
+from planner.terrain import bundled_terrains, load_terrain
 
 # (terrain, robot) -> why no plan exists: risers and gaps beyond the legs' reach
 # (reach boxes from the URDF: HyQ 0.34 x 0.18 x 0.17 m, Go1 0.19 x 0.12 x 0.11 m)
@@ -28,7 +29,15 @@ OUT_OF_REACH = {
     ("roof", "go1"): "the roof planes start 0.17 m above the pad where Go1's feet are: 0.11 m of vertical reach",
 }
 
-CASES = [(t, r, g) for t in bundled_terrains() for r in ("hyq", "go1") for g in ("walk", "trot")]
+# Long courses and routes that are not a straight line: today's single MILP cannot plan them; they are
+# planned in windows along the guide (issue 14 item 3), not yet. Their guide is checked instead.
+LONG_COURSES = {
+    "long_course": "long course: planned in windows along the guide, issue 14 item 3, not yet",
+    "detour": "long course: planned in windows along the guide, issue 14 item 3, not yet",
+}
+
+CASES = [(t, r, g) for t in bundled_terrains() if t not in LONG_COURSES for r in ("hyq", "go1")
+         for g in ("walk", "trot")]
 
 
 @pytest.mark.parametrize(("terrain", "robot", "gait"), CASES, ids=["-".join(c) for c in CASES])
@@ -45,3 +54,13 @@ def test_bundled_terrain_plans(terrain: str, robot: str, gait: str) -> None:
     # rotation: the model's angular-momentum rate matches Σ (p − r) × λ (seed 003, eq. 9), stated bound
     mgh = p.total_mass_kg * 9.81 * load_robot(robot).com_height_m
     assert p.stats["angular_residual_max_nm"] <= 2e-3 * mgh
+
+
+@pytest.mark.parametrize("terrain", sorted(LONG_COURSES))
+def test_long_course_has_a_guide(terrain: str) -> None:
+    """Until windows along the guide plan them (issue 14 item 3), the guide must find a route on each."""
+    t = load_terrain(terrain)
+    assert t.task is not None and t.task.start is not None and t.task.goal is not None
+    g = find_guide(t, t.task.robot or "hyq", t.task.start, t.task.goal)
+    assert g.length_m >= 3.0 and all(all(leg for leg in pose) for pose in g.surfaces)
+    assert g.com_m[-1, :2] == pytest.approx(t.task.goal.xy, abs=1e-9)

@@ -48,7 +48,11 @@ EXPECTED_TERRAINS = {
     "exp2_gap_and_step",
     "exp3_stones",
     "exp4_uneven",
+    "long_course",
+    "detour",
 }
+# courses longer than one plan: (shortest and longest start-goal distance, m); the others are 0.8..1.7 m
+LONG_COURSES = {"long_course": (6.0, 7.0), "detour": (2.5, 3.5)}
 FAST = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
@@ -835,7 +839,8 @@ def test_bundled_terrain_is_valid_and_its_task_fits(name: str) -> None:
     # the start stance stands on one surface
     start_ids = [{s.id for s in terrain.surfaces_under(*f, inset=True)} for f in stance(task.start)]
     assert set.intersection(*start_ids)
-    assert 0.8 <= math.dist(task.start.xy, task.goal.xy) <= 1.7
+    lo, hi = LONG_COURSES.get(name, (0.8, 1.7))
+    assert lo <= math.dist(task.start.xy, task.goal.xy) <= hi
     text = summarize(terrain)
     assert name in text and f"{len(terrain.surfaces)} surface" in text and "task: robot hyq" in text
 
