@@ -33,10 +33,12 @@ body following :data:`planner.body_reference.TILT_FOLLOW` of its slope
 (clipped), the CoM the nominal height above it along its normal.
 
 Search (why a lattice, not an RB-RRT): the lattice of (x, y, yaw) poses
-(``grid_m``, ``yaw_bins``) is evaluated whole, vectorized (a few hundred
-thousand poses per second), and searched with Dijkstra (``scipy.sparse.csgraph``):
-deterministic, complete at its resolution, and it proves "no route" as fast
-as it finds one (an RRT can only time out). Moves: 16 directions (8
+(``grid_m``, ``yaw_bins``, anchored at the start pose) is explored by a flood
+fill from the start, one vectorized evaluation per wave (about 10 µs a pose),
+first inside an ellipse around start and goal that grows while the goal is not
+reached and the fill was cut by it; then Dijkstra (``scipy.sparse.csgraph``)
+over the valid poses found. Deterministic, complete at its resolution, and it
+proves "no route" as fast as it finds one (an RRT can only time out). Moves: 16 directions (8
 neighbours and the knight moves) and ±1 yaw bin. Edge cost: length × (1 +
 lateral and backward penalties relative to the heading) + a turn cost per
 radian, times (1 + a penalty per nominal foot or CoM not over a surface inset),
@@ -48,7 +50,8 @@ smoothing takes its unsmoothed value), and timed.
 
 Timing: time-optimal along the path (forward-backward pass on the samples)
 under the CoM velocity and acceleration bounds of
-:func:`planner.model.dynamics.motion_bounds` in the heading frame, and a yaw
+:func:`planner.model.dynamics.motion_bounds` (restated here as :func:`motion_bounds`, so that a guide
+does not import the model) in the heading frame, and a yaw
 rate and yaw acceleration bound derived from them (:func:`yaw_bounds`: the
 nominal feet move about the CoM no faster than the lateral CoM bounds:
 ω ≤ v_y / r, α ≤ a_y / r, r the largest horizontal distance of a nominal foot
@@ -93,6 +96,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.ndimage import distance_transform_edt, maximum_filter
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
 
 from .body_reference import MAX_BODY_ROLL_RAD, TILT_FOLLOW, BodyReference, rotation_zyx
 from .errors import GuideFileError, GuideInfeasibleError, InvalidInputError
@@ -155,10 +161,21 @@ def body_box(robot: Robot, clearance_m: float | None = None) -> BodyBox:
     return BodyBox(center_m=0.5 * (lo + hi), half_extents_m=0.5 * (hi - lo), clearance_m=clear)
 
 
+# The CoM bounds of planner.model.dynamics.motion_bounds, restated so that a guide does not import the
+# model (cvxpy: about a second); tests/test_guide.py checks that both give the same bounds.
+_HYQ_COM_HEIGHT_M = 0.527
+_VEL_BOUND_HYQ = (0.5, 0.4, 0.5)  # m/s
+_ACC_BOUND_HYQ = (2.0, 1.0, 0.6)  # m/s²
+
+
+def motion_bounds(com_height_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """(velocity m/s, acceleration m/s²) CoM bounds, as :func:`planner.model.dynamics.motion_bounds`."""
+    scale = math.sqrt(com_height_m / _HYQ_COM_HEIGHT_M)
+    return np.array(_VEL_BOUND_HYQ) * scale, np.array(_ACC_BOUND_HYQ)
+
+
 def yaw_bounds(robot: Robot) -> tuple[float, float]:
     """(yaw rate rad/s, yaw acceleration rad/s²): the lateral CoM bounds over the farthest nominal foot."""
-    from .model.dynamics import motion_bounds
-
     vmax, amax = motion_bounds(robot.com_height_m)
     r = float(np.max(np.hypot(robot.nominal_feet_m[:, 0], robot.nominal_feet_m[:, 1])))
     return float(vmax[1]) / r, float(amax[1]) / r
@@ -285,8 +302,6 @@ class _Raster:
     def max_height_map(self, half_cells: int) -> np.ndarray:
         """Highest surface within ±half_cells cells of each cell (−inf: none), conservative per cell."""
         if half_cells not in self._maxcache:
-            from scipy.ndimage import maximum_filter
-
             z = np.where(np.isfinite(self.topz), self.topz, -1e9)
             # a cell's own plane varies within the cell: add the slope over half a diagonal
             slope = np.hypot(self.plane[:, 1], self.plane[:, 2])
@@ -337,8 +352,6 @@ class _Evaluator:
         self.bottom = corners[:4]
         self.disc_r = float(np.max(np.hypot(corners[:, 0], corners[:, 1])))
         self.disc_cells = int(math.ceil(self.disc_r / raster.cell))
-        from scipy.ndimage import distance_transform_edt
-
         # distance (m) from each cell to the nearest foothold cell, and each leg's footprint disc
         self.far = distance_transform_edt(raster.foot < 0) * raster.cell + raster.cell
         centers, radii, groups, chords = [], [], [], []
@@ -419,7 +432,10 @@ class _Evaluator:
 
     def check(self, xy: np.ndarray, z: np.ndarray, yaw: np.ndarray, pitch: np.ndarray, roll: np.ndarray,
               full: bool = False) -> _Check:
-        """The reachability condition at N poses; ``full`` also lists every surface reached and a foothold."""
+        """The reachability condition at N poses; ``full`` also lists every surface reached and a foothold.
+
+        Without ``full`` a pose's later legs are not tested once a leg fails (their ``leg_ok`` is False).
+        """
         n = len(yaw)
         rot = rotation_zyx(yaw, pitch, roll)
         com = np.column_stack([xy, z])
@@ -762,8 +778,6 @@ class _Search:
         stays inside an ellipse around start and goal (sum of distances <= 1.5 × their distance + 1 m) and
         grows it (doubling) while the goal is not reached and the fill was cut by the ellipse.
         """
-        from scipy.ndimage import distance_transform_edt
-
         ev, r = self.ev, self.ev.raster
         far = distance_transform_edt(r.foot < 0) * r.cell  # distance to the nearest foothold cell
         reach = min(float(np.max(np.hypot(p.vertices[:, 0], p.vertices[:, 1]))) for p in ev.robot.reach_polytopes)
@@ -845,8 +859,6 @@ class _Search:
 
     def graph(self) -> tuple[Any, np.ndarray]:
         """(csr graph over the valid nodes, their lattice node ids)."""
-        from scipy.sparse import csr_matrix
-
         vid = np.flatnonzero(self.valid)
         pos = np.full(len(self.valid), -1, np.int64)
         pos[vid] = np.arange(len(vid))
@@ -905,22 +917,30 @@ def _probe_failure(ev: _Evaluator, search: _Search, reached_xy: np.ndarray, goal
     for step in range(1, 12):
         p = reached_xy + u * search.grid * step
         xy = np.repeat(p[None, :], len(yaws), axis=0)
-        _, _, _, chk = ev.evaluate(xy, yaws)
+        _, _, _, chk = ev.evaluate(xy, yaws, full=True)  # full: every leg tested, for the reason
         if chk.valid.any():
             continue
         fails = (~chk.leg_ok).sum(axis=0)
         always = [LEGS[k] for k in range(4) if fails[k] == len(yaws)]
         where = (float(p[0]), float(p[1]))
-        if always:
-            return (f"no pose near ({where[0]:.2f}, {where[1]:.2f}) has a surface within reach of "
-                    f"{_legs_text(always)}"), where, tuple(always)
-        if not chk.body_ok.any():
-            hit = [int(h) for h in chk.body_hit if h >= 0]
-            what = f"surface {ev.raster.ids[max(set(hit), key=hit.count)]!r}" if hit else "the terrain"
-            return (f"every pose near ({where[0]:.2f}, {where[1]:.2f}) puts the body box into {what}"), where, ()
-        legs = [LEGS[k] for k in range(4) if fails[k] > 0]
-        return (f"no pose near ({where[0]:.2f}, {where[1]:.2f}) has a surface within reach of all four feet "
-                f"(at every heading one of {', '.join(legs)} reaches none)"), where, tuple(legs)
+        heading = math.atan2(float(u[1]), float(u[0]))
+        kf = int(np.argmin(np.abs(np.remainder(yaws - heading + math.pi, 2 * math.pi) - math.pi)))
+        facing = [LEGS[k] for k in range(4) if not chk.leg_ok[kf, k]]
+        at = f"no pose near ({where[0]:.2f}, {where[1]:.2f}) satisfies the reachability condition: "
+        parts = []
+        if facing:
+            parts.append(f"facing the goal, no surface is within reach of {_legs_text(facing)}")
+        elif not chk.body_ok[kf]:
+            hit = int(chk.body_hit[kf])
+            what = f"surface {ev.raster.ids[hit]!r}" if hit >= 0 else "the terrain"
+            parts.append(f"facing the goal, the body box would hit {what}")
+        if always and always != facing:
+            parts.append(f"at every heading, none is within reach of {_legs_text(always)}")
+        if not parts:
+            legs = [LEGS[k] for k in range(4) if fails[k] > 0]
+            parts.append(f"at every heading one of {', '.join(legs)} reaches no surface or the body hits one")
+        legs_out = tuple(facing or always)
+        return at + "; ".join(parts), where, legs_out
     where = (float(reached_xy[0]), float(reached_xy[1]))
     return (f"the poses reachable from the start end near ({where[0]:.2f}, {where[1]:.2f}) and no lattice "
             "route joins them to the goal"), where, ()
@@ -1049,7 +1069,8 @@ def find_guide(terrain: Terrain, robot: Robot | str, start: Pose2D | tuple[float
         yaw_bins: yaw headings of the lattice (default 16, 22.5°).
         clearance_m: body box clearance above the terrain (default 0.05 h).
         speed_fraction: fraction of the velocity and yaw-rate bounds the timing may use (0 < f <= 1).
-        smooth_m: half-width of the moving average of x, y, yaw (default 1.5 grid spacings... 0.6 h).
+        smooth_m: half-width of the moving average of x, y, yaw, metres (default 0.6 h); z, pitch and
+            roll are smoothed over half of it.
         lines_per_axis: resolution of the reach test (vertical lines per axis through each polytope).
 
     Raises:
@@ -1078,7 +1099,7 @@ def find_guide(terrain: Terrain, robot: Robot | str, start: Pose2D | tuple[float
     t_setup = time.perf_counter()
 
     for name, p in (("start", s3), ("goal", g3)):
-        _, _, _, chk = ev.evaluate(np.array([p[:2]]), np.array([p[2]]))
+        _, _, _, chk = ev.evaluate(np.array([p[:2]]), np.array([p[2]]), full=True)
         if not chk.valid[0]:
             text, legs = _why_pose(ev, chk, 0)
             raise GuideInfeasibleError(
@@ -1088,8 +1109,6 @@ def find_guide(terrain: Terrain, robot: Robot | str, start: Pose2D | tuple[float
     search = _Search(ev, s3, g3, lo, hi, grid, yaw_bins)
     search.evaluate()
     graph, vid = search.graph()
-    from scipy.sparse.csgraph import dijkstra
-
     pos = np.full(len(search.valid), -1, np.int64)
     pos[vid] = np.arange(len(vid))
     start_node = search.node(0, search.j_start, search.i_start)
@@ -1170,8 +1189,6 @@ def find_guide(terrain: Terrain, robot: Robot | str, start: Pose2D | tuple[float
 
 
 def _bounds(robot: Robot) -> tuple[np.ndarray, np.ndarray]:
-    from .model.dynamics import motion_bounds
-
     v, a = motion_bounds(robot.com_height_m)
     return np.asarray(v, float), np.asarray(a, float)
 

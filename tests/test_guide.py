@@ -27,6 +27,7 @@ from planner.body_reference import rotation_zyx
 from planner.cli import main
 from planner.errors import GuideFileError, GuideInfeasibleError
 from planner.guide import Guide, find_guide, guide_from_dict, load_guide, motion_checks, yaw_bounds
+from planner.guide import motion_bounds as guide_motion_bounds
 from planner.model.dynamics import motion_bounds
 from planner.plot import plot_guide, plot_plan
 from planner.robot import LEGS, load_robot
@@ -209,6 +210,9 @@ def test_timing_respects_the_bounds(name: str) -> None:
     assert g.bounds["velocity_m_s"] == pytest.approx(list(vmax))
     assert g.bounds["acceleration_m_s2"] == pytest.approx(list(amax))
     assert (g.bounds["yaw_rate_rad_s"], g.bounds["yaw_acceleration_rad_s2"]) == pytest.approx((wmax, alpha))
+    for robot in ("hyq", "go1"):  # the guide's restated bounds are the model's
+        h = load_robot(robot).com_height_m
+        assert [list(b) for b in guide_motion_bounds(h)] == pytest.approx([list(b) for b in motion_bounds(h)])
     ratios = motion_checks(g)
     assert all(v <= 1.0 + 1e-6 for v in ratios.values()), ratios
     assert ratios["velocity"] > 0.5 or ratios["yaw_rate"] > 0.5  # and uses them: not timed absurdly slow
