@@ -212,7 +212,8 @@ def test_timing_respects_the_bounds(name: str) -> None:
     assert (g.bounds["yaw_rate_rad_s"], g.bounds["yaw_acceleration_rad_s2"]) == pytest.approx((wmax, alpha))
     for robot in ("hyq", "go1"):  # the guide's restated bounds are the model's
         h = load_robot(robot).com_height_m
-        assert [list(b) for b in guide_motion_bounds(h)] == pytest.approx([list(b) for b in motion_bounds(h)])
+        mine, model = guide_motion_bounds(h), motion_bounds(h)
+        assert np.allclose(mine[0], model[0]) and np.allclose(mine[1], model[1])
     ratios = motion_checks(g)
     assert all(v <= 1.0 + 1e-6 for v in ratios.values()), ratios
     assert ratios["velocity"] > 0.5 or ratios["yaw_rate"] > 0.5  # and uses them: not timed absurdly slow
