@@ -23,6 +23,7 @@ import os
 import re
 import sys
 import threading
+import time
 import traceback
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
@@ -328,6 +329,7 @@ def cmd_guide(args: argparse.Namespace) -> int:
         raise InvalidInputError(str(out), "-o", f"cannot create the folder: {exc.strerror}") from None
     if args.plot is not None:
         _check_figure_path(args.plot, "--plot")
+    began = time.perf_counter()
     try:
         guide = find_guide(terrain, robot, start, goal)
     except GuideInfeasibleError as exc:
@@ -337,7 +339,8 @@ def cmd_guide(args: argparse.Namespace) -> int:
 
             save_guide_plot(None, args.plot, terrain, start=_as_pose(start, "start"), goal=_as_pose(goal, "goal"),
                             failure=exc)
-        print(f"infeasible: no guide ({robot.name}, terrain '{terrain.name}'): {exc.reason}"
+        print(f"infeasible: no guide ({robot.name}, terrain '{terrain.name}'): {exc.reason} "
+              f"(search {time.perf_counter() - began:.2f} s)"
               + (f"; figure written to {args.plot}" if args.plot else ""))
         return EXIT_NO_PLAN
     try:
