@@ -566,16 +566,28 @@ class Guide:
     def __len__(self) -> int:
         return len(self.time_s)
 
-    def reference(self, times_s: np.ndarray) -> BodyReference:
-        """The guide interpolated at ``times_s`` (clipped to [0, duration]) as a :class:`BodyReference`."""
-        t = np.clip(np.atleast_1d(np.asarray(times_s, float)), 0.0, self.duration_s)
+    def reference(self, times_s: np.ndarray, motion_end_s: float | None = None) -> BodyReference:
+        """The guide interpolated at ``times_s`` as a :class:`BodyReference` (yaw unwrapped).
+
+        Without ``motion_end_s`` the guide's own timing is used (times clipped to [0, duration]); with it,
+        the guide is stretched or compressed in time so that it ends at ``motion_end_s`` (a plan's end of
+        the last swing): guide time = t × duration / motion_end_s. The returned ``time_s`` are the
+        (clipped) ``times_s`` asked for.
+        """
+        asked = np.atleast_1d(np.asarray(times_s, float))
+        if motion_end_s is not None and motion_end_s > 0:
+            t = np.clip(asked * (self.duration_s / float(motion_end_s)), 0.0, self.duration_s)
+            asked = np.clip(asked, 0.0, float(motion_end_s))
+        else:
+            t = np.clip(asked, 0.0, self.duration_s)
+            asked = t
         tt = self.time_s
 
         def at(v: np.ndarray) -> np.ndarray:
             return np.interp(t, tt, v) if len(tt) > 1 else np.full(len(t), float(v[0]))
 
         xy = np.column_stack([at(self.com_m[:, 0]), at(self.com_m[:, 1])])
-        return BodyReference(time_s=t, xy_m=xy, yaw_rad=at(self.yaw_rad), pitch_rad=at(self.pitch_rad),
+        return BodyReference(time_s=asked, xy_m=xy, yaw_rad=at(self.yaw_rad), pitch_rad=at(self.pitch_rad),
                              roll_rad=at(self.roll_rad), com_height_m=at(self.com_m[:, 2]))
 
     def surfaces_near(self, t0_s: float, t1_s: float) -> tuple[set[str], ...]:

@@ -240,6 +240,12 @@ def test_reference_interpolates_the_guide() -> None:
     assert ref.time_s[0] == 0.0 and ref.time_s[-1] == pytest.approx(g.duration_s)
     assert ref.rotations.shape == (57, 3, 3) and np.all(np.isfinite(ref.com_height_m))
     assert np.max(np.abs(np.diff(ref.yaw_rad))) < 0.5
+    # stretched to a plan's duration: the same poses at proportional times
+    end = 2.0 * g.duration_s
+    ref2 = g.reference(2.0 * g.time_s, motion_end_s=end)
+    assert ref2.time_s == pytest.approx(2.0 * g.time_s)
+    assert ref2.xy_m == pytest.approx(g.com_m[:, :2]) and ref2.yaw_rad == pytest.approx(g.yaw_rad)
+    assert g.reference([end + 1.0], motion_end_s=end).xy_m[0] == pytest.approx(g.com_m[-1, :2])
 
 
 def test_json_round_trip(tmp_path: Path) -> None:
