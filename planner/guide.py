@@ -18,7 +18,7 @@ the hips, z from the lowest hip − 0.15 h to the highest hip + 0.15 h, with h
 the nominal CoM height (HyQ: 0.85 × 0.52 × 0.16 m). Default clearance 0.05 h.
 
 Reachability test, per leg and pose: the polytope is cut into vertical lines
-(base z) on a grid of about 10 × 10 base-xy points (:func:`reach_lines`), each
+(base z) on a grid of 8 × 8 base-xy points plus the nominal foot (:func:`reach_lines`), each
 with its exact chord ``[t_lo, t_hi]`` in the polytope. A line reaches surface
 ``s`` when its intersection ``t*`` with ``s``'s plane lies in the chord and
 that point lies in ``s``'s inset polygon (read from a raster of the terrain
@@ -38,15 +38,19 @@ fill from the start, one vectorized evaluation per wave (about 10 µs a pose),
 first inside an ellipse around start and goal that grows while the goal is not
 reached and the fill was cut by it; then Dijkstra (``scipy.sparse.csgraph``)
 over the valid poses found. Deterministic, complete at its resolution, and it
-proves "no route" as fast as it finds one (an RRT can only time out). Moves: 16 directions (8
-neighbours and the knight moves) and ±1 yaw bin. Edge cost: length × (1 +
-lateral and backward penalties relative to the heading) + a turn cost per
-radian, times (1 + a penalty per nominal foot or CoM not over a surface inset),
-so routes keep the feet over ground when they can (they walk around holes
+proves "no route" as fast as it finds one (an RRT can only time out). Moves:
+16 directions (8 neighbours and the knight moves) and ±1 yaw bin. Edge cost:
+length × (1 + lateral and backward penalties relative to the heading) + a turn
+cost per radian, times (1 + a penalty per support point over no surface inset:
+the CoM, the 4 nominal feet, the body box's corners and side mid-points), so
+routes keep feet and body over ground when they can (they walk around holes
 rather than along their rims). The lattice path is then shortcut (straight
-segments checked at half the grid spacing), resampled, smoothed (moving
-average of x, y, yaw, and of z, pitch, roll; a pose that fails after
-smoothing takes its unsmoothed value), and timed.
+segments checked at half the grid spacing, no more support points off the
+ground than the lattice path had there), resampled at the grid spacing,
+smoothed (moving average of x, y, yaw, then of z, pitch, roll; a pose that
+fails after smoothing, or has more support points off the ground, takes its
+unsmoothed value; an interpolated pose that fails is dropped, so consecutive
+poses are at most one lattice move apart), and timed.smoothing takes its unsmoothed value), and timed.
 
 Timing: time-optimal along the path (forward-backward pass on the samples)
 under the CoM velocity and acceleration bounds of
@@ -190,7 +194,7 @@ class _Lines:
     t_hi: np.ndarray
 
 
-def reach_lines(robot: Robot, per_axis: int = 10) -> list[_Lines]:
+def reach_lines(robot: Robot, per_axis: int = 8) -> list[_Lines]:
     """Per leg, the vertical lines (base axes) cutting its reach polytope and their chords.
 
     A ``per_axis`` × ``per_axis`` grid over the polytope's xy bounding box plus
@@ -378,7 +382,6 @@ class _Evaluator:
 
     def derive(self, xy: np.ndarray, yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(z, pitch, roll) of N poses from the terrain under the nominal feet (see the module docstring)."""
-        n = len(yaw)
         c, s = np.cos(yaw), np.sin(yaw)
         u = np.linspace(-self.window, self.window, _WINDOW_SAMPLES)
         bx = self.nom[:, 0][:, None] + u[None, :]  # (4,W)
@@ -404,7 +407,6 @@ class _Evaluator:
         pitch = np.clip(-TILT_FOLLOW * np.arctan(gx), -MAX_BODY_PITCH_RAD, MAX_BODY_PITCH_RAD)
         roll = np.clip(TILT_FOLLOW * np.arctan(gy), -MAX_BODY_ROLL_RAD, MAX_BODY_ROLL_RAD)
         z = base + self.h * np.sqrt(1.0 + gx**2 + gy**2)
-        del n
         return z, pitch, roll
 
     # ---------------------------------------------------------------- the reachability condition

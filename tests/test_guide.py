@@ -38,9 +38,13 @@ GENERATED = {
     "turn_90deg_1m": courses.turn(90, 1.0),
     "turn_180deg_0m": courses.turn(180, 0.0),
     "gap_90cm": courses.gap(0.9),
+    # a 0.6 m pillar (above the body box's bottom, out of the legs' reach) on the straight line
+    "pillar": courses._terrain("pillar", "A 0.3 m square pillar 0.6 m high on an open floor", [
+        courses._rect("floor", -0.6, 2.6, 0.0, y0=-1.0, y1=1.0),
+        courses._rect("pillar", 0.9, 1.2, 0.6, y0=-0.15, y1=0.15)], "hyq", "walk", (2.0, 0.0)),
 }
 FOUND = ["flat", "stairs_10cm", "gap_30cm", "stepping_stones", "turn_90deg_1m", "turn_180deg_0m", "long_course",
-         "detour"]
+         "detour", "pillar"]
 DETOUR_HOLE = box(1.0, -0.6, 2.2, 0.8)  # x 1.0..2.2, y -0.6..0.8 (terrains/detour.json)
 
 
@@ -143,6 +147,13 @@ def test_guide_on_the_detour_walks_around_the_hole() -> None:
     corridor = [i for i in range(len(g)) if 1.0 < g.com_m[i, 0] < 2.2]
     assert corridor and all(g.com_m[i, 1] > 0.8 for i in corridor)
     assert all("corridor" in {sid for leg in g.surfaces[i] for sid in leg} for i in corridor)
+
+
+def test_guide_goes_around_a_pillar_the_body_would_hit() -> None:
+    g = guide_of("pillar")
+    pillar = box(0.9, -0.15, 1.2, 0.15)
+    assert float(np.max(np.abs(g.com_m[:, 1]))) > 0.2
+    assert all(not footprint(g, i).intersects(pillar) for i in range(len(g)))
 
 
 def test_guide_on_the_long_course_climbs_and_turns() -> None:
