@@ -365,7 +365,8 @@ class _Evaluator:
             radii.append(float(np.max(np.hypot(*(poly.vertices[:, :2] - c2).T))) + raster.cell)
             chords.append(float(max(abs(poly.upper_m[2]), abs(poly.lower_m[2]))))
             m = len(lines[leg].xy)
-            groups.append([g for g in (np.array([0]), np.arange(1, min(m, 25)), np.arange(25, m)) if len(g)])
+            cuts = [0, 1, 7, 25, m]
+            groups.append([np.arange(a, min(b, m)) for a, b in zip(cuts[:-1], cuts[1:], strict=True) if a < min(b, m)])
         self.disc_c = np.array(centers)
         self.disc_rad = np.array(radii)
         self.chord_max = np.array(chords)
@@ -560,6 +561,16 @@ class Guide:
     bounds: dict[str, Any] = field(default_factory=dict)
     body: dict[str, Any] = field(default_factory=dict)
     stats: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def arc_length_m(self) -> np.ndarray:
+        """(n,) CoM path length from the start to each pose, metres."""
+        return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(self.com_m, axis=0), axis=1))])
+
+    @property
+    def turn_rad(self) -> float:
+        """Total turn along the guide, sum of |Δyaw|, rad."""
+        return float(np.sum(np.abs(np.diff(self.yaw_rad))))
 
     @property
     def duration_s(self) -> float:
@@ -802,8 +813,8 @@ class _Search:
         total = self.bins * self.ny * self.nx
         state = np.zeros(total, np.int8)  # 0 unknown, 1 valid, 2 invalid
         unsup = np.zeros(total, np.int8)
-        cell_of = np.arange(total) % (self.ny * self.nx)
-        state[~near[cell_of]] = 2
+        cells = self.ny * self.nx
+        state[np.tile(~near, self.bins)] = 2
         start = self.node(0, self.j_start, self.i_start)
         _, _, _, chk0 = ev.evaluate(np.array([[self.xs[self.i_start], self.ys[self.j_start]]]), self.yaws[:1])
         unsup[start] = chk0.unsupported[0]
@@ -818,7 +829,7 @@ class _Search:
             while len(frontier):
                 nb = np.unique(self.neighbours(frontier))
                 nb = nb[state[nb] == 0]
-                inside = ell[cell_of[nb]] <= limit
+                inside = ell[nb % cells] <= limit
                 cut = cut or not inside.all()
                 nb = nb[inside]
                 if not len(nb):

@@ -165,6 +165,8 @@ def test_guide_on_the_long_course_climbs_and_turns() -> None:
     reached = {sid for pose in g.surfaces for leg in pose for sid in leg}
     assert {"stone_left_2", "stone_right_2", "step", "ramp", "arm"} <= reached
     assert g.stats["total_s"] < 10.0
+    assert g.arc_length_m[-1] == pytest.approx(g.length_m) and np.all(np.diff(g.arc_length_m) >= 0)
+    assert g.turn_rad == pytest.approx(math.pi / 2, abs=0.3)
 
 
 def test_turn_in_place_and_surfaces_near() -> None:
