@@ -1253,6 +1253,8 @@ def _finish(ev: _Evaluator, way: np.ndarray, grid: float, smooth: float
     """Resample, smooth, derive z/pitch/roll, re-check; (com, yaw, pitch, roll, full check), info."""
     pieces = [_segment(way[i], way[i + 1], grid) for i in range(len(way) - 1)]
     raw = np.vstack([pieces[0]] + [p[1:] for p in pieces[1:]]) if pieces else way.copy()
+    if len(raw) == 2:  # one step: add its middle, so the timing can speed up and slow down (at rest at both ends)
+        raw = np.vstack([raw[0], 0.5 * (raw[0] + raw[1]), raw[1]])
     n = len(raw)
     half = int(round(smooth / grid))
     sm = _moving_average(raw, half)

@@ -177,6 +177,16 @@ def test_turn_in_place_and_surfaces_near() -> None:
     assert all(ids == {"floor"} for ids in near)
 
 
+def test_guide_of_no_motion_and_of_a_tiny_one() -> None:
+    t = load_terrain("flat")
+    g = find_guide(t, "hyq", (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    assert len(g) == 1 and g.duration_s == 0.0 and g.length_m == 0.0
+    assert g.reference([0.0, 1.0]).xy_m == pytest.approx(np.zeros((2, 2)))
+    g = find_guide(t, "hyq", (0.0, 0.0), (0.02, 0.01, 0.05))
+    assert len(g) >= 3 and 0.0 < g.duration_s < 2.0
+    assert all(v <= 1.0 + 1e-6 for v in motion_checks(g).values())
+
+
 # --------------------------------------------------------------------------- no guide
 
 
