@@ -424,10 +424,13 @@ def plot_guide(guide: Guide | None, terrain: Terrain | None = None, *,
     _require_matplotlib()
     from matplotlib.patches import Polygon
 
-    fig = _figure((12.0, 9.0))
-    top, side = fig.subplots(2, 1, height_ratios=(1.6, 1.0))
+    fig = _figure((12.0, 9.0) if guide is not None else (11.0, 6.0))
+    if guide is not None:
+        top, side = fig.subplots(2, 1, height_ratios=(1.6, 1.0))
+        side.set_label("side")
+    else:
+        top = fig.add_subplot(1, 1, 1)
     top.set_label("top")
-    side.set_label("side")
     if terrain is not None:
         _draw_surfaces_top(top, terrain)
     if guide is not None:
@@ -464,7 +467,6 @@ def plot_guide(guide: Guide | None, terrain: Terrain | None = None, *,
         top.text(0.5, 0.04, "\n".join(textwrap.wrap(reason, 100)), transform=top.transAxes, ha="center",
                  va="bottom", fontsize=8.5, color="darkred", zorder=10, gid="guide-reason",
                  bbox={"facecolor": "white", "alpha": 0.9, "edgecolor": "darkred"})
-        side.set_axis_off()
         return fig
     top.set_title(f"Guide path: {guide.robot} on {guide.terrain}, {guide.length_m:.2f} m, {guide.duration_s:.1f} s "
                   "(arrows: heading; outlines: body box)", fontsize=10)

@@ -316,6 +316,13 @@ def test_cli_guide_infeasible_exits_1_with_the_reason(tmp_path: Path) -> None:
     assert code == 1, err
     assert stdout.startswith("infeasible: no guide (hyq, terrain 'gap_90cm'): ") and "within reach of" in stdout
     assert not (tmp_path / "g.json").exists() and png.exists()
+    terrain = terrain_of("gap_90cm")
+    with pytest.raises(GuideInfeasibleError) as info:
+        find_guide(terrain, HYQ, (0.0, 0.0), (2.1, 0.0))
+    fig = plot_guide(None, terrain, start=(0.0, 0.0, 0.0), goal=(2.1, 0.0, 0.0), failure=info.value)
+    assert [ax.get_label() for ax in fig.axes] == ["top"]
+    gids = {a.get_gid() for a in fig.axes[0].get_children()}
+    assert {"guide-blocked", "guide-reason", "start", "goal"} <= gids
 
 
 @pytest.mark.parametrize(
