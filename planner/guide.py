@@ -66,8 +66,11 @@ difference of consecutive segment velocities over their mean duration within
 the acceleration bounds.
 
 No guide: :class:`planner.errors.GuideInfeasibleError` with the region and the
-legs (or the surface the body would hit), in milliseconds to a few tenths of a
-second (the same lattice is evaluated).
+legs (or the surface the body would hit), in a few tens of milliseconds to a
+few tenths of a second: the flood fill stops when the poses reachable from the
+start are exhausted; the reason names the first lattice point beyond them,
+toward the goal, where no heading is valid, and the legs that reach nothing
+there facing the goal.
 
 JSON (:meth:`Guide.to_dict`, :func:`guide_from_dict`, :func:`load_guide`)::
 
