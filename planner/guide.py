@@ -1260,20 +1260,29 @@ def _finish(ev: _Evaluator, way: np.ndarray, grid: float, smooth: float
         raw = np.vstack([raw[0], 0.5 * (raw[0] + raw[1]), raw[1]])
     n = len(raw)
     half = int(round(smooth / grid))
-    sm = _moving_average(raw, half)
     _, _, _, raw_chk = ev.evaluate(raw[:, :2], raw[:, 2])
+    # smoothing windows from the widest to none: where a pose fails (or has more support points off the
+    # ground than the unsmoothed path), it and its neighbourhood take the next narrower window
+    levels = sorted({half, half // 2, half // 4, 0}, reverse=True)
+    versions = [_moving_average(raw, h) for h in levels]
+    sm = versions[0].copy()
     _, _, _, chk = ev.evaluate(sm[:, :2], sm[:, 2])
-    reverted = 0
-    for _ in range(3):
+    level = np.zeros(n, np.int64)
+    for _ in range(2 * len(levels)):
         bad = np.flatnonzero(~chk.valid | (chk.unsupported > raw_chk.unsupported))
+        bad = bad[level[bad] < len(levels) - 1]
         if not len(bad):
             break
         mask = np.zeros(n, bool)
         for b in bad:
-            mask[max(0, b - half):b + half + 1] = True
-        reverted += int(mask.sum())
-        sm[mask] = raw[mask]
+            w = max(1, levels[level[b]])
+            mask[max(0, b - w):b + w + 1] = True
+        level[mask] = np.minimum(level[mask] + 1, len(levels) - 1)
+        for li in np.unique(level[mask]):
+            sel = mask & (level == li)
+            sm[sel] = versions[li][sel]
         _, _, _, chk = ev.evaluate(sm[:, :2], sm[:, 2])
+    reverted = int(np.count_nonzero(level))
     keep = chk.valid.copy()
     keep[0] = keep[-1] = True
     sm = sm[keep]
