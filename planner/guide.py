@@ -47,10 +47,11 @@ routes keep feet and body over ground when they can (they walk around holes
 rather than along their rims). The lattice path is then shortcut (straight
 segments checked at half the grid spacing, no more support points off the
 ground than the lattice path had there), resampled at the grid spacing,
-smoothed (moving average of x, y, yaw, then of z, pitch, roll; a pose that
-fails after smoothing, or has more support points off the ground, takes its
-unsmoothed value; an interpolated pose that fails is dropped, so consecutive
-poses are at most one lattice move apart), and timed.smoothing takes its unsmoothed value), and timed.
+smoothed (moving average of x, y, yaw, then of z, pitch, roll; where a pose
+fails after smoothing, or has more support points off the ground, it and its
+neighbours take a narrower window: half, a quarter, none; an interpolated pose
+that still fails is dropped, so consecutive poses are at most one lattice move
+apart), and timed.smoothing takes its unsmoothed value), and timed.
 
 Timing: time-optimal along the path (forward-backward pass on the samples)
 under the CoM velocity and acceleration bounds of
