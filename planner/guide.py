@@ -35,8 +35,10 @@ body following :data:`planner.body_reference.TILT_FOLLOW` of its slope
 Search (why a lattice, not an RB-RRT): the lattice of (x, y, yaw) poses
 (``grid_m``, ``yaw_bins``, anchored at the start pose) is explored by a flood
 fill from the start, one vectorized evaluation per wave (about 10 µs a pose),
-first inside an ellipse around start and goal that grows while the goal is not
-reached and the fill was cut by it; then Dijkstra (``scipy.sparse.csgraph``)
+first inside a tube around the straight start-goal segment (radius twice the
+farthest nominal foot's distance from the CoM) that doubles its radius while
+the fill was cut by it and either the goal is not reached or the best route
+runs along the tube's wall; then Dijkstra (``scipy.sparse.csgraph``)
 over the valid poses found. Deterministic, complete at its resolution, and it
 proves "no route" as fast as it finds one (an RRT can only time out). Moves:
 16 directions (8 neighbours and the knight moves) and ±1 yaw bin. Edge cost:
@@ -799,64 +801,80 @@ class _Search:
     def node(self, k: int, j: int, i: int) -> int:
         return (k * self.ny + j) * self.nx + i
 
-    def evaluate(self) -> None:
-        """Flood fill from the start: evaluate the lattice poses next to valid ones, wave by wave.
-
-        Only the valid poses connected to the start and the invalid ones bordering them are evaluated;
-        cells farther from every foothold than a leg reaches are invalid without a test. The fill first
-        stays inside an ellipse around start and goal (sum of distances <= 1.5 × their distance + 1 m) and
-        grows it (doubling) while the goal is not reached and the fill was cut by the ellipse.
-        """
+    def prepare(self) -> None:
+        """Lattice state before the fill: cells too far from every foothold are invalid, the start is valid."""
         ev, r = self.ev, self.ev.raster
         far = distance_transform_edt(r.foot < 0) * r.cell  # distance to the nearest foothold cell
         reach = min(float(np.max(np.hypot(p.vertices[:, 0], p.vertices[:, 1]))) for p in ev.robot.reach_polytopes)
         X, Y = np.meshgrid(self.xs, self.ys)
         idx, inb = r.index(X, Y)
         near = (inb & (far.ravel()[idx] <= reach + r.cell)).ravel()
-        ell = (np.hypot(X - self.start[0], Y - self.start[1]) + np.hypot(X - self.goal[0], Y - self.goal[1])).ravel()
+        # distance of each cell from the straight segment start-goal: the fill starts in a tube around it
+        sx, sy, gx, gy = self.start[0], self.start[1], self.goal[0], self.goal[1]
+        seg = np.array([gx - sx, gy - sy])
+        seg_len2 = float(seg @ seg)
+        u = np.clip(((X - sx) * seg[0] + (Y - sy) * seg[1]) / seg_len2, 0.0, 1.0) if seg_len2 > 0 else 0.0 * X
+        self.tube = np.hypot(X - (sx + u * seg[0]), Y - (sy + u * seg[1])).ravel()
         total = self.bins * self.ny * self.nx
-        state = np.zeros(total, np.int8)  # 0 unknown, 1 valid, 2 invalid
-        unsup = np.zeros(total, np.int8)
-        cells = self.ny * self.nx
-        state[np.tile(~near, self.bins)] = 2
+        self.state = np.zeros(total, np.int8)  # 0 unknown, 1 valid, 2 invalid
+        self.unsup = np.zeros(total, np.int8)
+        self.state[np.tile(~near, self.bins)] = 2
         start = self.node(0, self.j_start, self.i_start)
         _, _, _, chk0 = ev.evaluate(np.array([[self.xs[self.i_start], self.ys[self.j_start]]]), self.yaws[:1])
-        unsup[start] = chk0.unsupported[0]
-        state[start] = 1
-        evaluated = 1
-        sg = math.hypot(self.goal[0] - self.start[0], self.goal[1] - self.start[1])
-        limit = 1.5 * sg + 1.0
-        goal_nodes = self.goal_nodes()
-        frontier = np.array([start])
-        while True:
-            cut = False
-            while len(frontier):
-                nb = np.unique(self.neighbours(frontier))
-                nb = nb[state[nb] == 0]
-                inside = ell[nb % cells] <= limit
-                cut = cut or not inside.all()
-                nb = nb[inside]
-                if not len(nb):
-                    break
-                k = nb // (self.ny * self.nx)
-                j = (nb // self.nx) % self.ny
-                i = nb % self.nx
-                xy = np.column_stack([self.xs[i], self.ys[j]])
-                ok = np.zeros(len(nb), bool)
-                for a in range(0, len(nb), 4 * _CHUNK):
-                    sl = slice(a, a + 4 * _CHUNK)
-                    _, _, _, chk = ev.evaluate(xy[sl], self.yaws[k[sl]])
-                    ok[sl] = chk.valid
-                    unsup[nb[sl]] = chk.unsupported
-                evaluated += len(nb)
-                state[nb] = np.where(ok, 1, 2)
-                frontier = nb[ok]
-            if (len(goal_nodes) and (state[goal_nodes] == 1).any()) or not cut or limit > float(ell.max()):
+        self.unsup[start] = chk0.unsupported[0]
+        self.state[start] = 1
+        self.n_evaluated = 1
+        r_feet = float(np.max(np.hypot(ev.nom[:, 0], ev.nom[:, 1])))
+        self.limit = 2.0 * r_feet
+        self.cut = False
+        self.valid = self.state == 1
+
+    def flood(self) -> None:
+        """Flood fill from the valid poses: evaluate the lattice poses next to them, wave by wave.
+
+        Only the valid poses connected to the start and the invalid ones bordering them are evaluated.
+        The fill stays inside a tube of radius ``self.limit`` around the straight segment from start to
+        goal (first twice the farthest nominal foot's distance from the CoM: HyQ 1.06 m); ``self.cut``
+        says whether the tube stopped it. :func:`find_guide` doubles the radius and fills on while the
+        goal is not reached, or the route found runs along the tube's wall, and the fill was cut.
+        """
+        ev = self.ev
+        cells = self.ny * self.nx
+        state, unsup = self.state, self.unsup
+        frontier = np.flatnonzero(state == 1)
+        cut = False
+        while len(frontier):
+            nb = np.unique(self.neighbours(frontier))
+            nb = nb[state[nb] == 0]
+            inside = self.tube[nb % cells] <= self.limit
+            cut = cut or not inside.all()
+            nb = nb[inside]
+            if not len(nb):
                 break
-            limit *= 2.0
-            frontier = np.flatnonzero(state == 1)
-        self.valid, self.unsup = state == 1, unsup
-        self.n_evaluated = evaluated
+            k = nb // cells
+            j = (nb // self.nx) % self.ny
+            i = nb % self.nx
+            xy = np.column_stack([self.xs[i], self.ys[j]])
+            ok = np.zeros(len(nb), bool)
+            for a in range(0, len(nb), 4 * _CHUNK):
+                sl = slice(a, a + 4 * _CHUNK)
+                _, _, _, chk = ev.evaluate(xy[sl], self.yaws[k[sl]])
+                ok[sl] = chk.valid
+                unsup[nb[sl]] = chk.unsupported
+            self.n_evaluated += len(nb)
+            state[nb] = np.where(ok, 1, 2)
+            frontier = nb[ok]
+        self.cut = cut
+        self.valid = state == 1
+
+    def can_grow(self) -> bool:
+        return self.cut and self.limit <= float(self.tube.max())
+
+    def on_wall(self, nodes: list[int]) -> bool:
+        """True if a lattice path comes within two grid steps of the tube's wall."""
+        cells = self.ny * self.nx
+        d = self.tube[np.asarray(nodes, dtype=np.int64) % cells]
+        return bool(np.max(d) >= self.limit - 2.0 * self.grid)
 
     def goal_nodes(self) -> np.ndarray:
         """Lattice nodes near the goal pose (±2 cells, ±1 yaw bin), nearest first."""
@@ -1084,6 +1102,31 @@ def motion_checks(guide: Guide) -> dict[str, float]:
             "yaw_acceleration": float(np.max(np.abs(al)) / amx)}
 
 
+def _route(ev: _Evaluator, search: _Search, pos: np.ndarray, vid: np.ndarray, dist: np.ndarray, pred: np.ndarray,
+           g3: tuple[float, float, float], grid: float) -> tuple[np.ndarray | None, list[int]]:
+    """The lattice route to the nearest reached goal node whose last step to the exact goal passes:
+    (poses (m,3) with the exact goal last, lattice nodes), or (None, [])."""
+    cands = [int(nd) for nd in search.goal_nodes() if pos[nd] >= 0 and np.isfinite(dist[pos[nd]])]
+    for nd in cands[:12]:
+        path_nodes = [nd]
+        cur = int(pos[nd])
+        while pred[cur] >= 0:
+            cur = int(pred[cur])
+            path_nodes.append(int(vid[cur]))
+        path_nodes.reverse()
+        way = np.array([search.xyyaw(n) for n in path_nodes])
+        way[:, 2] = np.concatenate([[way[0, 2]], way[0, 2] + np.cumsum(
+            (np.diff(way[:, 2]) + math.pi) % (2 * math.pi) - math.pi)])
+        gy = way[-1, 2] + ((g3[2] - way[-1, 2] + math.pi) % (2 * math.pi) - math.pi)
+        goal_pose = np.array([g3[0], g3[1], gy])
+        tail = _segment(way[-1], goal_pose, grid / 2)
+        _, _, _, chk = ev.evaluate(tail[:, :2], tail[:, 2])
+        if chk.valid.all():
+            out = np.vstack([way, goal_pose[None, :]]) if np.any(np.abs(way[-1] - goal_pose) > 1e-9) else way
+            return out, path_nodes
+    return None, []
+
+
 def find_guide(terrain: Terrain, robot: Robot | str, start: Pose2D | tuple[float, ...],
                goal: Pose2D | tuple[float, ...], *, grid_m: float | None = None, yaw_bins: int = 16,
                clearance_m: float | None = None, speed_fraction: float = 1.0, smooth_m: float | None = None,
@@ -1136,36 +1179,20 @@ def find_guide(terrain: Terrain, robot: Robot | str, start: Pose2D | tuple[float
                 f"{text}", (p[0], p[1]), legs, name)
 
     search = _Search(ev, s3, g3, lo, hi, grid, yaw_bins)
-    search.evaluate()
-    graph, vid = search.graph()
-    pos = np.full(len(search.valid), -1, np.int64)
-    pos[vid] = np.arange(len(vid))
+    search.prepare()
     start_node = search.node(0, search.j_start, search.i_start)
-    if pos[start_node] < 0:  # cannot happen: the lattice's first pose is the start pose, checked above
-        raise GuideInfeasibleError("the start pose fails the reachability condition on the lattice",
-                                   (s3[0], s3[1]), (), "start")
-    dist, pred = dijkstra(graph, indices=int(pos[start_node]), return_predecessors=True)
+    while True:
+        search.flood()
+        graph, vid = search.graph()
+        pos = np.full(len(search.valid), -1, np.int64)
+        pos[vid] = np.arange(len(vid))
+        dist, pred = dijkstra(graph, indices=int(pos[start_node]), return_predecessors=True)
+        chosen, nodes = _route(ev, search, pos, vid, dist, pred, g3, grid)
+        if search.can_grow() and (chosen is None or search.on_wall(nodes)):
+            search.limit *= 2.0  # the tube cut the fill and the route (if any) runs along its wall
+            continue
+        break
     t_search = time.perf_counter()
-
-    cands = [(0, 0.0, int(nd)) for nd in search.goal_nodes() if pos[nd] >= 0 and np.isfinite(dist[pos[nd]])]
-    chosen = None
-    for _, _, nd in cands[:12]:
-        path_nodes = [nd]
-        cur = int(pos[nd])
-        while pred[cur] >= 0:
-            cur = int(pred[cur])
-            path_nodes.append(int(vid[cur]))
-        path_nodes.reverse()
-        way = np.array([search.xyyaw(n) for n in path_nodes])
-        way[:, 2] = np.concatenate([[way[0, 2]], way[0, 2] + np.cumsum(
-            (np.diff(way[:, 2]) + math.pi) % (2 * math.pi) - math.pi)])
-        gy = way[-1, 2] + ((g3[2] - way[-1, 2] + math.pi) % (2 * math.pi) - math.pi)
-        goal_pose = np.array([g3[0], g3[1], gy])
-        tail = _segment(way[-1], goal_pose, grid / 2)
-        _, _, _, chk = ev.evaluate(tail[:, :2], tail[:, 2])
-        if chk.valid.all():
-            chosen = np.vstack([way, goal_pose[None, :]]) if np.any(np.abs(way[-1] - goal_pose) > 1e-9) else way
-            break
     if chosen is None:
         reached = np.isfinite(dist)
         rn = vid[reached]
