@@ -82,12 +82,14 @@ JSON (:meth:`Guide.to_dict`, :func:`guide_from_dict`, :func:`load_guide`)::
      "start": {"xy": [x, y], "yaw": yaw}, "goal": {"xy": [x, y], "yaw": yaw},
      "length_m": 4.62, "duration_s": 12.3,
      "bounds": {"velocity_m_s": [vx, vy, vz], "acceleration_m_s2": [ax, ay, az],
-                "yaw_rate_rad_s": w, "yaw_acceleration_rad_s2": a},
+                "yaw_rate_rad_s": w, "yaw_acceleration_rad_s2": a, "speed_fraction": 1.0},
      "body_box": {"center_m": [x, y, z], "half_extents_m": [x, y, z], "clearance_m": c},
      "poses": [{"t": 0.0, "com": [x, y, z], "yaw": 0.0, "pitch": 0.0, "roll": 0.0,
                 "surfaces": {"LF": ["floor"], "RF": [...], "LH": [...], "RH": [...]},
                 "footholds": {"LF": [x, y, z], ...}}, ...],
-     "stats": {"total_s": 0.21, "lattice_poses": 40000, "valid_poses": 21000, ...}}
+     "stats": {"total_s": 0.49, "setup_s": ..., "search_s": ..., "smooth_s": ..., "grid_m": 0.048,
+               "yaw_bins": 16, "lattice_poses": ..., "evaluated_poses": 42765, "valid_poses": ...,
+               "lattice_path_poses": ..., "waypoints": ..., "smoothing_reverted": ..., "dropped_poses": 0}}
 
 ``t`` in seconds, ``com`` the CoM in metres (world), angles in radians (ZYX:
 ``R = Rz(yaw) Ry(pitch) Rx(roll)``, yaw unwrapped along the path),
