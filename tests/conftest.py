@@ -21,9 +21,18 @@ SLOW_MODULES = frozenset({
     "test_api_server.py",  # concurrency and SIGKILL durability of gaitplan serve
     "test_bench.py",  # the benchmark harness
     "test_dask_batch.py",  # a Dask scheduler and workers
+    "test_simulate.py",  # physics rollouts of whole plans
+    "test_simulate_api.py",  # a rollout as a job of a served app
 })
 SLOW_TESTS = frozenset({
     "test_solve.py::test_free_gait_finds_the_only_feasible_gait",  # a free-gait search of several seconds
+    # generated stairs, ramp and turn variants (the module's other tests stay fast)
+    "test_body_orientation.py::test_variant_plans_verify",
+    "test_body_orientation.py::test_stairs_variant_pitches_nose_up_and_clears_the_risers",
+    "test_body_orientation.py::test_turn_plan_carries_the_rotation_in_its_angular_momentum",
+    "test_body_orientation.py::test_verifier_uses_the_full_orientation",
+    "test_body_orientation.py::test_verifier_catches_a_swing_through_a_riser",
+    "test_body_orientation.py::test_plan_json_round_trip_keeps_orientation",
 })
 
 
