@@ -217,7 +217,8 @@ def _scp(model: Model, fixed: Fixed, problem: Problem) -> tuple[str, int, float,
             t0 = time.perf_counter()
             orientation = {"yaw_deviation_nodes": vals["yaw_deviation_nodes"], "tilt": vals["tilt"],
                            "cos_nodes": np.asarray(ctx.cos_nodes.value), "sin_nodes": np.asarray(ctx.sin_nodes.value)}
-            pol = dynamics.polish_forces(ctx, feet, vals["com"], vals["acc"], normals, mu, orientation)
+            pol = dynamics.polish_forces(ctx, feet, vals["com"], vals["acc"], normals, mu, orientation,
+                                         sway=line_support)
             solve_s += time.perf_counter() - t0
             ctx.extra["conic_profile"]["polish_s"] += time.perf_counter() - t0
             if pol is not None:

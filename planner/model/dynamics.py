@@ -242,7 +242,7 @@ def exact_rate(feet: list[np.ndarray], com: np.ndarray, forces: list[np.ndarray]
 
 def polish_forces(ctx: ModelContext, feet: list[np.ndarray], com: np.ndarray, acc: np.ndarray,
                   normals: np.ndarray, friction: np.ndarray,
-                  orientation: dict[str, np.ndarray]) -> dict[str, np.ndarray] | None:
+                  orientation: dict[str, np.ndarray], sway: bool = True) -> dict[str, np.ndarray] | None:
     """Forces and angular momentum for a fixed motion, with exact angular dynamics.
 
     With the feet p_l and the CoM r fixed (the last SCP iterate), k̇ = Σ (p_l − r) × λ_l is
@@ -260,6 +260,8 @@ def polish_forces(ctx: ModelContext, feet: list[np.ndarray], com: np.ndarray, ac
             stance feet's reach polytopes (linear in it once the motion is fixed), so that k
             stays within :func:`rotation_tolerance` of the body's I ω as in the conic stage:
             with two feet down, the motion alone fixes k̇ about the line through them.
+        sway: re-solve the body sway (False: keep the iterate's; cheaper, enough with three
+            or more feet down).
 
     Returns None when the fixed motion admits no such forces (the SCP iterate is kept then).
     """
@@ -278,7 +280,7 @@ def polish_forces(ctx: ModelContext, feet: list[np.ndarray], com: np.ndarray, ac
     bound = angular_momentum_bound(ctx)
     cons += [ang[1:] == ang[:-1] + cp.multiply(dt, rate[:-1]), ang[0] == 0, ang[k - 1] == 0]  # type: ignore[index]
     tilt = None
-    if ctx.tilt_deviation is not None:
+    if ctx.tilt_deviation is not None and sway:
         from . import kinematics, yaw
 
         tilt = cp.Variable((k, 2), name="polish_tilt")
@@ -292,7 +294,7 @@ def polish_forces(ctx: ModelContext, feet: list[np.ndarray], com: np.ndarray, ac
                                                     sin_nodes=orientation["sin_nodes"], tilt=tilt)
                 cons.append(lhs <= rhs)
     body_momentum = body_angular_momentum(ctx, orientation["yaw_deviation_nodes"],
-                                          tilt if tilt is not None else None)
+                                          tilt if tilt is not None else orientation["tilt"])
     cons += abs_le(ang, bound) + abs_le(ang - body_momentum, rotation_tolerance(ctx.problem.robot))
     for leg in range(4):
         f = forces[leg]
