@@ -829,6 +829,7 @@ class _Search:
         r_feet = float(np.max(np.hypot(ev.nom[:, 0], ev.nom[:, 1])))
         self.limit = 2.0 * r_feet
         self.cut = False
+        self.deferred: np.ndarray | None = None
         self.valid = self.state == 1
 
     def flood(self) -> None:
@@ -843,13 +844,18 @@ class _Search:
         ev = self.ev
         cells = self.ny * self.nx
         state, unsup = self.state, self.unsup
+        # the first fill starts next to the start; a later one from the poses the tube kept out
         frontier = np.flatnonzero(state == 1)
-        cut = False
-        while len(frontier):
-            nb = np.unique(self.neighbours(frontier))
+        pending: np.ndarray | None = self.deferred if self.deferred is not None else None
+        kept_out = []
+        while len(frontier) or pending is not None:
+            if pending is not None:
+                nb, pending = pending, None
+            else:
+                nb = np.unique(self.neighbours(frontier))
             nb = nb[state[nb] == 0]
             inside = self.tube[nb % cells] <= self.limit
-            cut = cut or not inside.all()
+            kept_out.append(nb[~inside])
             nb = nb[inside]
             if not len(nb):
                 break
@@ -866,7 +872,9 @@ class _Search:
             self.n_evaluated += len(nb)
             state[nb] = np.where(ok, 1, 2)
             frontier = nb[ok]
-        self.cut = cut
+        rest = np.unique(np.concatenate(kept_out)) if kept_out else np.zeros(0, np.int64)
+        self.deferred = rest[state[rest] == 0]
+        self.cut = len(self.deferred) > 0
         self.valid = state == 1
 
     def can_grow(self) -> bool:
@@ -1183,8 +1191,12 @@ def find_guide(terrain: Terrain, robot: Robot | str, start: Pose2D | tuple[float
     search = _Search(ev, s3, g3, lo, hi, grid, yaw_bins)
     search.prepare()
     start_node = search.node(0, search.j_start, search.i_start)
+    goal_nodes = search.goal_nodes()
     while True:
         search.flood()
+        if search.can_grow() and not (len(goal_nodes) and search.valid[goal_nodes].any()):
+            search.limit *= 2.0  # the goal is not reached yet and the tube cut the fill
+            continue
         graph, vid = search.graph()
         pos = np.full(len(search.valid), -1, np.int64)
         pos[vid] = np.arange(len(vid))
