@@ -655,12 +655,9 @@ class Guide:
 
     def write(self, path: str | Path) -> Path:
         """Write the guide JSON atomically (temp file then rename); returns the path."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(self.to_json(indent=1))
-        tmp.replace(path)
-        return path
+        from .plan import write_text_atomically
+
+        return write_text_atomically(path, self.to_json(indent=1))
 
 
 def guide_from_dict(data: Any, source: str = "<dict>") -> Guide:

@@ -231,12 +231,18 @@ class Plan:
 
     def write(self, path: str | Path) -> Path:
         """Write the plan JSON atomically (temp file then rename); returns the path."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(self.to_json(indent=1))
-        tmp.replace(path)
-        return path
+        return write_text_atomically(path, self.to_json(indent=1))
+
+
+def write_text_atomically(path: str | Path, text: str) -> Path:
+    """Write ``text`` to ``path`` through a temporary file and a rename (no half-written file); the
+    folder is created."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
+    return path
 
 
 def _num(x: float) -> float | None:

@@ -136,19 +136,20 @@ def save_plot(plan: Plan, path: str | Path, terrain: Terrain | None = None, dpi:
     suffix or a folder that cannot be written.
     """
     path = Path(path)
-    suffix = path.suffix.lower()
-    if suffix not in FORMATS:
-        raise InvalidInputError(str(path), "-o", f"unsupported figure type {path.suffix or '(none)'!r}; "
-                                f"use one of {', '.join(FORMATS)}")
+    _check_suffix(path, "-o")
     fig = plot_plan(plan, terrain, guide)
     return _save_figure(fig, path, dpi)
 
 
-def _save_figure(fig: Figure, path: Path, dpi: int) -> Path:
-    suffix = path.suffix.lower()
-    if suffix not in FORMATS:
-        raise InvalidInputError(str(path), "-o", f"unsupported figure type {path.suffix or '(none)'!r}; "
+def _check_suffix(path: Path, field: str) -> None:
+    if path.suffix.lower() not in FORMATS:
+        raise InvalidInputError(str(path), field, f"unsupported figure type {path.suffix or '(none)'!r}; "
                                 f"use one of {', '.join(FORMATS)}")
+
+
+def _save_figure(fig: Figure, path: Path, dpi: int, field: str = "-o") -> Path:
+    _check_suffix(path, field)
+    suffix = path.suffix.lower()
     tmp = path.with_name(path.name + ".tmp")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -156,7 +157,7 @@ def _save_figure(fig: Figure, path: Path, dpi: int) -> Path:
         tmp.replace(path)
     except OSError as exc:
         tmp.unlink(missing_ok=True)
-        raise InvalidInputError(str(path), "-o", f"cannot write the figure: {exc.strerror or exc}") from None
+        raise InvalidInputError(str(path), field, f"cannot write the figure: {exc.strerror or exc}") from None
     return path
 
 
@@ -512,20 +513,8 @@ def plot_simulation(report: dict[str, Any]) -> Figure:
 def save_simulation_plot(report: dict[str, Any], path: str | Path, dpi: int = _DPI) -> Path:
     """Draw :func:`plot_simulation` and write it to ``path`` (.png, .pdf or .svg), atomically."""
     path = Path(path)
-    suffix = path.suffix.lower()
-    if suffix not in FORMATS:
-        raise InvalidInputError(str(path), "--plot", f"unsupported figure type {path.suffix or '(none)'!r}; "
-                                f"use one of {', '.join(FORMATS)}")
-    fig = plot_simulation(report)
-    tmp = path.with_name(path.name + ".tmp")
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(tmp, dpi=dpi, format=suffix[1:])
-        tmp.replace(path)
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        raise InvalidInputError(str(path), "-o", f"cannot write the figure: {exc.strerror or exc}") from None
-    return path
+    _check_suffix(path, "--plot")  # before drawing: a wrong name costs no figure
+    return _save_figure(plot_simulation(report), path, dpi, field="--plot")
 # --------------------------------------------------------------------------- guide paths
 
 GUIDE_COLOR = "#7b3fa0"
