@@ -74,7 +74,7 @@ class Fixed:
     com: np.ndarray
     time: np.ndarray
     forces: np.ndarray  # (4, K_milp, 3)
-    yaw: np.ndarray  # (n_slots + 1,)
+    yaw: np.ndarray  # (n_slots + 1,) yaw deviation from the reference at the slot boundaries, rad
     torque_scale: np.ndarray | None = None  # (4, 3) extra factor on each joint's torque limit (torque repair)
     torque_jacobians: np.ndarray | None = None  # (4, K, 3, 3) per-knot world-frame R·J(q) (torque repair)
 
