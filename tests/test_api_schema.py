@@ -5,8 +5,12 @@ versions) against ``gaitplan serve`` on 127.0.0.1, with small solver limits so
 that generated requests that do reach a worker stay cheap. Bounded by
 ``--max-examples`` per operation and ``--max-time``.
 
-``tests/schemathesis.toml`` declares the one 5xx that is an answer and not an
-error: ``/readyz``'s documented 503 while no worker is ready. It happens in
+``tests/schemathesis.toml`` declares the 5xx that are answers and not errors:
+``/readyz``'s documented 503 while no worker is ready, and the documented 503
+"queue full" (with Retry-After) of ``POST /v1/jobs`` and ``POST /v1/plans`` when
+their bounded queues are full, which the small queues here make happen whenever
+the generated jobs arrive faster than one worker finishes them (timing-dependent:
+a slower machine fills them sooner). It happens in
 this run because a generated job may ask for far more work than its time
 limit plus grace (64 footsteps at dt 0.005 s solve for about two minutes);
 the server stops it at its deadline and replaces the worker, as it must, and
@@ -51,7 +55,7 @@ def test_schemathesis_finds_no_server_error_and_no_schema_violation(tmp_path: Pa
     print(out)
     assert r.returncode == 0, out
     assert "passed" in out.lower() or "no issues found" in out.lower(), out
-    assert f"Configuration:    {CONFIG}" in out, out  # the /readyz exception above is in force, nothing more
+    assert f"Configuration:    {CONFIG}" in out, out  # the 503 exceptions above are in force, nothing more
     assert '"status": 500' not in log, log[-4000:]
     assert "Traceback" not in log, log[-4000:]
     assert '"msg": "worker died"' not in log, log[-4000:]  # a replaced worker, yes; a crashed one, never
