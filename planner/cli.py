@@ -251,10 +251,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
         _check_figure_path(args.plot, "--plot")
     with _solver_stdout_silenced():
         result = _interruptible(solve_plan, problem)
-    try:
-        result.write(out)
-    except OSError as exc:
-        raise InvalidInputError(str(out), "-o", f"cannot write the plan: {exc.strerror}") from None
+    _write_file(lambda: result.write(out), out, "plan")
     if args.plot is not None:
         from .plot import save_plot
 
@@ -343,10 +340,7 @@ def cmd_guide(args: argparse.Namespace) -> int:
               f"(search {time.perf_counter() - began:.2f} s)"
               + (f"; figure written to {args.plot}" if args.plot else ""))
         return EXIT_NO_PLAN
-    try:
-        guide.write(out)
-    except OSError as exc:
-        raise InvalidInputError(str(out), "-o", f"cannot write the guide: {exc.strerror}") from None
+    _write_file(lambda: guide.write(out), out, "guide")
     if args.plot is not None:
         from .plot import save_guide_plot
 
@@ -405,6 +399,14 @@ def cmd_verify(args: argparse.Namespace) -> int:
           f"terrain {terrain.name!r}")
     print(format_report(report))
     return EXIT_OK if report.passed else EXIT_NO_PLAN
+
+
+def _write_file(write: Callable[[], object], out: Path | str, what: str, flag: str = "-o") -> None:
+    """Run ``write``; a file that cannot be written is invalid input naming the file and the flag."""
+    try:
+        write()
+    except OSError as exc:
+        raise InvalidInputError(str(out), flag, f"cannot write the {what}: {exc.strerror}") from None
 
 
 def _check_figure_path(path: str, flag: str) -> None:
@@ -618,10 +620,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         [PROG, "bench", "--suite", args.suite, "--repeats", str(args.repeats), "--warmup", str(args.warmup)]
         + (["--time-limit", f"{args.time_limit:g}"] if args.time_limit is not None else [])
         + (["--only", args.only] if args.only else []) + ["--json", args.json] + (["--quick"] if args.quick else []))
-    try:
-        bench.write_json(report, out)
-    except OSError as exc:
-        raise InvalidInputError(str(out), "--json", f"cannot write the report: {exc.strerror}") from None
+    _write_file(lambda: bench.write_json(report, out), out, "report", "--json")
     print(bench.format_report(report))
     print(f"report written to {out}")
     return EXIT_OK

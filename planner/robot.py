@@ -877,6 +877,24 @@ def _grid(lower: np.ndarray, upper: np.ndarray, n: int) -> np.ndarray:
     return np.array(list(product(*axes)))
 
 
+def _separate(lo: np.ndarray, hi: np.ndarray, leg: str, nominal_foot: np.ndarray, com_offset: np.ndarray,
+              x_split: float, height: float) -> None:
+    """Cut a leg's box [lo, hi] (in place) by the separation rules: the foot stays on its own side
+    of the sagittal plane (``|y_base| >= _SAGITTAL_FRAC |nominal y_base|``), and front boxes stay
+    ahead of, hind boxes behind, the front/hind mid-point by ``_FRONT_HIND_GAP_FRAC h``."""
+    sx, sy = _LEG_SIGNS[leg]
+    y_min_base = _SAGITTAL_FRAC * abs(nominal_foot[1] + com_offset[1])
+    if sy > 0:
+        lo[1] = max(lo[1], y_min_base - com_offset[1])
+    else:
+        hi[1] = min(hi[1], -y_min_base - com_offset[1])
+    gap = _FRONT_HIND_GAP_FRAC * height
+    if sx > 0:
+        lo[0] = max(lo[0], x_split + gap)
+    else:
+        hi[0] = min(hi[0], x_split - gap)
+
+
 def _reach_box(
     kin: _LegKinematics,
     leg: str,
@@ -898,20 +916,7 @@ def _reach_box(
     work_hi = nominal_foot + work_half + np.array([0.0, 0.0, _WORK_UP_FRAC * height])
     lo = np.maximum(outer_lo, work_lo)
     hi = np.minimum(outer_hi, work_hi)
-    sx, sy = _LEG_SIGNS[leg]
-    # Own side of the sagittal plane (base frame y = 0).
-    y_nom_base = nominal_foot[1] + com_offset[1]
-    y_min_base = _SAGITTAL_FRAC * abs(y_nom_base)
-    if sy > 0:
-        lo[1] = max(lo[1], y_min_base - com_offset[1])
-    else:
-        hi[1] = min(hi[1], -y_min_base - com_offset[1])
-    # Front boxes ahead of, hind boxes behind the front/hind mid-point.
-    gap = _FRONT_HIND_GAP_FRAC * height
-    if sx > 0:
-        lo[0] = max(lo[0], x_split + gap)
-    else:
-        hi[0] = min(hi[0], x_split - gap)
+    _separate(lo, hi, leg, nominal_foot, com_offset, x_split, height)
     if np.any(lo > nominal_foot) or np.any(hi < nominal_foot):
         raise RobotError(
             source, "nominal", f"nominal foot of {leg} lies outside its admissible working box"
@@ -988,17 +993,7 @@ def _reach_polytope(
     work_hi = p0 + height * np.array(
         [_POLY_WORK_HALF_X_FRAC, _POLY_WORK_HALF_Y_FRAC, _POLY_WORK_UP_FRAC]
     )
-    sx, sy = _LEG_SIGNS[leg]
-    y_min_base = _SAGITTAL_FRAC * abs(p0[1] + com_offset[1])
-    if sy > 0:
-        work_lo[1] = max(work_lo[1], y_min_base - com_offset[1])
-    else:
-        work_hi[1] = min(work_hi[1], -y_min_base - com_offset[1])
-    gap = _FRONT_HIND_GAP_FRAC * height
-    if sx > 0:
-        work_lo[0] = max(work_lo[0], x_split + gap)
-    else:
-        work_hi[0] = min(work_hi[0], x_split - gap)
+    _separate(work_lo, work_hi, leg, p0, com_offset, x_split, height)
 
     def box_support(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         return np.maximum(A * lo, A * hi).sum(axis=1)
