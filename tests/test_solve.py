@@ -198,12 +198,12 @@ def test_payload_enters_the_dynamics_and_the_plan_file(tmp_path):
 
 
 def test_stage2_failure_returns_the_stage1_motion_marked_infeasible(monkeypatch):
-    import planner.solve as solve_module
+    from planner.stages import conic
 
     def failing_scp(model, fixed, problem):
-        return "infeasible", 1, float("inf"), 0.0, "conic stage (Clarabel) status infeasible (forced)", None
+        return conic.ScpResult("infeasible", 1, float("inf"), 0.0, "conic stage (Clarabel) status infeasible (forced)")
 
-    monkeypatch.setattr(solve_module, "_scp", failing_scp)
+    monkeypatch.setattr(conic, "run_scp", failing_scp)
     p = plan(make_problem("flat", "hyq", gait="trot", footsteps=4, goal=(0.1, 0.0)))
     assert p.status == "infeasible"
     assert "stage 2 failed" in p.message and "stage-1 (MILP) motion" in p.message and "not executable" in p.message
@@ -217,11 +217,11 @@ def test_stage2_failure_returns_the_stage1_motion_marked_infeasible(monkeypatch)
 @pytest.mark.parametrize(("terrain", "kw"), [("flat", dict(footsteps=4, goal=(0.1, 0.0))),
                                             ("exp3_stones", dict(footsteps=4, goal=(0.2, 0.0)))])
 def test_stage2_never_increases_constraint_violation(monkeypatch, terrain, kw):
-    import planner.solve as solve_module
+    from planner.stages import conic
 
     final = plan(make_problem(terrain, "hyq", gait="trot", **kw))
-    monkeypatch.setattr(solve_module, "_scp", lambda model, fixed, problem: (
-        "infeasible", 1, float("inf"), 0.0, "stage 2 skipped by the test", None))
+    monkeypatch.setattr(conic, "run_scp", lambda model, fixed, problem: conic.ScpResult(
+        "infeasible", 1, float("inf"), 0.0, "stage 2 skipped by the test"))
     stage1 = plan(make_problem(terrain, "hyq", gait="trot", **kw))
     assert final.verification is not None and stage1.verification is not None
     failed1 = {c.name for c in stage1.verification.failed()}

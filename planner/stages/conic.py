@@ -1,0 +1,181 @@
+"""Stage 2: Clarabel with every integer fixed.
+
+Exact friction cones, quadratic costs, and the bilinear angular dynamics
+k̇ = Σ (p − r) × λ by sequential linearization (SCP) until the exact residual is
+below ``RESIDUAL_TOL_FRACTION``·m·g·h; then, when needed, a force polish that
+re-solves the forces (and the body sway) for the fixed motion with the then
+linear, exact angular dynamics (:func:`planner.model.dynamics.polish_forces`).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import cvxpy as cp
+import numpy as np
+
+from ..model import dynamics
+from ..model.assemble import Model, build_model
+from ..model.context import Fixed, ModelContext
+from ..model.gait import Schedule
+from ..problem import Problem
+from .extract import interp, surface_index_per_knot, values
+
+RESIDUAL_TOL_FRACTION = 1e-3  # SCP stops when |k̇ − Σ(p−r)×λ| < this × m·g·h (N·m)
+FIRST_TRUST_RADIUS_M = 0.3  # trust region of footholds and CoM about the MILP motion, first SCP step
+TRUST_RADIUS_M = 0.05  # trust region of the following SCP steps (halved when progress stalls)
+POLISH_BELOW = math.inf  # try the force polish once the SCP residual is below this many tolerances
+
+
+@dataclass(frozen=True)
+class ScpResult:
+    """Outcome of the sequential linearization.
+
+    Attributes:
+        status: "optimal", a Clarabel status, "error" or "not_converged".
+        iterations: linearizations solved.
+        residual_nm: worst |k̇ − Σ (p − r) × λ| of the accepted motion, N·m (the polished
+            forces' when the polish ran).
+        seconds: Clarabel and polish time, s.
+        message: why it failed ("" when optimal).
+        polished: forces, margin, angular momentum, its rate (and sway) of the force polish,
+            or None when the SCP iterate itself is the plan.
+    """
+
+    status: str
+    iterations: int
+    residual_nm: float
+    seconds: float
+    message: str = ""
+    polished: dict[str, Any] | None = None
+
+
+@dataclass(frozen=True)
+class ConicStage:
+    """Stage 2 for one set of integer decisions: the solved model and its SCP outcome."""
+
+    model: Model
+    scp: ScpResult
+
+    @property
+    def ok(self) -> bool:
+        return self.scp.status == "optimal"
+
+    @property
+    def objective(self) -> float:
+        return float(self.model.problem.value) if self.ok else math.nan
+
+    def stats(self) -> dict[str, float]:
+        """Seconds of this solve (summed by the pipeline over repeated stage-2 solves)."""
+        prof = self.model.ctx.extra.get("conic_profile", {})
+        return {"conic_build_s": self.model.build_s, "conic_s": self.scp.seconds,
+                "conic_compile_s": prof.get("compile_s", 0.0), "conic_solve_s": prof.get("solver_s", 0.0),
+                "conic_polish_s": prof.get("polish_s", 0.0)}
+
+
+def solve_conic_stage(problem: Problem, schedule: Schedule, fixed: Fixed) -> ConicStage:
+    """Build stage 2 on the fine ``schedule`` for the integer decisions ``fixed`` and solve it."""
+    model = build_model(problem, "conic", schedule, fixed)
+    return ConicStage(model=model, scp=run_scp(model, fixed, problem))
+
+
+def add_stats(stats: dict[str, Any], stage: ConicStage) -> None:
+    """Add a stage-2 solve's seconds and results to ``stats`` (seconds are summed)."""
+    for key, value in stage.stats().items():
+        stats[key] = stats.get(key, 0.0) + value
+    stats.update(scp_iterations=stage.scp.iterations, angular_residual_max_nm=stage.scp.residual_nm,
+                 force_polish=stage.scp.polished is not None)
+    if stage.ok:
+        stats.update(objective_conic=stage.objective, objective=stage.objective)
+
+
+def normals_friction(ctx: ModelContext) -> tuple[np.ndarray, np.ndarray]:
+    """(4,K,3) normals and (4,K) friction coefficients of the surface under each foot."""
+    k = ctx.n_knots
+    normals = np.zeros((4, k, 3))
+    mu = np.zeros((4, k))
+    for leg in range(4):
+        idx = surface_index_per_knot(ctx, leg)
+        normals[leg] = np.array([ctx.surfaces[i].normal for i in idx])
+        mu[leg] = np.array([ctx.surfaces[i].friction for i in idx])
+    return normals, mu
+
+
+def run_scp(model: Model, fixed: Fixed, problem: Problem) -> ScpResult:
+    """Sequential linearization of the angular dynamics on Clarabel, then a force polish.
+
+    Once the residual is within ``POLISH_BELOW`` tolerances, the motion is
+    fixed and the forces are re-solved with the then linear, exact angular dynamics
+    (:func:`planner.model.dynamics.polish_forces`); when that succeeds the residual is the
+    solver's precision.
+    """
+    ctx = model.ctx
+    sch = ctx.schedule
+    o = problem.options
+    m = ctx.mass
+    tol = RESIDUAL_TOL_FRACTION * m * 9.81 * problem.robot.com_height_m
+    com0 = interp(sch.time, fixed.time, fixed.com)
+    contact = np.asarray(ctx.contact)
+    forces0 = [(interp(sch.time, fixed.time, fixed.forces[leg]) * contact[:, leg:leg + 1]) for leg in range(4)]
+    assert ctx.initial_feet is not None
+    fh_all = np.vstack([ctx.initial_feet, fixed.footholds])
+    feet0 = [fh_all[sch.foothold_at[leg]] for leg in range(4)]
+    dynamics.set_linearization(ctx, feet0, com0, forces0, fixed.footholds)
+    rho = ctx.params["trust_radius"]
+    # the first linearization is about the coarse MILP motion, which the fine grid's kinematics
+    # may not admit within the working radius: a wide first step, then the working radius
+    rho.value = FIRST_TRUST_RADIUS_M
+    normals, mu = normals_friction(ctx)
+    line_support = bool(np.any(np.sum(contact > 0.5, axis=1) <= 2))
+    solve_s = 0.0
+    worst = math.inf
+    best_worst = math.inf
+    it = 0
+    for it in range(1, o.scp_iterations + 1):
+        t0 = time.perf_counter()
+        try:
+            model.problem.solve(solver="CLARABEL", ignore_dpp=True)
+        except cp.error.SolverError as exc:
+            solve_s += time.perf_counter() - t0
+            return ScpResult("error", it, worst, solve_s, f"Clarabel failed: {exc}")
+        solve_s += time.perf_counter() - t0
+        prof = ctx.extra.setdefault("conic_profile", {"compile_s": 0.0, "solver_s": 0.0, "polish_s": 0.0})
+        prof["compile_s"] += float(getattr(model.problem, "compilation_time", None) or 0.0)
+        if model.problem.solver_stats is not None and model.problem.solver_stats.solve_time is not None:
+            prof["solver_s"] += float(model.problem.solver_stats.solve_time)
+        if model.problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+            return ScpResult(model.problem.status, it, worst, solve_s,
+                             f"conic stage (Clarabel) status {model.problem.status} at linearization {it}")
+        vals = values(ctx)
+        feet = [vals["feet"][leg] for leg in range(4)]
+        forces = [vals["forces"][leg] for leg in range(4)]
+        exact = dynamics.exact_rate(feet, vals["com"], forces)
+        worst = float(np.max(np.abs(np.asarray(ctx.ang_rate.value) - exact)))
+        # with two stance feet or fewer no force can make a moment about the line through them, so
+        # a residual there, however small, leaves the motion without any equilibrium force: polish
+        if worst < tol and not line_support:
+            return ScpResult("optimal", it, worst, solve_s)
+        if worst < POLISH_BELOW * tol or it == o.scp_iterations:
+            t0 = time.perf_counter()
+            orientation = {"yaw_deviation_nodes": vals["yaw_deviation_nodes"], "tilt": vals["tilt"],
+                           "cos_nodes": np.asarray(ctx.cos_nodes.value), "sin_nodes": np.asarray(ctx.sin_nodes.value)}
+            pol = dynamics.polish_forces(ctx, feet, vals["com"], vals["acc"], normals, mu, orientation,
+                                         sway=line_support)
+            solve_s += time.perf_counter() - t0
+            ctx.extra["conic_profile"]["polish_s"] += time.perf_counter() - t0
+            if pol is not None:
+                res = float(np.max(np.abs(pol["rate"] - dynamics.exact_rate(feet, vals["com"], list(pol["forces"])))))
+                return ScpResult("optimal", it, res, solve_s, polished=pol)
+        if it == 1:
+            rho.value = TRUST_RADIUS_M
+        elif worst > 0.7 * best_worst:
+            rho.value = max(0.005, float(rho.value) * 0.5)
+        best_worst = min(best_worst, worst)
+        dynamics.set_linearization(ctx, feet, vals["com"], forces, vals["footholds"][4:])
+    return ScpResult("not_converged", it, worst, solve_s, (
+        f"angular dynamics did not converge in {it} linearizations (residual {worst:.3g} N·m, "
+        f"tolerance {tol:.3g} N·m), and no force distribution with exact angular dynamics exists "
+        "for the last motion"))

@@ -1,0 +1,89 @@
+"""Stage 1: the MILP on HiGHS (gait matrix, surface assignment, yaw segments).
+
+:func:`solve_milp_stage` solves a built stage-1 model through
+:mod:`planner.highs_milp` (relax-and-round MIP start, then branch and bound) and
+returns a :class:`MilpStage`; :func:`fixed_from_milp` reads the integer
+decisions (and the continuous motion, the conic stage's first linearization
+point) out of the solved model.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..highs_milp import solve_milp
+from ..model.assemble import Model
+from ..model.context import Fixed, ModelContext
+from ..model.rounding import mip_start
+from ..problem import Problem
+
+
+@dataclass(frozen=True)
+class MilpStage:
+    """Outcome of stage 1.
+
+    Attributes:
+        status: optimal | improve_limit | timeout_with_plan | timeout | infeasible | error: ...
+        objective: MILP objective (nan without a plan).
+        mip_gap: relative gap HiGHS reports.
+        seconds: compile + MIP start + branch and bound, s.
+        profile: per-part seconds and counts for ``Plan.stats`` (milp_compile_s, milp_start_s,
+            milp_solve_s, milp_nodes, objective_mip_start).
+        fixed: the integer decisions for stage 2 (None without a plan).
+    """
+
+    status: str
+    objective: float
+    mip_gap: float
+    seconds: float
+    profile: dict[str, Any] = field(default_factory=dict)
+    fixed: Fixed | None = None
+
+    @property
+    def has_plan(self) -> bool:
+        return self.fixed is not None
+
+
+def solve_milp_stage(model: Model, problem: Problem) -> MilpStage:
+    """Solve the stage-1 model ``model`` with the options of ``problem``."""
+    o = problem.options
+    res = solve_milp(model.problem, time_limit_s=float(o.time_limit_s), mip_rel_gap=float(o.mip_gap),
+                     mip_abs_gap=float(o.mip_abs_gap), rounding=mip_start(model.ctx),
+                     improve_limit_s=o.milp_improve_s)
+    profile = {"milp_compile_s": res.compile_s, "milp_start_s": res.start_s, "milp_solve_s": res.solve_s,
+               "milp_nodes": res.nodes, "objective_mip_start": res.start_objective}
+    has_plan = res.status in ("optimal", "improve_limit", "timeout_with_plan")
+    return MilpStage(status=res.status, objective=res.objective, mip_gap=res.mip_gap,
+                     seconds=res.compile_s + res.start_s + res.solve_s, profile=profile,
+                     fixed=fixed_from_milp(model.ctx) if has_plan else None)
+
+
+def fixed_from_milp(ctx: ModelContext) -> Fixed:
+    sch = ctx.schedule
+    swing = (np.round(np.asarray(ctx.swing.value)).astype(float) if ctx.is_free()
+             else np.asarray(sch.swing_const, float))
+    cand = ctx.extra["candidates"]
+    if ctx.region_choice is not None:
+        h = np.asarray(ctx.region_choice.value)
+        var_surf = np.array([c[int(np.argmax(h[i, c]))] for i, c in enumerate(cand)], dtype=int)
+    else:
+        var_surf = np.array([c[0] for c in cand], dtype=int)
+    fh = np.asarray(ctx.footholds.value)
+    # map MILP footholds (per step, or per leg and slot in the free gait) to the stage-2 steps
+    surf2, fh2 = [], []
+    for j in range(sch.n_slots):
+        for leg in range(4):
+            if swing[j, leg] > 0.5:
+                idx = int(sch.after[j + 1, leg])
+                surf2.append(var_surf[idx - 4])
+                fh2.append(fh[idx])
+    segs = None
+    if ctx.yaw_segment_choice is not None:
+        segs = np.argmax(np.asarray(ctx.yaw_segment_choice.value), axis=1)
+    return Fixed(swing=swing, surfaces=np.array(surf2, dtype=int), yaw_segments=segs,
+                 footholds=np.array(fh2).reshape(-1, 3), com=np.asarray(ctx.com.value),
+                 time=sch.time.copy(), forces=np.stack([np.asarray(f.value) for f in ctx.forces]),
+                 yaw=np.asarray(ctx.yaw_deviation_nodes.value))

@@ -1,0 +1,102 @@
+"""Verification of a stage-2 plan, with torque repair.
+
+The model's torque limits use each leg's nominal Jacobian. When the verifier's
+exact torques J(q)ᵀf at the plan's IK configurations exceed a limit (and
+nothing else fails), stage 2 runs again with the same integers and each stance
+knot's Jacobian at the last plan's IK configuration; after two such rounds the
+joints still over their limit get a smaller share of it.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from ..body_reference import rotation_zyx
+from ..model.context import Fixed
+from ..model.gait import Schedule
+from ..plan import LEGS, Plan
+from ..problem import Problem
+from ..verify import Verification, verify
+from . import conic
+from .extract import extract_plan
+
+TORQUE_REPAIR_ROUNDS = 4  # stage-2 re-solves with tightened joint torque limits after a torque failure
+TORQUE_REPAIR_TARGET = 0.97  # a repaired joint aims at this fraction of its URDF torque limit
+
+
+@dataclass(frozen=True)
+class Verified:
+    """A plan, its verification report and the stage-2 solve it came from."""
+
+    plan: Plan
+    report: Verification
+    stage: conic.ConicStage
+    repairs: int
+
+
+def verify_with_repair(problem: Problem, plan: Plan, stage: conic.ConicStage, schedule: Schedule,
+                       fixed: Fixed, stats: dict[str, Any]) -> Verified:
+    """Verify ``plan``; on a torque-only failure re-solve stage 2 with exact Jacobians.
+
+    ``stats`` gains ``verify_s`` (all verifications) and the stage-2 seconds of the repairs.
+    """
+    t0 = time.perf_counter()
+    report = verify(plan, problem.terrain, problem.robot)
+    stats["verify_s"] = time.perf_counter() - t0
+    repairs = 0
+    scale = np.ones((4, 3))
+    while (not report.passed and {c.name for c in report.failed()} == {"joint_torque"}
+           and repairs < TORQUE_REPAIR_ROUNDS):
+        repairs += 1
+        ratios, jacobians = exact_torques(problem, plan)
+        if repairs > 2:  # the Jacobians alone did not do it: shrink the joints still over
+            scale = scale * np.minimum(1.0, TORQUE_REPAIR_TARGET / np.maximum(ratios, 1e-9))
+        fixed = replace(fixed, torque_scale=scale, torque_jacobians=jacobians)
+        again = conic.solve_conic_stage(problem, schedule, fixed)
+        conic.add_stats(stats, again)
+        if not again.ok:
+            break
+        stage = again
+        plan = extract_plan(problem, stage.model.ctx, plan.status, plan.message, stats, stage.scp.polished)
+        t0 = time.perf_counter()
+        report = verify(plan, problem.terrain, problem.robot)
+        stats["verify_s"] += time.perf_counter() - t0
+    return Verified(plan=plan, report=report, stage=stage, repairs=repairs)
+
+
+def exact_torques(problem: Problem, plan_: Plan) -> tuple[np.ndarray, np.ndarray]:
+    """Exact joint torques of a plan: ratios and per-knot torque maps.
+
+    Returns ((4, 3) largest |J(q)ᵀ f| / τ_max per leg and joint over the stance knots,
+    (4, K, 3, 3) world-frame maps M_k = R_k J(q_k) with τ_k = M_kᵀ f_k), q_k from URDF IK
+    of the plan's foot position relative to the CoM in the body's frame R_k (roll, pitch, yaw).
+    """
+    rob = problem.robot
+    tr = plan_.trajectory
+    assert tr is not None
+    k_total = len(tr.time)
+    ratios = np.zeros((4, 3))
+    maps = np.zeros((4, k_total, 3, 3))
+    rpy = tr.orientation_rpy()
+    rots = rotation_zyx(rpy[:, 2], rpy[:, 1], rpy[:, 0])
+    com = np.asarray(tr.com)
+    for leg, name in enumerate(LEGS):
+        tau_max = np.asarray(rob.torque_limits_nm[leg], float)
+        contact = np.asarray(tr.contact[name], bool)
+        feet = np.asarray(tr.feet[name])
+        forces = np.asarray(tr.forces[name])
+        for k in range(k_total):
+            rz = rots[k]
+            if not contact[k]:
+                maps[leg, k] = rz @ np.asarray(rob.foot_jacobians[leg])
+                continue
+            q, _ = rob.leg_ik(name, rz.T @ (feet[k] - com[k]))
+            jac = rob.leg_jacobian(name, q)
+            maps[leg, k] = rz @ jac
+            tau = jac.T @ (rz.T @ forces[k])
+            ratios[leg] = np.maximum(ratios[leg], np.abs(tau) / tau_max)
+    return ratios, maps
