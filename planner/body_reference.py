@@ -260,3 +260,45 @@ def reference_pose(terrain: Terrain, robot: Robot, start_xy: np.ndarray, start_y
     tilt = np.sqrt(1.0 + gx**2 + gy**2)
     height = base + float(robot.com_height_m) * tilt
     return BodyReference(time_s=t, xy_m=xy, yaw_rad=yaw, pitch_rad=pitch, roll_rad=roll, com_height_m=height)
+
+
+def sample_reference(ref: BodyReference, times_s: np.ndarray) -> BodyReference:
+    """``ref`` at ``times_s`` (linear interpolation, held at its first and last pose)."""
+    t = np.asarray(times_s, float)
+    src = np.asarray(ref.time_s, float)
+
+    def at(v: np.ndarray) -> np.ndarray:
+        return np.interp(t, src, np.asarray(v, float))
+
+    xy = np.column_stack([at(ref.xy_m[:, 0]), at(ref.xy_m[:, 1])])
+    return BodyReference(time_s=t, xy_m=xy, yaw_rad=at(ref.yaw_rad), pitch_rad=at(ref.pitch_rad),
+                         roll_rad=at(ref.roll_rad), com_height_m=at(ref.com_height_m))
+
+
+def start_at_orientation(ref: BodyReference, rpy_rad: np.ndarray, blend_s: float) -> BodyReference:
+    """``ref`` moved to start at the orientation ``rpy_rad`` (roll, pitch, yaw) at time 0.
+
+    The difference at time 0 fades out by a smoothstep over ``blend_s`` seconds (no rate at
+    time 0 from the blend itself); the yaw difference is taken the shortest way round and
+    the yaw stays continuous.
+    """
+    t = np.asarray(ref.time_s, float)
+    u = np.clip(t / max(blend_s, 1e-9), 0.0, 1.0)
+    fade = 1.0 - (3 * u**2 - 2 * u**3)
+    i0 = int(np.argmin(t))
+    d_roll = float(rpy_rad[0] - ref.roll_rad[i0])
+    d_pitch = float(rpy_rad[1] - ref.pitch_rad[i0])
+    d_yaw = wrap_angle(float(rpy_rad[2] - ref.yaw_rad[i0]))
+    shift = float(rpy_rad[2]) - float(ref.yaw_rad[i0]) - d_yaw  # a whole number of turns: the state's branch
+    return BodyReference(time_s=t, xy_m=ref.xy_m, yaw_rad=np.asarray(ref.yaw_rad) + d_yaw * fade + shift,
+                         pitch_rad=np.asarray(ref.pitch_rad) + d_pitch * fade,
+                         roll_rad=np.asarray(ref.roll_rad) + d_roll * fade, com_height_m=ref.com_height_m)
+
+
+def reference_from_trajectory(time_s: np.ndarray, com_m: np.ndarray, yaw_rad: np.ndarray, pitch_rad: np.ndarray,
+                              roll_rad: np.ndarray) -> BodyReference:
+    """A reference that follows a planned motion (e.g. the rest of a previous plan)."""
+    com = np.asarray(com_m, float)
+    return BodyReference(time_s=np.asarray(time_s, float), xy_m=com[:, :2], yaw_rad=np.asarray(yaw_rad, float),
+                         pitch_rad=np.asarray(pitch_rad, float), roll_rad=np.asarray(roll_rad, float),
+                         com_height_m=com[:, 2])

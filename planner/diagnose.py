@@ -22,8 +22,14 @@ def _poly(s) -> Polygon:  # type: ignore[no-untyped-def]
     return Polygon(np.asarray(v)[:, :2])
 
 
+STATE_FOOT_TOLERANCE_M = 0.02  # a stance foot of a start state is this close to a surface's plane
+
+
 def start_stance(problem) -> str | None:  # type: ignore[no-untyped-def]
     from .model.kinematics import rot2
+
+    if problem.start_state is not None:
+        return _state_support(problem)
 
     rob = problem.robot
     nom = np.asarray(rob.nominal_feet_m)[:, :2]
@@ -33,6 +39,24 @@ def start_stance(problem) -> str | None:  # type: ignore[no-untyped-def]
             return (f"start stance not on any surface: in its nominal stance at start "
                     f"{tuple(round(v, 3) for v in problem.start.xy)} the {leg} foot would be at "
                     f"({x:.2f}, {y:.2f}), over no surface; move the start")
+    return None
+
+
+def _state_support(problem) -> str | None:  # type: ignore[no-untyped-def]
+    """Stance feet of a start state on a surface, swing targets over one."""
+    state = problem.start_state
+    feet = state.feet
+    targets = feet if state.swing_targets_m is None else np.asarray(state.swing_targets_m, float)
+    for leg, name in enumerate(LEGS):
+        p = feet[leg] if state.in_stance[leg] else targets[leg]
+        what = "stance foot" if state.in_stance[leg] else "swing target"
+        under = problem.terrain.surfaces_under(float(p[0]), float(p[1]))
+        if not under:
+            return (f"start state: the {name} {what} at ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) is over no surface")
+        gap = min(abs(float(s.height_at(float(p[0]), float(p[1]))) - float(p[2])) for s in under)
+        if gap > STATE_FOOT_TOLERANCE_M:
+            return (f"start state: the {name} {what} at ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) is {100 * gap:.1f} cm "
+                    f"from the surface under it (at most {100 * STATE_FOOT_TOLERANCE_M:.0f} cm)")
     return None
 
 

@@ -9,11 +9,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from .errors import InvalidInputError
 from .robot import Robot, load_robot
 from .terrain import Pose2D, Terrain, load_terrain
+
+if TYPE_CHECKING:
+    from .body_reference import BodyReference
+    from .state import StartState
 
 GAITS: tuple[str, ...] = ("walk", "trot", "free")
 
@@ -127,6 +131,13 @@ class Problem:
         goal: goal pose of the CoM.
         gait: "walk", "trot" or "free".
         options: planner options.
+        start_state: the robot's state to plan from (:class:`planner.state.StartState`;
+            None: standing at rest in the nominal stance at ``start``). With a state,
+            ``start`` is its CoM position and yaw.
+        reference: the body's reference pose over time (a
+            :class:`planner.body_reference.BodyReference` whose ``time_s`` starts at 0; None:
+            computed from the terrain, the start and the goal). Replanning passes the previous
+            plan's orientation, a guide path its own.
     """
 
     terrain: Terrain
@@ -135,6 +146,15 @@ class Problem:
     goal: Pose2D
     gait: str
     options: Options
+    start_state: StartState | None = None
+    reference: BodyReference | None = None
+
+    def start_record(self) -> dict[str, Any]:
+        """The plan's ``start`` field: CoM xy and yaw, and the state planned from (if any)."""
+        out: dict[str, Any] = {"xy": list(self.start.xy), "yaw": self.start.yaw}
+        if self.start_state is not None:
+            out["state"] = self.start_state.to_dict()
+        return out
 
     def with_options(self, **changes: Any) -> Problem:
         return replace(self, options=replace(self.options, **changes))
@@ -142,7 +162,7 @@ class Problem:
     def __repr__(self) -> str:
         return (f"Problem(terrain={self.terrain.name!r}, robot={self.robot.name!r}, "
                 f"gait={self.gait!r}, start={self.start.xy}, goal={self.goal.xy}, "
-                f"footsteps={self.options.footsteps})")
+                f"footsteps={self.options.footsteps}, from_state={self.start_state is not None})")
 
 
 def _pose(value: Any, field_name: str) -> Pose2D:
@@ -172,6 +192,8 @@ def make_problem(
     goal: Any = None,
     gait: str | None = None,
     options: Options | None = None,
+    start_state: Any = None,
+    reference: BodyReference | None = None,
     **option_overrides: Any,
 ) -> Problem:
     """Build a Problem; missing pieces come from the terrain's ``task``.
@@ -182,6 +204,9 @@ def make_problem(
         start, goal: Pose2D, (x, y[, yaw]) or {"xy": [x, y], "yaw": yaw}.
         gait: "walk", "trot" or "free" (default: the task's gait, else "walk").
         options: Options; keyword overrides are applied on top (e.g. footsteps=8).
+        start_state: plan from this state (a :class:`planner.state.StartState` or its dict
+            form; walk and trot); ``start`` is then taken from it.
+        reference: the body's reference pose over time (see :class:`Problem`).
     """
     terr = terrain if isinstance(terrain, Terrain) else load_terrain(terrain)
     task = terr.task
@@ -207,8 +232,14 @@ def make_problem(
             raise InvalidInputError("<arguments>", ", ".join(sorted(unknown)), "unknown option")
         opts = replace(opts, **option_overrides)
     _check_options(opts, g)
+    state = None
+    if start_state is not None:
+        from .state import start_state_from
+
+        state = start_state_from(start_state, g)
+        start_v = Pose2D(xy=(state.com_m[0], state.com_m[1]), yaw=state.yaw_rad)
     return Problem(terrain=terr, robot=rob, start=_pose(start_v, "start"), goal=_pose(goal_v, "goal"),
-                   gait=g, options=opts)
+                   gait=g, options=opts, start_state=state, reference=reference)
 
 
 def _check_options(o: Options, gait: str) -> None:

@@ -30,7 +30,7 @@ from .body_reference import total_turn_rad
 from .model.assemble import build_model, count, reach_estimates, setup
 from .model.context import ModelContext
 from .model.gait import build_schedule, default_durations, make_timing, slot_count
-from .plan import Plan
+from .plan import LEGS, Plan
 from .problem import Problem
 from .stages import conic
 from .stages.extract import extract_plan, stage1_motion_plan
@@ -53,6 +53,26 @@ def _durations(problem: Problem) -> tuple[float, float, float]:
         return max(dt, round(t / dt) * dt)
 
     return snap(swing_s), snap(shift_s), snap(final_s)
+
+
+def first_slot(problem: Problem, swing_s: float, shift_s: float) -> tuple[tuple[float, float] | None, int]:
+    """((support s, swing s) left of the first slot or None for a full one, gait phase) of a plan.
+
+    From a state with a foot in swing the plan starts in that slot's swing; from a standing
+    state, with what is left of its support phase (at least one knot).
+    """
+    state = problem.start_state
+    if state is None:
+        return None, 0
+    dt = problem.options.dt
+
+    def snap(t: float) -> float:
+        return max(dt, round(t / dt) * dt)
+
+    if state.swinging:
+        return (0.0, snap(state.swing_remaining_s)), state.gait_phase
+    left = shift_s if state.shift_remaining_s is None else state.shift_remaining_s
+    return (snap(left), swing_s), state.gait_phase
 
 
 def choose_footsteps(problem: Problem) -> int:
@@ -80,7 +100,7 @@ def _empty_plan(problem: Problem, status: str, message: str, footsteps: int,
                 gait=problem.gait,
                 terrain=problem.terrain.name, dt=problem.options.dt, footsteps=(), trajectory=None,
                 stats={**stats, "footsteps": footsteps},
-                start={"xy": list(problem.start.xy), "yaw": problem.start.yaw},
+                start=problem.start_record(),
                 goal={"xy": list(problem.goal.xy), "yaw": problem.goal.yaw})
 
 
@@ -120,8 +140,10 @@ def _plan_with(problem: Problem, footsteps: int, t_start: float) -> Plan:
     if msg:
         return _empty_plan(problem, "infeasible", msg, footsteps, stats, t_start)
     swing_s, shift_s, final_s = _durations(problem)
-    fine = make_timing(swing_s, shift_s, final_s, o.dt, None)
-    sched1 = build_schedule(problem.gait, footsteps, make_timing(swing_s, shift_s, final_s, o.dt, o.milp_swing_knots))
+    first, phase = first_slot(problem, swing_s, shift_s)
+    fine = make_timing(swing_s, shift_s, final_s, o.dt, None, first)
+    sched1 = build_schedule(problem.gait, footsteps,
+                            make_timing(swing_s, shift_s, final_s, o.dt, o.milp_swing_knots, first), phase=phase)
     # pre-checks on a context without building the model
     probe = ModelContext(problem=problem, schedule=sched1, stage="milp")
     setup(probe)
@@ -135,7 +157,8 @@ def _plan_with(problem: Problem, footsteps: int, t_start: float) -> Plan:
     attempts = (o.milp_swing_knots, o.milp_swing_knots + 1)
     for attempt, knots in enumerate(attempts):
         if attempt:
-            sched1 = build_schedule(problem.gait, footsteps, make_timing(swing_s, shift_s, final_s, o.dt, knots))
+            sched1 = build_schedule(problem.gait, footsteps,
+                                    make_timing(swing_s, shift_s, final_s, o.dt, knots, first), phase=phase)
         m1 = build_model(problem, "milp", sched1)
         if "no_candidate" in m1.ctx.extra:
             return _empty_plan(problem, "infeasible", "some footstep has no surface within reach: the terrain "
@@ -156,7 +179,7 @@ def _plan_with(problem: Problem, footsteps: int, t_start: float) -> Plan:
         if milp.fixed is None:
             return _empty_plan(problem, "infeasible", f"MILP stage failed: {milp.status}", footsteps, stats, t_start)
         fixed = milp.fixed
-        sched2 = build_schedule(problem.gait, footsteps, fine, swing_matrix=fixed.swing)
+        sched2 = build_schedule(problem.gait, footsteps, fine, swing_matrix=fixed.swing, phase=phase)
         stage2 = conic.solve_conic_stage(problem, sched2, fixed)
         conic.add_stats(stats, stage2)
         if stage2.ok:
@@ -213,3 +236,148 @@ def _infeasible_reason(problem: Problem, footsteps: int, tried: list[int] | None
     return (f"no plan with {counts} satisfies the kinematic, friction and torque limits "
             f"on this terrain for {problem.robot.name} ({problem.gait} gait); try more footsteps, "
             "another gait, or check that consecutive surfaces are within one step")
+
+
+REPLAN_SAME_GOAL_M = 0.1  # a replan whose goal moved less than this keeps the previous plan's orientation
+REPLAN_SAME_GOAL_YAW_RAD = 0.05  # ... and whose goal yaw moved less than this
+
+
+def replan(previous: Plan, at_time_s: float, goal: Any = None, terrain: Any = None, **options: Any) -> Plan:
+    """Plan again from the state of ``previous`` at ``at_time_s`` (its nearest knot).
+
+    Args:
+        previous: a plan with motion (walk or trot).
+        at_time_s: time in ``previous`` to plan from, s; rounded to its nearest knot, and the new
+            plan's time 0 is that knot (``stats.replan_from_s``).
+        goal: new goal as (x, y) or (x, y, yaw) (default: the previous goal).
+        terrain: a Terrain, file or bundled name (default: the terrain named in the plan).
+        **options: :class:`planner.problem.Options` fields (``footsteps`` defaults to the
+            footsteps ``previous`` had left; ``dt`` and ``payload_kg`` to its own); ``robot``
+            overrides the robot named in the plan.
+
+    The previous plan's remaining contact sequence and surfaces, shifted to the new start,
+    are tried first with the integers fixed (only the conic stage runs); the MILP runs when
+    that candidate is not a verified plan (or the footstep count or terrain differs).
+    ``stats.replan_path`` says which: ``fixed_integers`` or ``milp`` (with
+    ``stats.replan_reason``).
+    """
+    from .body_reference import reference_from_trajectory, reference_pose
+    from .errors import InvalidInputError
+    from .problem import make_problem
+    from .state import state_at
+    from .terrain import load_terrain
+
+    t_start = time.perf_counter()
+    state, t_cut = state_at(previous, at_time_s)
+    if terrain is None:
+        try:
+            terrain = load_terrain(previous.terrain)
+        except Exception as exc:  # a user terrain is named in the plan, not stored in it
+            raise InvalidInputError("<previous plan>", "terrain", f"{previous.terrain!r} cannot be loaded "
+                                    f"({exc}); pass the terrain") from None
+    robot = options.pop("robot", None) or previous.robot_name
+    remaining = sorted((s for s in previous.footsteps if s.touchdown > t_cut + 1e-9),
+                       key=lambda s: (s.touchdown, LEGS.index(s.leg)))
+    multiple = 2 if previous.gait == "trot" else 1
+    default_steps = len(remaining) if remaining else 4
+    default_steps = int(math.ceil(default_steps / multiple) * multiple)
+    options.setdefault("footsteps", default_steps)
+    options.setdefault("dt", previous.dt)
+    options.setdefault("payload_kg", previous.payload_kg)
+    goal_v = goal if goal is not None else previous.goal
+    tr = previous.trajectory
+    assert tr is not None
+    k_cut = int(np.argmin(np.abs(np.asarray(tr.time) - t_cut)))
+    base = make_problem(terrain, robot, goal=goal_v, gait=previous.gait, start_state=state, **options)
+    old_goal = np.asarray(previous.goal.get("xy", base.goal.xy), float)
+    same_goal = (float(np.linalg.norm(np.asarray(base.goal.xy) - old_goal)) < REPLAN_SAME_GOAL_M
+                 and abs(_wrap(base.goal.yaw - float(previous.goal.get("yaw", base.goal.yaw))))
+                 < REPLAN_SAME_GOAL_YAW_RAD)
+    problem = base
+    if same_goal:  # follow the previous plan's heading (a turn under way keeps its rate at the cut)
+        rpy = tr.orientation_rpy()
+        t = np.asarray(tr.time)[k_cut:] - t_cut
+        last_touchdown = max((s.touchdown for s in remaining), default=t_cut) - t_cut
+        swing_s, shift_s, _ = _durations(base)
+        # roll and pitch from the terrain (the previous plan's sway is its own freedom, not a
+        # reference), the yaw of the previous plan
+        terrain_ref = reference_pose(base.terrain, base.robot, np.asarray(base.start.xy), base.start.yaw,
+                                     np.asarray(base.goal.xy), base.goal.yaw, t, max(last_touchdown, swing_s),
+                                     swing_s + shift_s)
+        problem = replace(base, reference=reference_from_trajectory(
+            t, np.asarray(tr.com)[k_cut:], rpy[k_cut:, 2], terrain_ref.pitch_rad, terrain_ref.roll_rad))
+    info: dict[str, Any] = {"replan_from_s": t_cut, "replan_previous_footsteps_left": len(remaining)}
+    reason = _fixed_integer_replan_blocker(problem, previous, remaining)
+    if reason is None:
+        result = _replan_fixed(problem, previous, k_cut, remaining, t_start)
+        if result.status in ("optimal", "feasible"):
+            return replace(result, stats={**result.stats, **info, "replan_path": "fixed_integers",
+                                          "total_s": time.perf_counter() - t_start})
+        reason = f"the previous contacts, shifted, give no verified plan: {result.message}"
+    result = _plan_with(problem, int(problem.options.footsteps or default_steps), t_start)
+    return replace(result, stats={**result.stats, **info, "replan_path": "milp", "replan_reason": reason,
+                                  "total_s": time.perf_counter() - t_start})
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def _fixed_integer_replan_blocker(problem: Problem, previous: Plan, remaining: list[Any]) -> str | None:
+    """Why the previous plan's contacts cannot be reused as they are (None: they can)."""
+    if not remaining:
+        return "the previous plan has no footsteps left"
+    if int(problem.options.footsteps or 0) != len(remaining):
+        return f"{problem.options.footsteps} footsteps asked, the previous plan had {len(remaining)} left"
+    ids = {s.id for s in problem.terrain.surfaces}
+    missing = sorted({s.surface for s in remaining} - ids)
+    if missing:
+        return f"surface {missing[0]!r} of the previous plan is not in the terrain"
+    return None
+
+
+def _replan_fixed(problem: Problem, previous: Plan, k_cut: int, remaining: list[Any], t_start: float) -> Plan:
+    """Stage 2 alone, with the previous plan's remaining contacts and surfaces as the integers."""
+    from .model.context import Fixed
+    from .model.gait import fixed_gait_matrix
+
+    o = problem.options
+    footsteps = len(remaining)
+    stats: dict[str, Any] = {"footsteps": footsteps}
+    msg = diagnose.start_stance(problem)
+    if msg:
+        return _empty_plan(problem, "infeasible", msg, footsteps, stats, t_start)
+    swing_s, shift_s, final_s = _durations(problem)
+    first, phase = first_slot(problem, swing_s, shift_s)
+    swing = fixed_gait_matrix(problem.gait, footsteps, phase)
+    sched2 = build_schedule(problem.gait, footsteps, make_timing(swing_s, shift_s, final_s, o.dt, None, first),
+                            swing_matrix=swing, phase=phase)
+    # the stage-2 footholds in schedule order (slot by slot, legs in order within a slot)
+    order = [(j, leg) for j in range(sched2.n_slots) for leg in range(4) if swing[j, leg] > 0.5]
+    legs_of_steps = [LEGS.index(s.leg) for s in remaining]
+    if [leg for _, leg in order] != legs_of_steps:
+        return _empty_plan(problem, "infeasible", "the previous plan's remaining steps do not follow the gait's "
+                           "order", footsteps, stats, t_start)
+    index = {s.id: i for i, s in enumerate(problem.terrain.surfaces)}
+    tr = previous.trajectory
+    assert tr is not None
+    t_old = np.asarray(tr.time)[k_cut:] - float(np.asarray(tr.time)[k_cut])
+    fixed = Fixed(swing=swing, surfaces=np.array([index[s.surface] for s in remaining], dtype=int),
+                  yaw_segments=None, footholds=np.array([s.position for s in remaining], float),
+                  com=np.asarray(tr.com)[k_cut:], time=t_old,
+                  forces=np.stack([np.asarray(tr.forces[name])[k_cut:] for name in LEGS]),
+                  yaw=np.zeros(sched2.n_slots + 1))
+    stage2 = conic.solve_conic_stage(problem, sched2, fixed)
+    conic.add_stats(stats, stage2)
+    stats.update(slots=sched2.n_slots, milp_s=0.0)
+    if not stage2.ok:
+        return _empty_plan(problem, "infeasible", stage2.scp.message, footsteps, stats, t_start)
+    result = extract_plan(problem, stage2.model.ctx, "feasible", "", stats, stage2.scp.polished)
+    stats["plan_s"] = time.perf_counter() - t_start
+    if o.verify:
+        checked = verify_with_repair(problem, result, stage2, sched2, fixed, stats)
+        if not checked.report.passed:
+            bad = ", ".join(c.name for c in checked.report.failed())
+            return _empty_plan(problem, "infeasible", f"failed verification ({bad})", footsteps, stats, t_start)
+        result = checked.plan.with_verification(checked.report)
+    return replace(result, stats={**stats, "total_s": time.perf_counter() - t_start})

@@ -26,6 +26,10 @@ plan_structure              yes  0 problems: trajectory present, array shapes pr
                                  footstep's surface exists. Without a
                                  trajectory, with inconsistent arrays or for
                                  another robot the other checks are not run
+start_state                 yes  the first knot equals ``start["state"]`` when m, m/s, rad,
+                                 the plan starts from a state (CoM, velocity, N·m·s
+                                 orientation, angular momentum, feet within
+                                 1e-5; contact flags equal); passes otherwise
 stance_on_surface           yes  stance foot inside the polygon of its        m
                                  footstep's surface (``A p ≤ b + 1e-3``) and
                                  on its plane (``|n·p − d| ≤ 1e-3``)
@@ -68,7 +72,8 @@ dynamic_equilibrium         yes  equilibrium LP margin ≥ −1e-6·m·g at ever
 static_margin               no   static-equilibrium LP margin ≥ −1e-6·m·g at  N
                                  knots standing still (‖v‖, ‖a‖ < 1e-3)
 timing                      yes  0 violations: footstep indices 0, 1, ...,    violations
-                                 first touchdown 0, liftoff > touchdown,
+                                 first touchdown 0 (after 0 for a foot in
+                                 swing at the start), liftoff > touchdown,
                                  touchdown ≥ previous liftoff, contact flags
                                  true on footholds and false in swing (less
                                  than one knot of slack at each transition)
@@ -134,6 +139,7 @@ Report = Verification
 GRAVITY_MPS2 = 9.81
 TIME_GRID_TOL_S = 1e-6  # |time[k] − k·dt|
 MASS_REL_TOL = 1e-6  # |plan mass − URDF mass| / URDF mass
+START_STATE_TOL = 1e-5  # first knot against the start state: m, m/s, rad, N·m·s
 SURFACE_TOL_M = 1e-3  # stance foot: polygon and plane
 INSET_TOL_M = 1e-3  # stance foot: inset polygon (soft)
 FOOT_MATCH_TOL_M = 1e-3  # a foot "is on" a footstep within this distance (matching)
@@ -164,7 +170,7 @@ GOAL_TOL_M = 0.05
 _TIME_EPS_S = 1e-9
 
 CHECK_NAMES: tuple[str, ...] = (
-    "plan_structure", "stance_on_surface", "stance_in_inset", "stance_foot_fixed",
+    "plan_structure", "start_state", "stance_on_surface", "stance_in_inset", "stance_foot_fixed",
     "kinematics_ik", "joint_limits", "joint_torque", "newton_residual",
     "angular_momentum_residual", "integration_consistency", "friction_cone",
     "swing_force_zero", "terrain_penetration", "swing_clearance", "swing_path", "body_rotation",
@@ -765,7 +771,11 @@ def _check_timing(ctx: _Ctx) -> Check:
         idx = [f.index for f in fs]
         if idx != list(range(len(fs))):
             problems.append(f"leg {leg} footstep indices {idx}, expected 0..{len(fs) - 1}")
-        if fs and abs(fs[0].touchdown) > eps:
+        airborne = not _start_stance(ctx.plan)[li]  # a plan from a state with this foot in swing
+        if fs and airborne and fs[0].touchdown <= eps:
+            problems.append(f"leg {leg} footstep {fs[0].index} touchdown {fs[0].touchdown:g} s: the foot is in "
+                            "swing at the start, it lands later")
+        if fs and not airborne and abs(fs[0].touchdown) > eps:
             problems.append(f"leg {leg} footstep {fs[0].index} (initial stance) touchdown "
                             f"{fs[0].touchdown:g} s, expected 0")
         core = np.zeros(ctx.K, dtype=bool)
@@ -798,6 +808,47 @@ def _check_timing(ctx: _Ctx) -> Check:
     return Check("timing", not problems, float(len(problems)), 0.0, "violations", True,
                  "; ".join(problems[:3]) + (f"; … {len(problems) - 3} more"
                                             if len(problems) > 3 else ""))
+
+
+def _start_stance(plan: Plan) -> list[bool]:
+    """Per leg: in stance at the start (every leg, unless the plan starts from a state)."""
+    state = plan.start.get("state") if isinstance(plan.start, dict) else None
+    if isinstance(state, dict) and isinstance(state.get("in_stance"), list) and len(state["in_stance"]) == 4:
+        return [bool(b) for b in state["in_stance"]]
+    return [True] * 4
+
+
+def _check_start_state(ctx: _Ctx) -> Check:
+    """The first knot equals the state the plan starts from (``start["state"]``)."""
+    state = ctx.plan.start.get("state") if isinstance(ctx.plan.start, dict) else None
+    if state is None:
+        return Check("start_state", True, 0.0, START_STATE_TOL, "m, m/s, rad, N·m·s", True,
+                     "no start state: the plan starts at rest")
+    try:
+        want = {
+            "CoM": np.asarray(state["com_m"], float), "CoM velocity": np.asarray(state["com_velocity_m_s"], float),
+            "orientation": np.asarray(state["rpy_rad"], float),
+            "angular momentum": np.asarray(state["angular_momentum_nms"], float),
+            "feet": np.asarray(state["feet_m"], float).reshape(4, 3),
+        }
+        stance = [bool(b) for b in state["in_stance"]]
+    except (KeyError, TypeError, ValueError):
+        return Check("start_state", False, float("nan"), START_STATE_TOL, "m, m/s, rad, N·m·s", True,
+                     "start.state is malformed")
+    rpy0 = ctx.plan.trajectory.orientation_rpy()[0] if ctx.plan.trajectory is not None else np.zeros(3)
+    d_rpy = np.asarray(rpy0, float) - want["orientation"]
+    d_rpy[2] = (d_rpy[2] + math.pi) % (2 * math.pi) - math.pi
+    got = {"CoM": ctx.com[0] - want["CoM"], "CoM velocity": ctx.vel[0] - want["CoM velocity"],
+           "orientation": d_rpy, "angular momentum": ctx.L[0] - want["angular momentum"],
+           "feet": ctx.P[:, 0, :] - want["feet"]}
+    errs = {name: float(np.max(np.abs(v))) for name, v in got.items()}
+    worst_name = max(errs, key=lambda n: errs[n])
+    bad_contact = [LEGS[i] for i in range(4) if bool(ctx.C[i, 0]) != stance[i]]
+    ok = errs[worst_name] <= START_STATE_TOL and not bad_contact
+    detail = f"worst: {worst_name} off by {errs[worst_name]:.3g}"
+    if bad_contact:
+        detail += f"; contact at knot 0 differs from the state for {'+'.join(bad_contact)}"
+    return Check("start_state", ok, errs[worst_name], START_STATE_TOL, "m, m/s, rad, N·m·s", True, detail)
 
 
 def _check_gait(ctx: _Ctx) -> Check:
@@ -858,7 +909,7 @@ def verify(plan: Plan, terrain: Terrain, robot: Robot) -> Verification:
                            f"not run: {fatal}") for n in CHECK_NAMES[1:])
         return Verification(passed=False, checks=(structure, *rest))
     ctx = _build_ctx(plan, terrain, robot)
-    checks: list[Check] = [structure]
+    checks: list[Check] = [structure, _check_start_state(ctx)]
     checks += _check_stance_surface(ctx)
     checks.append(_check_foot_fixed(ctx))
     checks += _check_kinematics(ctx)

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import cvxpy as cp
 import numpy as np
 
-from ..body_reference import BodyReference, goal_yaw_unwrapped, reference_pose
+from ..body_reference import BodyReference, goal_yaw_unwrapped, reference_pose, sample_reference, start_at_orientation
 from ..problem import Problem
 from . import costs, dynamics, friction, gait, kinematics, regions, swing, torque, yaw
 from .context import Fixed, ModelContext
@@ -40,14 +40,24 @@ class Model:
 
 
 def stage_reference(problem: Problem, schedule: Schedule) -> tuple[BodyReference, BodyReference]:
-    """The reference base pose at the knots and at the slot boundaries (yaw nodes) of a stage."""
+    """The reference base pose at the knots and at the slot boundaries (yaw nodes) of a stage.
+
+    ``problem.reference`` when given (interpolated, held at its ends), else
+    :func:`planner.body_reference.reference_pose`; a plan from a state starts at the
+    state's orientation (:func:`planner.body_reference.start_at_orientation`).
+    """
     t = schedule.timing
     slot_s = t.shift_s + t.swing_s
-    motion_end = schedule.n_slots * slot_s
-    nodes_t = np.arange(schedule.n_slots + 1) * slot_s
+    nodes_t = np.asarray(schedule.slot_start, float)
+    motion_end = float(nodes_t[-1])
     times = np.concatenate([schedule.time, nodes_t])
-    ref = reference_pose(problem.terrain, problem.robot, np.asarray(problem.start.xy), problem.start.yaw,
-                         np.asarray(problem.goal.xy), problem.goal.yaw, times, motion_end, slot_s)
+    if problem.reference is not None:
+        ref = sample_reference(problem.reference, times)
+    else:
+        ref = reference_pose(problem.terrain, problem.robot, np.asarray(problem.start.xy), problem.start.yaw,
+                             np.asarray(problem.goal.xy), problem.goal.yaw, times, motion_end, slot_s)
+    if problem.start_state is not None:
+        ref = start_at_orientation(ref, np.asarray(problem.start_state.rpy_rad, float), slot_s)
     k = schedule.n_knots
 
     def part(sl: slice) -> BodyReference:
@@ -67,14 +77,22 @@ def setup(ctx: ModelContext) -> None:
     nom = np.asarray(rob.nominal_feet_m)[:, :2]
     start = np.asarray(p.start.xy)
     goal_yaw = goal_yaw_unwrapped(p.start.yaw, p.goal.yaw)
-    feet0 = start[None, :] + nom @ kinematics.rot2(p.start.yaw).T
     feet = np.zeros((4, 3))
     surf = np.zeros(4, dtype=int)
-    for leg in range(4):
-        under = p.terrain.surfaces_under(float(feet0[leg, 0]), float(feet0[leg, 1]))
-        top = under[0]
-        feet[leg] = [feet0[leg, 0], feet0[leg, 1], top.height_at(float(feet0[leg, 0]), float(feet0[leg, 1]))]
-        surf[leg] = index[top.id]
+    state = p.start_state
+    if state is not None:  # the measured feet; a foot in swing is where it is, over its target's surface
+        feet = state.feet.copy()
+        targets = state.feet if state.swing_targets_m is None else np.asarray(state.swing_targets_m, float)
+        for leg in range(4):
+            ground = feet[leg] if state.in_stance[leg] else targets[leg]
+            surf[leg] = index[support_surface(p.terrain, ground).id]
+    else:
+        feet0 = start[None, :] + nom @ kinematics.rot2(p.start.yaw).T
+        for leg in range(4):
+            under = p.terrain.surfaces_under(float(feet0[leg, 0]), float(feet0[leg, 1]))
+            top = under[0]
+            feet[leg] = [feet0[leg, 0], feet0[leg, 1], top.height_at(float(feet0[leg, 0]), float(feet0[leg, 1]))]
+            surf[leg] = index[top.id]
     ctx.initial_feet = feet
     ctx.initial_surface = surf
     goal = np.asarray(p.goal.xy)
@@ -82,6 +100,14 @@ def setup(ctx: ModelContext) -> None:
     ctx.goal_feet = np.column_stack([gf, np.zeros(4)])
     ctx.ref, ctx.ref_nodes = stage_reference(p, ctx.schedule)
     ctx.extra["goal_yaw"] = goal_yaw
+
+
+def support_surface(terrain, point: np.ndarray):  # type: ignore[no-untyped-def]
+    """The surface a foot at ``point`` (m) stands on: the one under it whose plane is nearest."""
+    under = terrain.surfaces_under(float(point[0]), float(point[1]))
+    if not under:
+        raise ValueError(f"no surface under ({point[0]:.3f}, {point[1]:.3f})")
+    return min(under, key=lambda s: abs(float(s.height_at(float(point[0]), float(point[1]))) - float(point[2])))
 
 
 def reach_estimates(ctx: ModelContext) -> tuple[float, float]:
@@ -117,6 +143,7 @@ def build_model(problem: Problem, stage: str, schedule: Schedule, fixed: Fixed |
         if any(len(c) == 0 for c in cand):
             ctx.extra["no_candidate"] = [i for i, c in enumerate(cand) if not c]
     regions.add_regions(ctx, cand)
+    regions.fix_swing_targets(ctx)
     # (12) yaw with piecewise-linear sin/cos
     yaw.add_yaw(ctx)
     # (16) contact forces, zero in swing

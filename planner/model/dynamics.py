@@ -89,12 +89,29 @@ def add_linear_dynamics(ctx: ModelContext) -> None:
     cons += abs_le(in_frames(vel, heading), np.tile(vmax, (k, 1)))
     cons += abs_le(in_frames(acc, heading), np.tile(amax, (k, 1)))
     assert ctx.initial_feet is not None
-    com0 = np.array([*ctx.problem.start.xy, ctx.initial_feet[:, 2].mean() + ctx.problem.robot.com_height_m])
+    com0, vel0 = initial_com(ctx)
     ctx.extra["com0"] = com0
-    cons += [com[0] == com0, vel[0] == 0, vel[k - 1] == 0, acc[k - 1] == 0]
+    cons += [com[0] == com0, vel[0] == vel0, vel[k - 1] == 0, acc[k - 1] == 0]
     goal = np.asarray(ctx.problem.goal.xy)
     tol = ctx.problem.options.goal_tolerance_m / math.sqrt(2)
     cons += abs_le(com[k - 1, :2] - goal, tol)
+
+
+def initial_com(ctx: ModelContext) -> tuple[np.ndarray, np.ndarray]:
+    """(position m, velocity m/s) of the CoM at the first knot: the start state's, or at rest
+    the nominal height above the start stance."""
+    state = ctx.problem.start_state
+    if state is not None:
+        return np.asarray(state.com_m, float), np.asarray(state.com_velocity_m_s, float)
+    assert ctx.initial_feet is not None
+    com0 = np.array([*ctx.problem.start.xy, ctx.initial_feet[:, 2].mean() + ctx.problem.robot.com_height_m])
+    return com0, np.zeros(3)
+
+
+def initial_angular_momentum(ctx: ModelContext) -> np.ndarray:
+    """(3,) centroidal angular momentum at the first knot, N·m·s (0 at rest)."""
+    state = ctx.problem.start_state
+    return np.zeros(3) if state is None else np.asarray(state.angular_momentum_nms, float)
 
 
 ROTATION_CONSISTENCY_RAD_S = 0.03  # |k − I ω| ≤ this × the largest principal inertia (N·m·s)
@@ -177,7 +194,8 @@ def angular_momentum_bound(ctx: ModelContext) -> float:
     """|k| bound in N·m·s: the body's inertia times 0.5 rad/s, plus the reference rotation's I ω."""
     inertia = np.asarray(ctx.problem.robot.inertia_kgm2)
     const = body_momentum_terms(ctx)[0]
-    return float(0.5 * np.max(np.diag(inertia)) + np.max(np.abs(const)))
+    start = float(np.max(np.abs(initial_angular_momentum(ctx))))
+    return float(0.5 * np.max(np.diag(inertia)) + max(np.max(np.abs(const)), start))
 
 
 def add_angular_dynamics(ctx: ModelContext, trust_region_m: float = 0.05) -> None:
@@ -191,7 +209,7 @@ def add_angular_dynamics(ctx: ModelContext, trust_region_m: float = 0.05) -> Non
     dt = sch.dt[:, None]
     cons.append(ang[1:] == ang[:-1] + cp.multiply(dt, rate[:-1]))
     bound = angular_momentum_bound(ctx)
-    cons += [ang[0] == 0, ang[k - 1] == 0] + abs_le(ang, bound)
+    cons += [ang[0] == initial_angular_momentum(ctx), ang[k - 1] == 0] + abs_le(ang, bound)
     body = body_angular_momentum(ctx)
     ctx.extra["body_angular_momentum"] = body
     cons += abs_le(ang - body, rotation_tolerance(ctx.problem.robot))
@@ -278,7 +296,8 @@ def polish_forces(ctx: ModelContext, feet: list[np.ndarray], com: np.ndarray, ac
     rate = sum(cross(feet[leg] - com, forces[leg]) for leg in range(4))
     dt = sch.dt[:, None]
     bound = angular_momentum_bound(ctx)
-    cons += [ang[1:] == ang[:-1] + cp.multiply(dt, rate[:-1]), ang[0] == 0, ang[k - 1] == 0]  # type: ignore[index]
+    cons += [ang[1:] == ang[:-1] + cp.multiply(dt, rate[:-1]), ang[0] == initial_angular_momentum(ctx),  # type: ignore[index]
+             ang[k - 1] == 0]
     tilt = None
     if ctx.tilt_deviation is not None and sway:
         from . import kinematics, yaw
@@ -394,7 +413,7 @@ def add_angular_mccormick(ctx: ModelContext) -> None:
     ang = cp.Variable((k, 3), name="angular_momentum_milp")
     dt = sch.dt[:, None]
     cons.append(ang[1:] == ang[:-1] + cp.multiply(dt, rate[:-1]))
-    cons += [ang[0] == 0, ang[k - 1] == 0] + abs_le(ang, angular_momentum_bound(ctx))
+    cons += [ang[0] == initial_angular_momentum(ctx), ang[k - 1] == 0] + abs_le(ang, angular_momentum_bound(ctx))
     body = body_angular_momentum(ctx)
     ctx.extra["body_angular_momentum"] = body
     cons += abs_le(ang - body, rotation_tolerance(ctx.problem.robot))

@@ -48,6 +48,20 @@ class Timing:
     shift_knots: int
     swing_knots: int
     final_knots: int
+    # the first slot may be cut short (a plan that starts from a state in the middle of a walk):
+    # what is left of its support phase and of its swing, and their knots (None: a full slot)
+    first_shift_s: float | None = None
+    first_swing_s: float | None = None
+    first_shift_knots: int | None = None
+    first_swing_knots: int | None = None
+
+    def slot_phases(self, j: int) -> tuple[float, int, float, int]:
+        """(shift s, shift knots, swing s, swing knots) of slot ``j``."""
+        if j == 0 and self.first_shift_s is not None:
+            assert self.first_shift_knots is not None and self.first_swing_s is not None
+            assert self.first_swing_knots is not None
+            return self.first_shift_s, self.first_shift_knots, self.first_swing_s, self.first_swing_knots
+        return self.shift_s, self.shift_knots, self.swing_s, self.swing_knots
 
 
 @dataclass
@@ -85,6 +99,8 @@ class Schedule:
     foothold_slot: np.ndarray
     target_foothold: np.ndarray
     after: np.ndarray  # (N_t+1, 4) foothold of each leg after slot j-1 (row 0: initial)
+    slot_start: np.ndarray  # (N_t+1,) start time of each slot (the last: end of the last swing), s
+    phase: int = 0  # the gait cycle's slot that slot 0 is (walk: crawl-order index; trot: pair)
 
     @property
     def n_knots(self) -> int:
@@ -110,15 +126,15 @@ def slot_count(gait: str, footsteps: int) -> int:
     return footsteps
 
 
-def fixed_gait_matrix(gait: str, footsteps: int) -> np.ndarray:
-    """(N_t, 4) 0/1 gait matrix for walk and trot."""
+def fixed_gait_matrix(gait: str, footsteps: int, phase: int = 0) -> np.ndarray:
+    """(N_t, 4) 0/1 gait matrix for walk and trot; slot 0 is slot ``phase`` of the gait cycle."""
     n_slots = slot_count(gait, footsteps)
     m = np.zeros((n_slots, 4))
     for j in range(n_slots):
         if gait == "walk":
-            m[j, CRAWL_ORDER[j % 4]] = 1
+            m[j, CRAWL_ORDER[(j + phase) % 4]] = 1
         elif gait == "trot":
-            for leg in TROT_PAIRS[j % 2]:
+            for leg in TROT_PAIRS[(j + phase) % 2]:
                 m[j, leg] = 1
         else:
             raise ValueError(gait)
@@ -126,31 +142,47 @@ def fixed_gait_matrix(gait: str, footsteps: int) -> np.ndarray:
 
 
 def make_timing(swing_s: float, shift_s: float, final_s: float, dt: float,
-                swing_knots: int | None) -> Timing:
-    """Knot counts: with swing_knots None, every phase gets duration/dt knots (fine grid)."""
+                swing_knots: int | None, first_slot: tuple[float, float] | None = None) -> Timing:
+    """Knot counts: with swing_knots None, every phase gets duration/dt knots (fine grid).
+
+    ``first_slot``: (support s, swing s) left of a first slot that starts part way (a
+    support phase of 0 s starts the plan in that slot's swing).
+    """
+    spacing = dt if swing_knots is None else swing_s / swing_knots
     if swing_knots is None:
         n_sw = max(1, round(swing_s / dt))
         n_sh = max(1, round(shift_s / dt))
         n_fi = max(1, round(final_s / dt))
     else:  # coarse grid: about the same spacing everywhere, swing_s / swing_knots
         n_sw = swing_knots
-        dt_c = swing_s / swing_knots
-        n_sh = max(1, round(shift_s / dt_c))
-        n_fi = max(1, round(final_s / dt_c))
+        n_sh = max(1, round(shift_s / spacing))
+        n_fi = max(1, round(final_s / spacing))
+    first: dict[str, float | int] = {}
+    if first_slot is not None:
+        f_shift, f_swing = (float(v) for v in first_slot)
+        # the first slot's phases keep the plan's knot spacing: on the fine grid both are
+        # multiples of dt (a state taken at a knot of a plan with the same dt)
+        k_shift = 0 if f_shift <= 1e-9 else max(1, round(f_shift / spacing))
+        k_swing = max(1, round(f_swing / spacing))
+        if swing_knots is None:
+            f_shift, f_swing = k_shift * dt, k_swing * dt
+        first = {"first_shift_s": f_shift, "first_swing_s": f_swing, "first_shift_knots": k_shift,
+                 "first_swing_knots": k_swing}
     return Timing(shift_s=shift_s, swing_s=swing_s, final_s=final_s, shift_knots=n_sh,
-                  swing_knots=n_sw, final_knots=n_fi)
+                  swing_knots=n_sw, final_knots=n_fi, **first)  # type: ignore[arg-type]
 
 
 def build_schedule(gait: str, footsteps: int, timing: Timing,
-                   swing_matrix: np.ndarray | None = None) -> Schedule:
+                   swing_matrix: np.ndarray | None = None, phase: int = 0) -> Schedule:
     """Time grid and foothold bookkeeping for a gait.
 
     ``swing_matrix`` fixes the gait matrix (walk/trot, or a free gait found by the
     MILP and handed to the conic stage); None with gait "free" leaves it to binaries.
+    ``phase``: the gait cycle's slot that slot 0 is (a plan from a state mid-walk).
     """
     n_slots = slot_count(gait, footsteps)
     if swing_matrix is None and gait != "free":
-        swing_matrix = fixed_gait_matrix(gait, footsteps)
+        swing_matrix = fixed_gait_matrix(gait, footsteps, phase)
     steps = np.full(4, footsteps // 4) if gait == "free" else None
     if swing_matrix is not None:
         steps = swing_matrix.sum(axis=0).astype(int)
@@ -161,17 +193,21 @@ def build_schedule(gait: str, footsteps: int, timing: Timing,
     slots: list[int] = []
     swing_phase: list[bool] = []
     t = 0.0
+    slot_start = []
     for j in range(n_slots):
-        for i in range(timing.shift_knots):
-            times.append(t + i * timing.shift_s / timing.shift_knots)
+        slot_start.append(t)
+        shift_s, shift_knots, swing_s, swing_knots = timing.slot_phases(j)
+        for i in range(shift_knots):
+            times.append(t + i * shift_s / shift_knots)
             slots.append(j)
             swing_phase.append(False)
-        t += timing.shift_s
-        for i in range(timing.swing_knots):
-            times.append(t + i * timing.swing_s / timing.swing_knots)
+        t += shift_s
+        for i in range(swing_knots):
+            times.append(t + i * swing_s / swing_knots)
             slots.append(j)
             swing_phase.append(True)
-        t += timing.swing_s
+        t += swing_s
+    slot_start.append(t)
     for i in range(timing.final_knots + 1):
         times.append(t + i * timing.final_s / timing.final_knots)
         slots.append(n_slots)
@@ -216,6 +252,7 @@ def build_schedule(gait: str, footsteps: int, timing: Timing,
         timing=timing, time=time, dt=np.diff(time), slot=slot, in_swing_phase=in_swing,
         n_footholds=len(owner), foothold_at=foothold_at, foothold_leg=np.array(owner),
         foothold_slot=np.array(fslot), target_foothold=target, after=after,
+        slot_start=np.round(np.array(slot_start), 9), phase=int(phase),
     )
 
 

@@ -190,3 +190,24 @@ def _add_big_m(ctx: ModelContext, f, h, mask: np.ndarray, lo: np.ndarray, hi: np
                     <= cp.multiply(np.maximum(m_rows, 0), cp.reshape(relax, (len(rows), 1), order="C")))
         cons.append(f[rows] @ n - s.offset <= cp.multiply(np.maximum(m_plane, 0), relax))
         cons.append(s.offset - f[rows] @ n <= cp.multiply(np.maximum(m_plane_neg, 0), relax))
+
+
+def in_flight_legs(ctx: ModelContext) -> list[int]:
+    """Legs in swing at the first knot (a plan from a state mid-step)."""
+    state = ctx.problem.start_state
+    return [] if state is None else state.swinging
+
+
+def fix_swing_targets(ctx: ModelContext) -> None:
+    """A foot in swing at the start lands where the state says (its first foothold is data)."""
+    state = ctx.problem.start_state
+    if state is None or not state.swinging:
+        return
+    assert state.swing_targets_m is not None
+    targets = np.asarray(state.swing_targets_m, float)
+    sch = ctx.schedule
+    for leg in state.swinging:
+        idx = int(sch.after[1, leg])
+        if idx < 4:  # the leg does not step in slot 0 (cannot happen for a validated state)
+            raise ValueError(f"leg {leg} is in swing at the start but does not step in the first slot")
+        ctx.constraints.append(ctx.foothold_var[idx - 4] == targets[leg])

@@ -43,6 +43,7 @@ def add_swing(ctx: ModelContext) -> None:
     sch = ctx.schedule
     cons = ctx.constraints
     fh = ctx.footholds
+    state = ctx.problem.start_state
     for leg in range(4):
         rows = np.nonzero(sch.target_foothold[leg] >= 0)[0]
         if len(rows) == 0:
@@ -51,16 +52,24 @@ def add_swing(ctx: ModelContext) -> None:
         groups: dict[int, list[int]] = {}
         for kk in rows:
             groups.setdefault(int(sch.target_foothold[leg, kk]), []).append(int(kk))
-        mids, prev, nxt, first, last = [], [], [], [], []
+        mids, prev, nxt, first, last, lifts = [], [], [], [], [], []
         for tgt, ks in groups.items():
             mids.append(ks[len(ks) // 2])
             first.append(ks[1] if len(ks) > 2 else ks[0])
             last.append(ks[-1])
             prev.append(int(sch.foothold_at[leg, ks[0]]))
             nxt.append(tgt)
+            # the rest of a swing under way at the start: its lift-off is past (the foot is
+            # where the state says), only its flight to touch-down is constrained
+            lifts.append(not (state is not None and not state.in_stance[leg] and ks[0] == 0))
         mids_a = np.array(mids)
         p0 = fh[np.array(prev)]
         p1 = fh[np.array(nxt)]
+        if not all(lifts):  # the foot in the air at the start: the ground below it, at the target's height
+            assert state is not None and state.swing_targets_m is not None
+            below = np.array([*state.feet[leg, :2], state.swing_targets_m[leg][2]])
+            p0 = cp.vstack([below[None, :] if not lift else fh[int(i)][None, :]
+                            for lift, i in zip(lifts, prev, strict=True)])
         # the middle of the step, at the higher foothold's height plus the clearance, is within
         # reach at mid-swing (both heights: the polytope is convex, so the segment between them is)
         mid = (p0 + p1) / 2
@@ -73,9 +82,13 @@ def add_swing(ctx: ModelContext) -> None:
         # knots are the same instant and these points would bound the whole step at once)
         if sch.timing.swing_knots >= 3:
             first_a, last_a = np.array(first), np.array(last)
-            for pts, rows in ((cp.hstack([p0[:, :2], p1[:, 2:3]]), first_a), (p0, first_a),
-                              (cp.hstack([p1[:, :2], p0[:, 2:3]]), last_a), (p1, last_a)):
-                cons += reach_constraints(ctx, leg, pts + up[None, :], rows)
+            lift = np.nonzero(np.asarray(lifts, dtype=bool))[0]
+            for pts, rows, sel in ((cp.hstack([p0[:, :2], p1[:, 2:3]]), first_a, lift), (p0, first_a, lift),
+                                   (cp.hstack([p1[:, :2], p0[:, 2:3]]), last_a, None), (p1, last_a, None)):
+                if sel is None:
+                    cons += reach_constraints(ctx, leg, pts + up[None, :], rows)
+                elif len(sel):
+                    cons += reach_constraints(ctx, leg, pts[sel] + up[None, :], rows[sel])
 
 
 def swing_positions(p0: np.ndarray, p1: np.ndarray, phase: np.ndarray, apex_z: float,

@@ -51,13 +51,13 @@ def interpolation_matrix(ctx: ModelContext) -> np.ndarray:
     sch = ctx.schedule
     k = sch.n_knots
     w = np.zeros((k, sch.n_slots + 1))
-    slot_len = sch.timing.shift_s + sch.timing.swing_s
     for kk in range(k):
         j = sch.slot[kk]
         if j >= sch.n_slots:
             w[kk, sch.n_slots] = 1.0
             continue
-        frac = (sch.time[kk] - j * slot_len) / slot_len
+        t0, t1 = sch.slot_start[j], sch.slot_start[j + 1]
+        frac = (sch.time[kk] - t0) / (t1 - t0)
         w[kk, j] = 1 - frac
         w[kk, j + 1] = frac
     return w

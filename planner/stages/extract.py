@@ -17,6 +17,7 @@ from ..body_reference import euler_zyx, rotation_zyx
 from ..model import dynamics
 from ..model.context import Fixed, ModelContext
 from ..model.gait import pattern_string
+from ..model.regions import in_flight_legs
 from ..model.swing import swing_height, swing_positions
 from ..plan import LEGS, Footstep, Plan, Trajectory
 from ..problem import Problem
@@ -61,6 +62,7 @@ def extract_plan(problem: Problem, ctx: ModelContext, status: str, message: str,
     contact = np.asarray(ctx.contact) > 0.5
     rot, rpy = knot_orientations(ctx, v["yaw_deviation_nodes"], v["tilt"])
     fh = v["footholds"]
+    in_flight = in_flight_legs(ctx)
     for leg in range(4):
         rows = np.nonzero(sch.target_foothold[leg] >= 0)[0]
         groups: dict[int, list[int]] = {}
@@ -73,6 +75,9 @@ def extract_plan(problem: Problem, ctx: ModelContext, status: str, message: str,
             path_top = _path_height(problem, p0, p1)
             apex = max(max(p0[2], p1[2]) + h_sw, path_top + 0.5 * h_sw)
             lowest = max(p0[2], p1[2], path_top) + SWING_MIN_CLEARANCE_M
+            if ks[0] == 0 and leg in in_flight:  # the rest of a swing under way: level, then down
+                lowest = min(float(p0[2]), max(float(p1[2]), path_top) + SWING_MIN_CLEARANCE_M)
+                apex = float(p0[2])
             feet[leg, ks] = _reachable_arc(problem, leg, p0, p1, n, apex, lowest, v["com"][ks], rot[ks])
     forces = v["forces"].copy()
     forces[~contact.T] = 0.0  # exact zeros where the model fixed them to zero
@@ -117,7 +122,7 @@ def extract_plan(problem: Problem, ctx: ModelContext, status: str, message: str,
                 gait=problem.gait, terrain=problem.terrain.name,
                 dt=problem.options.dt, footsteps=tuple(steps), trajectory=traj, stats=stats,
                 gait_pattern=pattern_string(swing),
-                start={"xy": list(problem.start.xy), "yaw": problem.start.yaw},
+                start=problem.start_record(),
                 goal={"xy": list(problem.goal.xy), "yaw": problem.goal.yaw})
 
 
@@ -200,16 +205,19 @@ def _footsteps(ctx: ModelContext, fh: np.ndarray, yaw_k: np.ndarray) -> list[Foo
     surf_of = _foothold_surfaces(ctx)
     t = sch.time
     steps = []
+    in_flight = in_flight_legs(ctx)
     for leg in range(4):
         seq = [int(i) for i in sch.after[:, leg]]
         uniq: list[int] = []
         for i in seq:
             if not uniq or uniq[-1] != i:
                 uniq.append(i)
+        if leg in in_flight:  # a foot in the air at the start has no foothold there
+            uniq = uniq[1:]
         for n, i in enumerate(uniq):
             # touchdown: first knot standing on it; liftoff: first swing knot leaving it
             on = np.nonzero((sch.foothold_at[leg] == i) & (np.asarray(ctx.contact)[:, leg] > 0.5))[0]
-            td = 0.0 if n == 0 else float(t[on[0]])
+            td = 0.0 if n == 0 and leg not in in_flight else float(t[on[0]])
             lifts = np.nonzero((sch.foothold_at[leg] == i) & (np.asarray(ctx.contact)[:, leg] < 0.5))[0]
             lo = float(t[lifts[0]]) if len(lifts) else None
             kk = on[0] if len(on) else 0
