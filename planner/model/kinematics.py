@@ -252,10 +252,14 @@ def _add_com_box(ctx: ModelContext, big: float) -> None:
         cons.extend(abs_le(e[:, 0], rhs))
         cons.extend(abs_le(e[:, 1], rhs))
 
-    shift_rows = np.nonzero(~sch.in_swing_phase)[0]
+    # from a state mid-walk the first slot is under way: its CoM is data at knot 0 and follows
+    # from that state's momentum, not from a surrogate centred on the support (the conic stage's
+    # exact dynamics decide its feasibility)
+    boxed = sch.slot > 0 if ctx.problem.start_state is not None else np.ones(sch.n_knots, dtype=bool)
+    shift_rows = np.nonzero(~sch.in_swing_phase & boxed)[0]
     centroid4 = (feet[0] + feet[1] + feet[2] + feet[3]) / 4
     box((com - centroid4)[shift_rows], shift_rows, r4)
-    swing_rows = np.nonzero(sch.in_swing_phase)[0]
+    swing_rows = np.nonzero(sch.in_swing_phase & boxed)[0]
     if not ctx.is_free():
         cnt = ctx.contact[swing_rows]
         groups: dict[tuple[int, ...], list[int]] = {}

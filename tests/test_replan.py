@@ -1,0 +1,166 @@
+"""Planning from the robot's state and replanning (issue 13, item 1 and 2).
+
+A replanned plan starts exactly at the state of the previous plan at the cut
+(the verifier's ``start_state`` check and these tests compare the first knot),
+is verified as a whole, and says which path it took.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from planner.errors import InvalidInputError
+from planner.plan import LEGS, plan_from_dict
+from planner.problem import make_problem
+from planner.robot import load_robot
+from planner.solve import plan, replan
+from planner.state import StartState, start_state_from, state_at
+from planner.terrain import load_terrain
+from planner.verify import verify
+
+
+@pytest.fixture(scope="module")
+def trot():
+    p = plan(make_problem("flat", "hyq", gait="trot"))
+    assert p.status in ("optimal", "feasible") and p.verification.passed, p.message
+    return p
+
+
+def _assert_starts_at(new, state):
+    tr = new.trajectory
+    assert tr is not None
+    assert np.allclose(tr.com[0], state.com_m, atol=1e-6)
+    assert np.allclose(tr.com_velocity[0], state.com_velocity_m_s, atol=1e-6)
+    assert np.allclose(tr.angular_momentum[0], state.angular_momentum_nms, atol=1e-5)
+    rpy = tr.orientation_rpy()[0]
+    assert np.allclose(rpy[:2], state.rpy_rad[:2], atol=1e-6)
+    assert abs((rpy[2] - state.rpy_rad[2] + np.pi) % (2 * np.pi) - np.pi) < 1e-6
+    for leg, name in enumerate(LEGS):
+        assert np.allclose(tr.feet[name][0], state.feet_m[leg], atol=1e-6), name
+        assert bool(tr.contact[name][0]) == state.in_stance[leg], name
+    check = {c.name: c for c in new.verification.checks}["start_state"]
+    assert check.passed and "no start state" not in check.detail
+
+
+def test_replan_mid_walk_reuses_the_contacts_and_starts_at_the_state(trot):
+    state, t_cut = state_at(trot, 1.0)
+    assert all(state.in_stance) and np.linalg.norm(state.com_velocity_m_s) > 0.05  # moving, not at rest
+    goal = (trot.goal["xy"][0] + 0.05, trot.goal["xy"][1])
+    new = replan(trot, 1.0, goal=goal)
+    assert new.status in ("optimal", "feasible") and new.verification.passed, new.message
+    assert new.stats["replan_path"] == "fixed_integers"
+    assert new.stats["replan_from_s"] == pytest.approx(t_cut)
+    _assert_starts_at(new, state)
+    # the contacts still to come are the previous plan's, on the same surfaces, shifted in time
+    left = sorted((s for s in trot.footsteps if s.touchdown > t_cut + 1e-9), key=lambda s: (s.touchdown, s.leg))
+    landed = sorted((s for s in new.footsteps if s.touchdown > 1e-9), key=lambda s: (s.touchdown, s.leg))
+    assert [(s.leg, s.surface) for s in landed] == [(s.leg, s.surface) for s in left]
+    assert [s.touchdown for s in landed] == pytest.approx([s.touchdown - t_cut for s in left], abs=1e-9)
+    assert np.linalg.norm(new.trajectory.com[-1, :2] - np.asarray(goal)) <= 0.03 + 1e-6
+    # round trip: the state travels with the plan and the verifier checks it from the JSON alone
+    again = plan_from_dict(json.loads(new.to_json()))
+    assert again.start["state"]["in_stance"] == [True] * 4
+    assert verify(again, load_terrain("flat"), load_robot("hyq")).passed
+
+
+def test_replan_with_feet_in_swing_finishes_the_step(trot):
+    state, t_cut = state_at(trot, 0.25)
+    swinging = [LEGS[i] for i in range(4) if not state.in_stance[i]]
+    assert sorted(swinging) == ["LF", "RH"] and state.swing_remaining_s > 0
+    new = replan(trot, 0.25)
+    assert new.status in ("optimal", "feasible") and new.verification.passed, new.message
+    _assert_starts_at(new, state)
+    for name in swinging:
+        leg = LEGS.index(name)
+        first = new.footsteps_of(name)[0]
+        # the first footstep of a foot in the air is where it lands, when the state says
+        assert first.touchdown == pytest.approx(state.swing_remaining_s, abs=1e-9)
+        assert np.allclose(first.position, state.swing_targets_m[leg], atol=1e-6)
+        k_land = int(np.argmin(np.abs(new.trajectory.time - first.touchdown)))
+        assert not new.trajectory.contact[name][:k_land].any() and new.trajectory.contact[name][k_land]
+
+
+def test_replan_runs_the_milp_when_the_contacts_cannot_be_reused(trot):
+    left = sum(1 for s in trot.footsteps if s.touchdown > 1.0 + 1e-9)
+    new = replan(trot, 1.0, footsteps=left + 2)
+    assert new.stats["replan_path"] == "milp"
+    assert f"{left + 2} footsteps asked" in new.stats["replan_reason"]
+    assert new.status in ("optimal", "feasible") and new.verification.passed, new.message
+    _assert_starts_at(new, state_at(trot, 1.0)[0])
+    assert len([s for s in new.footsteps if s.touchdown > 1e-9]) == left + 2
+
+
+def test_a_walk_replanned_in_the_middle_of_a_swing():
+    walk = plan(make_problem("flat", "go1", gait="walk", footsteps=8, goal=(0.25, 0.0)))
+    assert walk.verification.passed, walk.message
+    lifts = sorted(s.liftoff for s in walk.footsteps if s.liftoff is not None)
+    t = lifts[1] + 0.1  # inside the second step's swing
+    state, _ = state_at(walk, t)
+    assert sum(not s for s in state.in_stance) == 1
+    new = replan(walk, t)
+    assert new.status in ("optimal", "feasible") and new.verification.passed, new.message
+    _assert_starts_at(new, state)
+
+
+def test_plan_from_a_hand_made_state():
+    # standing still with the feet off the nominal stance and the body yawed 0.2 rad
+    p0 = make_problem("flat", "hyq", gait="trot", footsteps=4, goal=(0.15, 0.0, 0.2))
+    nominal = np.asarray(p0.robot.nominal_feet_m)
+    c, s = np.cos(0.2), np.sin(0.2)
+    rz = np.array([[c, -s], [s, c]])
+    feet = np.column_stack([(nominal[:, :2] + np.array([0.03, 0.0])) @ rz.T, np.zeros(4)])
+    state = StartState(feet_m=tuple(map(tuple, feet)), in_stance=(True,) * 4,
+                       com_m=(0.0, 0.0, float(p0.robot.com_height_m)), rpy_rad=(0.0, 0.0, 0.2))
+    p = plan(make_problem("flat", "hyq", gait="trot", footsteps=4, goal=(0.15, 0.0, 0.2), start_state=state))
+    assert p.status in ("optimal", "feasible") and p.verification.passed, p.message
+    _assert_starts_at(p, state)
+
+
+def test_the_verifier_catches_a_plan_that_does_not_start_at_its_state(trot):
+    new = replan(trot, 1.0)
+    tr = new.trajectory
+    com = tr.com.copy()
+    com[0, 0] += 0.01
+    bad = dataclasses.replace(new, trajectory=dataclasses.replace(tr, com=com))
+    v = verify(bad, load_terrain("flat"), load_robot("hyq"))
+    check = {c.name: c for c in v.checks}["start_state"]
+    assert not check.passed and "CoM off by 0.01" in check.detail
+
+
+@pytest.mark.parametrize(("change", "field", "why"), [
+    ({"feet_m": [[0, 0, 0]] * 3}, "start_state.feet_m", "4 rows"),
+    ({"in_stance": [False, True, True, False]}, "start_state.swing_targets_m", "in swing"),
+    ({"in_stance": [False, True, True, True], "swing_targets_m": [[0, 0, 0]] * 4, "swing_remaining_s": 0.1},
+     "start_state.in_stance", "LF+RH"),
+    ({"in_stance": [False] * 4}, "start_state.swing_targets_m", "swing"),
+    ({"com_m": [0, float("nan"), 0.5]}, "start_state.com_m", "NaN"),
+    ({"speed": 1.0}, "start_state.speed", "unknown field"),
+])
+def test_bad_start_states_name_the_field(change, field, why):
+    base = {"feet_m": [[0.37, 0.2, 0], [0.37, -0.2, 0], [-0.37, 0.2, 0], [-0.37, -0.2, 0]],
+            "in_stance": [True] * 4, "com_m": [0, 0, 0.56]}
+    with pytest.raises(InvalidInputError) as exc:
+        start_state_from({**base, **change}, "trot")
+    assert exc.value.field == field and why in str(exc.value)
+
+
+def test_a_stance_foot_off_the_ground_is_refused_with_the_foot_named():
+    p0 = make_problem("flat", "hyq", gait="trot", footsteps=4, goal=(0.1, 0.0))
+    feet = np.column_stack([np.asarray(p0.robot.nominal_feet_m)[:, :2], np.zeros(4)])
+    feet[2, 2] = 0.05
+    state = StartState(feet_m=tuple(map(tuple, feet)), in_stance=(True,) * 4, com_m=(0.0, 0.0, 0.56))
+    p = plan(make_problem("flat", "hyq", gait="trot", footsteps=4, goal=(0.1, 0.0), start_state=state))
+    assert p.status == "infeasible" and "LH stance foot" in p.message and "5.0 cm" in p.message
+
+
+def test_replan_refuses_what_it_cannot_do(trot):
+    with pytest.raises(InvalidInputError) as exc:
+        replan(trot, trot.duration_s + 1.0)
+    assert exc.value.field == "at_time_s"
+    with pytest.raises(InvalidInputError) as exc:
+        replan(dataclasses.replace(trot, gait="free"), 1.0)
+    assert exc.value.field == "gait" and "walk and trot" in str(exc.value)
