@@ -324,10 +324,12 @@ def build_router() -> APIRouter:
     @v1.post("/plans", response_model=PlanOut, tags=["plans"], summary="Plan and wait for the plan",
              description="Solves one problem and answers the plan contract, verification included. Every valid "
              "request gets 200, also when there is no plan: the plan's `status` (`infeasible`, `timeout`) and "
-             "`message` say why (also in the `X-Plan-Status` header). Long problems: use `POST /v1/jobs`.",
+             "`message` say why (also in the `X-Plan-Status` header). Long problems: use `POST /v1/jobs`. With "
+             "`replan`, plans again from the state of a previous walk or trot plan (inline, or a done job's: "
+             "404 unknown job, 409 job not done or without a motion).",
              responses={200: {"headers": {"X-Plan-Status": {"schema": {"type": "string"},
                                                             "description": "the plan's status"}}},
-                        **problem_responses(400, 413, 415, 422, 500, 503, 504)})
+                        **problem_responses(400, 404, 409, 413, 415, 422, 500, 503, 504)})
     async def create_plan(body: PlanBody, service: ServiceDep) -> Response:
         payload = await service.payload(body)
         plan_json = await service.solve(payload, request_id_var.get())
@@ -339,7 +341,7 @@ def build_router() -> APIRouter:
              "`Location`. The job is stored in SQLite before the answer: a restarted server still runs it.",
              responses={202: {"headers": {"Location": {"schema": {"type": "string"},
                                                        "description": "the job's URL"}}},
-                        **problem_responses(400, 413, 415, 422, 503)})
+                        **problem_responses(400, 404, 409, 413, 415, 422, 503)})
     async def create_job(body: PlanBody, service: ServiceDep) -> JSONResponse:
         payload = await service.payload(body)
         assert service.jobs is not None

@@ -8,6 +8,9 @@
         plan = gp.plan("flat", robot="hyq", gait="walk", goal=(0.4, 0.0), options={"footsteps": 8})
         print(plan["status"], plan["verification"]["passed"])
 
+        again = gp.replan(plan, 1.0, terrain="flat", goal=(0.45, 0.0))   # or a done job's id
+        print(again["stats"]["replan_path"])
+
         job = gp.submit("roof", gait="free")
         done = gp.wait(job["id"], timeout_s=120)   # the job, once done, failed or cancelled
         print(done["state"], done["plan"]["status"] if done["plan"] else done["error"]["detail"])
@@ -25,6 +28,7 @@ accepted, so retrying it never plans twice. The API key, when given (or in
 
 from __future__ import annotations
 
+import json
 import os
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -206,6 +210,24 @@ class Client:
         job: dict[str, Any] = self._request("POST", "/v1/jobs", json=body).json()
         return job
 
+    def replan(self, previous: str | Mapping[str, Any] | Any, at_time_s: float,
+               terrain: str | Mapping[str, Any] | None = None, goal: Pose | None = None,
+               robot: str | None = None, gait: str | None = None, options: Mapping[str, Any] | None = None,
+               **more_options: Any) -> dict[str, Any]:
+        """``POST /v1/plans`` with ``replan``: plan again from the state of ``previous`` at ``at_time_s``.
+
+        ``previous`` is a :class:`planner.plan.Plan`, a plan dict (the plan contract, e.g. what
+        :meth:`plan` returned) or the id of a done job. ``terrain`` is the terrain to plan on
+        (default: the one the previous plan names; only bundled names can be sent that way, an
+        inline terrain must be given). ``goal`` moves the goal; options go in ``options`` or as
+        keywords (``time_limit_s=5``). Returns the new plan; its ``stats.replan_path`` says how it
+        was found."""
+        body = request_body(terrain if terrain is not None else _previous_terrain(previous), robot, gait,
+                            None, goal, {**(options or {}), **more_options} or None)
+        body["replan"] = {"at_time_s": float(at_time_s), **_previous_ref(previous)}
+        result: dict[str, Any] = self._request("POST", "/v1/plans", json=body).json()
+        return result
+
     def job(self, job_id: str) -> dict[str, Any]:
         """``GET /v1/jobs/{id}``: the job (``state``, ``attempts``, times, ``plan`` when done, ``error``)."""
         job: dict[str, Any] = self._request("GET", f"/v1/jobs/{job_id}").json()
@@ -233,6 +255,25 @@ class Client:
     def ready(self) -> bool:
         """``GET /readyz`` answers 200 (never raises for a 503: that means "not yet")."""
         return self._http.get("/readyz").status_code == 200
+
+
+def _previous_ref(previous: Any) -> dict[str, Any]:
+    """``{"previous": plan dict}`` or ``{"previous_job": id}`` of a Plan, a plan dict or a job id."""
+    if isinstance(previous, str):
+        return {"previous_job": previous}
+    if isinstance(previous, Mapping):
+        return {"previous": dict(previous)}
+    to_json = getattr(previous, "to_json", None)
+    if callable(to_json):  # a planner.plan.Plan: its JSON form, as the plan contract says
+        return {"previous": json.loads(to_json())}
+    raise TypeError(f"previous must be a Plan, a plan dict or a job id, not {type(previous).__name__}")
+
+
+def _previous_terrain(previous: Any) -> str:
+    name = previous.get("terrain") if isinstance(previous, Mapping) else getattr(previous, "terrain", None)
+    if not isinstance(name, str) or not name:
+        raise ValueError("give terrain= (the terrain the previous plan was made on)")
+    return name
 
 
 def _retry_after(r: httpx.Response) -> float:

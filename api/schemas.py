@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, model_validator
 
 _STRICT = ConfigDict(strict=True, allow_inf_nan=False, extra="forbid")
 _CONTRACT = ConfigDict(strict=True, allow_inf_nan=False, extra="allow")
@@ -102,6 +102,29 @@ class PlanOptions(BaseModel):
     verify: bool = Field(default=True, description="run the independent verifier (its report is in the plan)")
 
 
+class ReplanIn(BaseModel):
+    """Plan again from the state of a previous plan (walk or trot) at ``at_time_s``.
+
+    Give exactly one of ``previous`` (the plan JSON, inline) and ``previous_job`` (the id of a
+    done job whose plan has a motion). The request's ``terrain`` is the terrain to plan on (the
+    one the previous plan was made on), its ``goal`` the new goal (default: the previous one).
+    """
+
+    model_config = _STRICT
+    previous: dict[str, Any] | None = Field(default=None, description="the previous plan, in the plan "
+                                            "contract (as POST /v1/plans answers it)")
+    previous_job: str | None = Field(default=None, min_length=1, max_length=64,
+                                     description="id of a done job whose plan to replan from")
+    at_time_s: float = Field(ge=0, description="time in the previous plan to plan from (s); its nearest "
+                             "knot is the new plan's time 0")
+
+    @model_validator(mode="after")
+    def _one_previous(self) -> ReplanIn:
+        if (self.previous is None) == (self.previous_job is None):
+            raise ValueError("give exactly one of previous (a plan, inline) and previous_job (a job id)")
+        return self
+
+
 class PlanRequest(BaseModel):
     """One planning query. Anything omitted comes from the terrain's ``task``."""
 
@@ -115,6 +138,9 @@ class PlanRequest(BaseModel):
     gait: Gait | None = Field(default=None, description="walk (crawl), trot (diagonal pairs) or free (the "
                               "optimizer chooses); default: the task's, else walk")
     options: PlanOptions = Field(default_factory=PlanOptions)
+    replan: ReplanIn | None = Field(default=None, description="plan again from the state of a previous walk "
+                                    "or trot plan (then leave start out; gait and robot default to the "
+                                    "previous plan's)")
 
 
 PLAN_REQUEST_EXAMPLES: dict[str, dict[str, Any]] = {

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import re
 import uuid
 from typing import Any
 
@@ -26,6 +27,7 @@ from .store import JobStore
 from .translate import input_problem, to_payload
 
 log = logging.getLogger("gaitplan.api")
+_JOB_ID = re.compile(r"^[0-9a-f]{32}$")
 
 
 class Service:
@@ -80,13 +82,33 @@ class Service:
     async def payload(self, req: PlanRequest) -> dict[str, Any]:
         """The canonical payload of a request, validated like the worker will (422 otherwise)."""
         payload = to_payload(req, self.settings)
-        from .translate import build_problem
+        from .translate import build_problem, replan_arguments
 
+        if payload.get("replan") and payload["replan"].get("previous_job"):
+            payload["replan"]["previous"] = await self._previous_job_plan(payload["replan"]["previous_job"])
         try:
-            await asyncio.to_thread(build_problem, payload)
+            await asyncio.to_thread(replan_arguments if payload.get("replan") else build_problem, payload)
         except InvalidInputError as exc:
             raise input_problem(exc, payload) from None
         return payload
+
+    async def _previous_job_plan(self, job_id: str) -> dict[str, Any]:
+        """The plan of a done job, for ``replan.previous_job`` (404 unknown job, 409 no plan with motion)."""
+        where = {"field": "replan.previous_job", "pointer": "/replan/previous_job", "source": "request"}
+        job = None
+        if self.jobs is not None and _JOB_ID.match(job_id):
+            job = await self.jobs.get(job_id)
+        if job is None:
+            raise ApiProblem(404, "not-found", f"replan.previous_job: no job {job_id[:80]!r}", **where)
+        plan = job.get("plan")
+        if job["state"] != "done" or not plan:
+            raise ApiProblem(409, "conflict", f"replan.previous_job: job {job_id} is {job['state']}, not done: "
+                             "wait for it (GET /v1/jobs/{id}) before replanning from it", **where)
+        if plan.get("trajectory") is None:
+            raise ApiProblem(409, "conflict", f"replan.previous_job: job {job_id}'s plan is {plan.get('status')}, "
+                             "with no motion to replan from", **where)
+        result: dict[str, Any] = plan
+        return result
 
     async def solve(self, payload: dict[str, Any], request_id: str) -> str:
         """Solve on the pool; returns the plan JSON text, or raises ApiProblem."""

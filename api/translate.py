@@ -38,7 +38,7 @@ def to_payload(req: PlanRequest, settings: Settings) -> dict[str, Any]:
     options = req.options.model_dump(exclude_none=True)
     requested = options.get("time_limit_s", settings.default_time_limit_s)
     options["time_limit_s"] = min(float(requested), settings.max_time_limit_s)
-    return {
+    payload: dict[str, Any] = {
         "terrain": terrain,
         "robot": req.robot,
         "start": None if req.start is None else req.start.model_dump(),
@@ -46,6 +46,10 @@ def to_payload(req: PlanRequest, settings: Settings) -> dict[str, Any]:
         "gait": req.gait,
         "options": options,
     }
+    if req.replan is not None:  # a previous_job's plan is filled in by the service (it reads the job store)
+        payload["replan"] = {"at_time_s": float(req.replan.at_time_s), "previous": req.replan.previous,
+                             "previous_job": req.replan.previous_job}
+    return payload
 
 
 def _check_limits(terrain: dict[str, Any], settings: Settings) -> None:
@@ -92,6 +96,48 @@ def build_problem(payload: dict[str, Any]) -> Problem:
                         gait=payload.get("gait"), **payload.get("options", {}))
 
 
+PREVIOUS_SOURCE = "<previous plan>"  # as planner.state and planner.solve.replan name the previous plan
+
+
+def replan_arguments(payload: dict[str, Any]) -> dict[str, Any]:
+    """The keyword arguments of :func:`planner.solve.replan` for a payload with ``replan``, checked.
+
+    Raises InvalidInputError as the library does (the previous plan's errors have the source
+    ``<previous plan>``, a bad ``at_time_s`` the source ``<arguments>``); :func:`describe_input_error`
+    puts them in the request's terms.
+    """
+    from planner.plan import plan_from_dict
+    from planner.state import state_at
+
+    r = payload["replan"]
+    try:
+        previous = plan_from_dict(r.get("previous"), source=PREVIOUS_SOURCE)
+    except InvalidInputError:
+        raise
+    except Exception as exc:  # a value of the wrong shape deep inside: still the client's input
+        raise InvalidInputError(PREVIOUS_SOURCE, "", f"not a plan in the plan contract ({type(exc).__name__}: "
+                                f"{exc})") from None
+    if payload.get("start") is not None:
+        raise InvalidInputError(REQUEST_SOURCE, "start", "a replan starts from the previous plan's state at "
+                                "replan.at_time_s: leave start out")
+    if payload.get("gait") is not None and payload["gait"] != previous.gait:
+        raise InvalidInputError(REQUEST_SOURCE, "gait", f"the previous plan is a {previous.gait} plan and a "
+                                f"replan keeps its gait (leave gait out or send {previous.gait!r})")
+    robot = payload.get("robot")
+    if robot is not None and robot != previous.robot_name:
+        raise RobotError(REQUEST_SOURCE, "robot", f"the previous plan is for {previous.robot_name!r}, not "
+                         f"{robot!r} (leave robot out)")
+    if previous.robot_name not in bundled_robots():
+        raise InvalidInputError(PREVIOUS_SOURCE, "robot.name", f"unknown robot {previous.robot_name!r}; bundled "
+                                f"robots: {', '.join(bundled_robots())}")
+    terrain = terrain_of(payload)
+    state_at(previous, float(r["at_time_s"]))  # walk or trot, with a motion, at_time_s inside it
+    goal = payload.get("goal")
+    options = dict(payload.get("options", {}))
+    return {"previous": previous, "at_time_s": float(r["at_time_s"]), "terrain": terrain,
+            "goal": None if goal is None else (*goal["xy"], goal.get("yaw", 0.0)), **options}
+
+
 def describe_input_error(exc: InvalidInputError, payload: dict[str, Any] | None = None) -> dict[str, Any]:
     """``{field, source, reason, detail}`` of a library input error, in the request's terms.
 
@@ -100,10 +146,17 @@ def describe_input_error(exc: InvalidInputError, payload: dict[str, Any] | None 
     """
     field = exc.field
     source = "request"
+    replan = (payload or {}).get("replan") or {}
     if exc.source == "<options>":
         field = f"options.{field}"
+    elif exc.source == PREVIOUS_SOURCE:
+        if replan.get("previous_job"):
+            field = "replan.previous_job"
+        else:
+            field = f"replan.previous.{field}" if field else "replan.previous"
     elif exc.source == "<arguments>":
-        pass
+        if replan and field == "at_time_s":
+            field = "replan.at_time_s"
     elif exc.source == REQUEST_SOURCE:
         if isinstance(exc, TerrainError) and field != "terrain":
             field = f"terrain.{field}" if field else "terrain"

@@ -6,7 +6,8 @@ forked HiGHS scheduler threads, no inherited event loop). Protocol over a
 
 * worker -> server: ``("ready", pid)`` once the solvers are imported, or
   ``("fatal", reason)`` if they cannot be;
-* server -> worker: ``(task_id, payload)``; ``None`` asks it to exit;
+* server -> worker: ``(task_id, payload)`` (a payload with ``replan`` runs
+  :func:`planner.solve.replan`, else :func:`planner.solve.plan`); ``None`` asks it to exit;
 * worker -> server: ``("plan", task_id, plan_json)`` (the plan contract as JSON
   text, from :meth:`planner.plan.Plan.to_json`), ``("invalid", task_id,
   {field, source, reason, detail})`` or ``("error", task_id, "Type: message")``.
@@ -58,10 +59,10 @@ def worker_main(conn: Connection, parent_pid: int) -> None:
         import highspy  # noqa: F401
 
         from planner.errors import InvalidInputError
-        from planner.solve import plan
+        from planner.solve import plan, replan
 
         from .simulation import run_simulation
-        from .translate import build_problem, describe_input_error
+        from .translate import build_problem, describe_input_error, replan_arguments
     except Exception as exc:  # a broken install: say so, the server reports it on /readyz
         with contextlib.suppress(Exception):
             conn.send(("fatal", f"cannot import the solvers: {type(exc).__name__}: {exc}"))
@@ -82,6 +83,9 @@ def worker_main(conn: Connection, parent_pid: int) -> None:
         try:
             if "simulate" in payload:  # a rollout of a finished job's plan (api/simulation.py)
                 reply = ("plan", task_id, run_simulation(payload))
+            elif payload.get("replan"):  # plan again from a previous plan's state
+                result = replan(**replan_arguments(payload))
+                reply = ("plan", task_id, result.to_json())
             else:
                 result = plan(build_problem(payload))
                 reply = ("plan", task_id, result.to_json())

@@ -7,9 +7,11 @@ Suites (seeds fixed, so runs on different machines are comparable):
   each row (seed 003, "Computation Time": un-optimized MATLAB, commercial solver).
 * ``scaling``: generated stepping-stone fields (:func:`stepping_stone_field`) with
   3, 5, 10, 20 and 40 surfaces and 8, 12, 16 and 24 footsteps.
-* ``replan``: each Exp.-like scene planned again and again in one process with a moved
-  start and goal (what a walking robot does): the first (cold) plan against the
-  following (warm) ones, i.e. what a cached, already compiled problem costs.
+* ``replan``: what a walking robot pays to change its mind: a few bundled scenes (flat
+  walk and trot, Exp. 3 stones, Exp. 1 step up) planned once, then re-planned with
+  :func:`planner.solve.replan` from the plan's state at t = 1 s with the goal moved 5 cm,
+  ``--repeats`` times; per row the replan time (median, min–max), the path each replan
+  took (``fixed_integers`` or ``milp``) and the targets (≤ 0.1 s median, ≤ 0.2 s worst).
 * ``robots``: the ``paper`` suite for Go1.
 
 Every plan is timed from ``plan.stats``: the time that counts for the targets is
@@ -66,14 +68,19 @@ SCALING_FOOTSTEPS: tuple[int, ...] = (8, 12, 16, 24)
 SCALING_SEED = 7
 SCALING_TARGET_CELL = (20, 16)  # (surfaces, footsteps) whose plan time should be below 2 s
 SCALING_TARGET_S = 2.0
-REPLAN_TARGET_S = 0.1
+REPLAN_TARGET_S = 0.1  # median replan time
+REPLAN_WORST_TARGET_S = 0.2  # slowest replan
+REPLAN_AT_S = 1.0  # the replans start from the first plan's state at this time
+REPLAN_GOAL_SHIFT_M = (0.05, 0.0)  # and move its goal by this much
 PAPER_SPEEDUP_TARGET = 3.0
 
-REPLAN_OFFSETS_M: tuple[tuple[float, float], ...] = (
-    (0.0, 0.0), (0.03, 0.02), (-0.02, -0.02), (0.05, 0.0), (0.01, -0.03), (0.04, 0.03),
+REPLAN_ROWS: tuple[tuple[str, str, str], ...] = (
+    ("flat walk", "flat", "walk"),
+    ("flat trot", "flat", "trot"),
+    ("Exp. 3 walk", "exp3_stones", "walk"),
+    ("Exp. 1 walk", "exp1_step_up", "walk"),
 )
-"""(dx, dy) applied to both the task's start and goal, one per replan: small moves
-that keep every start and goal stance of the Exp.-like scenes over their surfaces."""
+"""(row label, bundled terrain, gait) of the ``replan`` suite; ``--quick`` keeps flat trot."""
 
 
 @dataclass(frozen=True)
@@ -245,12 +252,11 @@ def scaling_scenarios(surfaces: Iterable[int] = SCALING_SURFACES, footsteps: Ite
 
 
 def replan_scenarios() -> list[Scenario]:
-    """The Exp.-like scenes (walk, HyQ) to plan again with moved starts and goals."""
-    seen: dict[str, Scenario] = {}
-    for label, terrain, _s, _g, _m in PAPER_TABLE:
-        seen.setdefault(terrain, Scenario(suite="replan", name=f"{label} walk", terrain=terrain,
-                                          target_s=REPLAN_TARGET_S))
-    return list(seen.values())
+    """The scenes (HyQ) planned once and then re-planned mid-walk (:data:`REPLAN_ROWS`)."""
+    return [Scenario(suite="replan", name=label, terrain=terrain, gait=gait, target_s=REPLAN_TARGET_S,
+                     extra={"at_s": REPLAN_AT_S, "goal_shift_m": list(REPLAN_GOAL_SHIFT_M),
+                            "worst_target_s": REPLAN_WORST_TARGET_S})
+            for label, terrain, gait in REPLAN_ROWS]
 
 
 def suite_scenarios(suite: str, quick: bool = False) -> list[Scenario]:
@@ -265,7 +271,7 @@ def suite_scenarios(suite: str, quick: bool = False) -> list[Scenario]:
         return scaling_scenarios([5], [8]) if quick else scaling_scenarios()
     if suite == "replan":
         rows = replan_scenarios()
-        return [rows[0]] if quick else rows
+        return [r for r in rows if r.name == "flat trot"] if quick else rows
     raise ValueError(f"unknown suite {suite!r} (one of {', '.join(SUITES)}, all)")
 
 
@@ -274,6 +280,8 @@ def suite_scenarios(suite: str, quick: bool = False) -> list[Scenario]:
 
 PlanCall = Callable[[Any], Any]
 """How to call :func:`planner.solve.plan` (the CLI wraps it to keep solver output off stdout)."""
+ReplanCall = Callable[..., Any]
+"""How to call :func:`planner.solve.replan` (same signature; the CLI wraps it too)."""
 
 
 def plan_time_s(stats: dict[str, Any]) -> float:
@@ -398,33 +406,60 @@ def run_scenario(sc: Scenario, repeats: int = 3, warmup: int = 1, time_limit_s: 
 
 
 def run_replan(sc: Scenario, replans: int = 5, time_limit_s: float | None = None,
-               call: PlanCall | None = None) -> dict[str, Any]:
-    """Plan ``sc`` once cold, then ``replans`` times with start and goal moved (same footsteps).
+               call: PlanCall | None = None, replan_call: ReplanCall | None = None) -> dict[str, Any]:
+    """Plan ``sc`` once (cold), then re-plan it ``replans`` times with :func:`planner.solve.replan`
+    from its state at :data:`REPLAN_AT_S` with the goal moved by :data:`REPLAN_GOAL_SHIFT_M`.
 
-    The row's ``plan_s`` summarizes the warm plans; ``cold_s`` is the first one's time.
+    The row's ``plan_s`` summarizes the replans (their ``plan_s``: verification excluded);
+    ``cold_s`` is the first plan's time; ``replan_paths`` counts the paths the replans took;
+    ``meets_target``: every replan found a plan, median ≤ :data:`REPLAN_TARGET_S` and slowest ≤
+    :data:`REPLAN_WORST_TARGET_S`. A first plan without a motion leaves the row without replans.
     """
     call = call or _default_call()
+    if replan_call is None:
+        from .solve import replan as replan_call
     base = _make_problem(sc, time_limit_s)
-    from .solve import choose_footsteps
-
-    nf = choose_footsteps(base)  # the same problem shape every time
-    sx, sy = base.start.xy
-    gx, gy = base.goal.xy
-    runs = []
-    for i in range(replans + 1):
-        dx, dy = REPLAN_OFFSETS_M[i % len(REPLAN_OFFSETS_M)]
-        prob = _make_problem(sc, time_limit_s, start=(sx + dx, sy + dy, base.start.yaw),
-                             goal=(gx + dx, gy + dy, base.goal.yaw), footsteps=nf)
-        rec = _timed(call, prob)
-        rec["start_xy"], rec["goal_xy"] = [sx + dx, sy + dy], [gx + dx, gy + dy]
-        rec["cold"] = i == 0
-        runs.append(rec)
-    row = _row(sc, runs[1:] or runs, base.terrain, 0)
+    t0 = time.perf_counter()
+    previous = call(base)
+    cold = _run_record(previous, time.perf_counter() - t0)
+    cold["start_xy"], cold["goal_xy"] = list(map(float, base.start.xy)), list(map(float, base.goal.xy))
+    cold["cold"] = True
+    runs = [cold]
+    goal = (base.goal.xy[0] + REPLAN_GOAL_SHIFT_M[0], base.goal.xy[1] + REPLAN_GOAL_SHIFT_M[1], base.goal.yaw)
+    opts: dict[str, Any] = {} if time_limit_s is None else {"time_limit_s": float(time_limit_s)}
+    if previous.trajectory is not None and previous.status in FEASIBLE:
+        for _ in range(replans):
+            t0 = time.perf_counter()
+            result = replan_call(previous, REPLAN_AT_S, goal=goal, terrain=base.terrain, **opts)
+            rec = _run_record(result, time.perf_counter() - t0)
+            rec["cold"] = False
+            rec["replan_path"] = result.stats.get("replan_path")
+            rec["replan_reason"] = result.stats.get("replan_reason")
+            rec["replan_from_s"] = result.stats.get("replan_from_s")
+            rec["start_xy"] = list(map(float, result.start["xy"]))
+            rec["goal_xy"] = list(map(float, goal[:2]))
+            runs.append(rec)
+    warm = runs[1:]
+    row = _row(sc, warm or runs, base.terrain, 0)
     row["runs"] = runs
-    row["cold_s"] = runs[0]["plan_s"]
-    row["cold_status"] = runs[0]["status"]
+    row["cold_s"] = cold["plan_s"]
+    row["cold_status"] = cold["status"]
+    paths: dict[str, int] = {}
+    for r in warm:
+        paths[str(r["replan_path"])] = paths.get(str(r["replan_path"]), 0) + 1
+    row["replan_paths"] = paths
+    checked = [bool(r["verified"]) for r in runs if r["verified"] is not None]
+    row["verified"] = all(checked) if checked else None
+    row["verified_runs"] = [sum(checked), len(checked)]
     statuses = sorted({r["status"] for r in runs})
     row["status"] = statuses[0] if len(statuses) == 1 else "/".join(statuses)
+    times = row["plan_s"] if warm else None
+    row["plan_s"] = times
+    row["worst_target_s"] = REPLAN_WORST_TARGET_S
+    row["meets_target"] = bool(warm) and bool(times) and all(r["status"] in FEASIBLE for r in warm) \
+        and times["median"] <= REPLAN_TARGET_S and times["max"] <= REPLAN_WORST_TARGET_S
+    if not warm:
+        row["message"] = f"no replan: the first plan is {cold['status']} ({cold['message']})"
     return row
 
 
@@ -443,6 +478,7 @@ def run_bench(
     only: Sequence[str] = (),
     call: PlanCall | None = None,
     progress: Callable[[str], None] | None = None,
+    replan_call: ReplanCall | None = None,
 ) -> dict[str, Any]:
     """Run the suites and return the report (see :func:`write_json` for its layout).
 
@@ -454,6 +490,7 @@ def run_bench(
         time_limit_s: MILP time limit per plan (``Options.time_limit_s``); None: the default.
         only: keep rows whose label or terrain contains one of these substrings.
         call: replaces :func:`planner.solve.plan` (e.g. to silence solver output).
+        replan_call: replaces :func:`planner.solve.replan` (the ``replan`` suite), likewise.
         progress: called with one line per finished row.
     """
     names = list(SUITES) if "all" in suites else list(dict.fromkeys(suites))
@@ -468,7 +505,7 @@ def run_bench(
     for suite in names:
         scenarios = [sc for sc in suite_scenarios(suite, quick=quick) if _selected(sc, only)]
         rows = run_rows(scenarios, repeats=repeats, warmup=warmup, time_limit_s=time_limit_s, call=call,
-                        progress=progress)
+                        progress=progress, replan_call=replan_call)
         report["suites"][suite] = {"rows": rows}
     report["targets"] = targets(report)
     report["elapsed_s"] = time.time() - started
@@ -499,21 +536,26 @@ def _selected(sc: Scenario, only: Sequence[str]) -> bool:
 
 
 def run_rows(scenarios: Iterable[Scenario], repeats: int = 3, warmup: int = 1, time_limit_s: float | None = None,
-             call: PlanCall | None = None, progress: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
-    """One report row per scenario (``replan`` scenarios: cold plan, then ``repeats`` replans)."""
+             call: PlanCall | None = None, progress: Callable[[str], None] | None = None,
+             replan_call: ReplanCall | None = None) -> list[dict[str, Any]]:
+    """One report row per scenario (``replan`` scenarios: a first plan, then ``repeats`` replans)."""
     call = call or _default_call()
     rows = []
     for sc in scenarios:
         t0 = time.perf_counter()
         if sc.suite == "replan":
-            row = run_replan(sc, replans=max(1, repeats), time_limit_s=time_limit_s, call=call)
+            row = run_replan(sc, replans=max(1, repeats), time_limit_s=time_limit_s, call=call,
+                             replan_call=replan_call)
         else:
             row = run_scenario(sc, repeats=repeats, warmup=warmup, time_limit_s=time_limit_s, call=call)
         row["wall_s"] = time.perf_counter() - t0
         rows.append(row)
         if progress:
             med = row["plan_s"]["median"] if row["plan_s"] else math.nan
-            progress(f"{sc.suite}: {sc.name}: {row['status']}, plan {med:.2f} s (row {row['wall_s']:.1f} s wall)")
+            paths = row.get("replan_paths")
+            how = f", paths {', '.join(f'{k} x{v}' for k, v in paths.items())}" if paths else ""
+            progress(f"{sc.suite}: {sc.name}: {row['status']}, plan {med:.2f} s{how} "
+                     f"(row {row['wall_s']:.1f} s wall)")
     return rows
 
 
@@ -539,12 +581,22 @@ def targets(report: dict[str, Any]) -> list[dict[str, Any]]:
             med = float(statistics.median(ratios))
             out.append({"target": f"median paper row at least {PAPER_SPEEDUP_TARGET:g}x faster than the paper",
                         "measured": f"{med:.2f}x (a row without a plan counts 0x)", "met": med >= PAPER_SPEEDUP_TARGET})
-    replan = [r for r in suites.get("replan", {}).get("rows", []) if r["plan_s"]]
-    if replan:
-        worst = max(r["plan_s"]["median"] for r in replan)
-        ok = [bool(r["meets_target"]) for r in replan]
-        out.append({"target": f"replan at or below {REPLAN_TARGET_S:g} s median (warm) on the Exp.-like scenes",
-                    "measured": f"worst {worst:.2f} s; {sum(ok)}/{len(replan)} rows with plans meet it",
+    replan_rows = suites.get("replan", {}).get("rows", [])
+    replan = [r for r in replan_rows if r["plan_s"]]
+    if replan_rows:
+        ok = [bool(r["meets_target"]) for r in replan_rows]
+        worst_med = max((r["plan_s"]["median"] for r in replan), default=math.nan)
+        worst_max = max((r["plan_s"]["max"] for r in replan), default=math.nan)
+        paths: dict[str, int] = {}
+        for r in replan_rows:
+            for k, v in (r.get("replan_paths") or {}).items():
+                paths[k] = paths.get(k, 0) + v
+        how = ", ".join(f"{k} {v}" for k, v in paths.items()) or "none"
+        out.append({"target": f"replan (planner.solve.replan from t = {REPLAN_AT_S:g} s, goal moved "
+                              f"{100 * math.hypot(*REPLAN_GOAL_SHIFT_M):g} cm) at or below {REPLAN_TARGET_S:g} s "
+                              f"median and {REPLAN_WORST_TARGET_S:g} s worst",
+                    "measured": f"slowest row median {_f(worst_med)} s, slowest replan {_f(worst_max)} s; "
+                                f"paths: {how}; {sum(ok)}/{len(replan_rows)} rows meet it",
                     "met": all(ok)})
     for r in suites.get("scaling", {}).get("rows", []):
         ns, nf = r["extra"].get("n_surfaces"), r["footsteps"]
@@ -672,7 +724,7 @@ def format_report(report: dict[str, Any]) -> str:
              "",
              f"machine: {machine_line(report['machine'])}; load average at start "
              f"{report['machine'].get('loadavg_start')}",
-             f"repeats {cfg['repeats']} (replan: plans after the cold one), warm-up {cfg['warmup']}, "
+             f"repeats {cfg['repeats']} (replan: replans after the first, cold plan), warm-up {cfg['warmup']}, "
              f"MILP time limit {limit_txt}; times in s, median (min–max); 'total s' is plan_s "
              "(verification excluded, it runs and is reported in 'verified')", ""]
     head = ["scenario", "robot", "gait", "surfaces", "footsteps", "binaries", "constraints",
@@ -685,8 +737,9 @@ def format_report(report: dict[str, Any]) -> str:
         lines.append("")
         cols = list(head)
         if suite == "replan":
-            cols[cols.index("total s")] = "warm total s"
-            cols.insert(cols.index("warm total s"), "cold total s")
+            cols[cols.index("total s")] = "replan s"
+            cols.insert(cols.index("replan s"), "cold total s")
+            cols.insert(cols.index("replan s") + 1, "replan path")
         if any(r["paper_s"] is not None for r in rows):
             cols += ["paper s", "speed-up"]
         if any(r["target_s"] is not None for r in rows):
@@ -701,7 +754,11 @@ def format_report(report: dict[str, Any]) -> str:
                      _time_cell(r["stages"]["conic_s"])]
             if suite == "replan":
                 cells.append(_f(r.get("cold_s")))
-            cells += [_time_cell(r["plan_s"]), r["status"], _gap(r["mip_gap"]), _f(r.get("objective"), 2),
+            cells.append(_time_cell(r["plan_s"]))
+            if suite == "replan":
+                paths = r.get("replan_paths") or {}
+                cells.append(", ".join(f"{k} {v}/{sum(paths.values())}" for k, v in paths.items()) or "-")
+            cells += [r["status"], _gap(r["mip_gap"]), _f(r.get("objective"), 2),
                       _f(r["min_margin_n"], 0),
                       _verified(r)]
             if "paper s" in cols:
@@ -709,7 +766,10 @@ def format_report(report: dict[str, Any]) -> str:
                 cells += [_f(r["paper_s"]), "-" if x is None else ("no plan" if x == 0 else f"{x:.2f}x")]
             if "target s" in cols:
                 met = r["meets_target"]
-                cells += [f"≤ {r['target_s']:g}" if r["target_s"] is not None else "-",
+                target = "-" if r["target_s"] is None else f"≤ {r['target_s']:g}"
+                if r.get("worst_target_s") is not None:
+                    target += f" median, ≤ {r['worst_target_s']:g} worst"
+                cells += [target,
                           "-" if met is None else ("yes" if met else "no")]
             lines.append("| " + " | ".join(cells) + " |")
         lines.append("")

@@ -231,7 +231,12 @@ def cmd_plan(args: argparse.Namespace) -> int:
         options["payload_kg"] = args.payload
     if args.no_verify:
         options["verify"] = False
+    if (args.replan is None) != (args.at is None):
+        given, missing = ("--replan", "--at SECONDS") if args.at is None else ("--at", "--replan PREVIOUS.json")
+        raise _UsageError(f"argument {given}: needs {missing} too (see '{PROG} plan --help')")
     terrain = load_terrain(args.terrain)
+    if args.replan is not None:
+        return _cmd_replan(args, terrain, options)
     problem = make_problem(
         terrain,
         robot=args.robot,
@@ -240,17 +245,28 @@ def cmd_plan(args: argparse.Namespace) -> int:
         gait=args.gait,
         **options,
     )
-    default = Path("out") / f"{terrain.name}_{problem.robot.name}_{problem.gait}.json"
+    # fail now, not after the solve, if the plan cannot be written there
+    out = _output_path(args, Path("out") / f"{terrain.name}_{problem.robot.name}_{problem.gait}.json")
+    with _solver_stdout_silenced():
+        result = _interruptible(solve_plan, problem)
+    return _finish_plan(args, result, terrain, out)
+
+
+def _output_path(args: argparse.Namespace, default: Path) -> Path:
+    """``-o`` or the default, its folder created now (not after the solve)."""
     out = Path(args.output) if args.output else default
-    try:  # fail now, not after the solve, if the plan cannot be written there
+    try:
         out.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         reason = f"cannot create the folder: {exc.strerror}"
         raise InvalidInputError(str(out), "-o", reason) from None
     if args.plot is not None:
         _check_figure_path(args.plot, "--plot")
-    with _solver_stdout_silenced():
-        result = _interruptible(solve_plan, problem)
+    return out
+
+
+def _finish_plan(args: argparse.Namespace, result: Any, terrain: Any, out: Path, previous: str | None = None) -> int:
+    """Write the plan (and its figure), print its summary or JSON; the exit code of ``plan``."""
     _write_file(lambda: result.write(out), out, "plan")
     if args.plot is not None:
         from .plot import save_plot
@@ -259,12 +275,63 @@ def cmd_plan(args: argparse.Namespace) -> int:
     if args.json:
         print(result.to_json(indent=1))
     else:
-        print(_plan_summary(result, out) + (f"; figure written to {args.plot}" if args.plot else ""))
+        print(_plan_summary(result, out, previous) + (f"; figure written to {args.plot}" if args.plot else ""))
     return EXIT_OK if result.status in ("optimal", "feasible") else EXIT_NO_PLAN
 
 
-def _plan_summary(result: Any, out: Path) -> str:
-    """One paragraph about a plan: what was asked, what came out, how long it took."""
+_REPLAN_FLAGS = {"at_time_s": "--at", "goal": "--goal", "robot": "--robot", "footsteps": "--footsteps",
+                 "time_limit_s": "--time-limit", "payload_kg": "--payload"}
+
+
+def _cmd_replan(args: argparse.Namespace, terrain: Any, options: dict[str, Any]) -> int:
+    """``gaitplan plan TERRAIN --replan PREVIOUS.json --at S``: plan again from the previous plan's state."""
+    from .solve import replan
+
+    if args.start is not None:
+        raise _UsageError("argument --start: not with --replan (the replan starts from the previous plan's "
+                          "state at --at)")
+    if not math.isfinite(args.at):
+        raise InvalidInputError(args.replan, "--at", f"must be a finite time in s, got {args.at}")
+    previous = _load_plan_file(args.replan)
+    if args.gait is not None and args.gait != previous.gait:
+        raise InvalidInputError(args.replan, "--gait", f"the previous plan is a {previous.gait} plan; a replan "
+                                f"keeps its gait (leave --gait out or give {previous.gait})")
+    if args.robot is not None:
+        options["robot"] = args.robot
+    goal = _pose(args.goal, "--goal")
+    robot_name = args.robot or previous.robot_name
+    out = _output_path(args, Path("out") / f"{terrain.name}_{Path(robot_name).stem}_{previous.gait}_replan.json")
+
+    def run(_: Any) -> Any:
+        return replan(previous, args.at, goal=goal, terrain=terrain, **options)
+
+    try:
+        with _solver_stdout_silenced():
+            result = _interruptible(run, None)
+    except PlanFileError:
+        raise
+    except InvalidInputError as exc:  # the library names its arguments; the user knows the flags and the file
+        if exc.source == "<previous plan>":
+            raise PlanFileError(args.replan, exc.field, exc.reason) from None
+        if exc.source in ("<arguments>", "<options>") and exc.field in _REPLAN_FLAGS:
+            raise InvalidInputError(args.replan if exc.field == "at_time_s" else exc.source,
+                                    _REPLAN_FLAGS[exc.field], exc.reason) from None
+        raise
+    return _finish_plan(args, result, terrain, out, previous=args.replan)
+
+
+def _load_plan_file(path: str) -> Any:
+    from .plan import load_plan
+
+    try:
+        return load_plan(path)
+    except UnicodeDecodeError:
+        raise PlanFileError(path, "", "not a text file (not UTF-8), so not a plan") from None
+
+
+def _plan_summary(result: Any, out: Path, previous: str | None = None) -> str:
+    """One paragraph about a plan: what was asked, what came out, how long it took (and, for a replan
+    of the plan file ``previous``, where it started and which path it took)."""
     stats = result.stats
     what = f"{result.robot_name}, {result.gait} gait, terrain '{result.terrain}'"
     parts: list[str] = []
@@ -301,6 +368,12 @@ def _plan_summary(result: Any, out: Path) -> str:
     ]
     if times:
         parts.append("Times: " + ", ".join(times) + ".")
+    if previous is not None or "replan_path" in stats:
+        cut = stats.get("replan_from_s")
+        at = f" at t = {cut:.2f} s" if isinstance(cut, int | float) and math.isfinite(cut) else ""
+        why = str(stats.get("replan_reason") or "").rstrip(".")
+        parts.append(f"Replan: from {previous or 'the previous plan'}{at}, path {stats.get('replan_path', '?')}"
+                     + (f" ({why})" if why else "") + ".")
     parts.append(f"plan written to {out}")
     return " ".join(parts)
 
@@ -611,9 +684,15 @@ def cmd_bench(args: argparse.Namespace) -> int:
         with _solver_stdout_silenced():
             return _interruptible(solve_plan, problem)
 
+    def replan_call(previous: Any, at_time_s: float, **kwargs: Any) -> Any:
+        from .solve import replan
+
+        with _solver_stdout_silenced():
+            return _interruptible(lambda _: replan(previous, at_time_s, **kwargs), None)
+
     report = bench.run_bench(
         suites, repeats=args.repeats, warmup=args.warmup, quick=args.quick, time_limit_s=args.time_limit,
-        only=[o for o in (args.only or "").split(",") if o], call=call,
+        only=[o for o in (args.only or "").split(",") if o], call=call, replan_call=replan_call,
         progress=lambda line: print(line, file=sys.stderr, flush=True),
     )
     report["command"] = " ".join(
@@ -680,6 +759,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print the plan JSON instead of a summary")
     p.add_argument("--plot", metavar="PLAN.png",
                    help="also draw the plan's figure (as 'gaitplan plot'; .png, .pdf or .svg)")
+    p.add_argument("--replan", metavar="PREVIOUS.json",
+                   help="plan again from the state of this plan at --at (walk and trot plans; TERRAIN is the "
+                   "terrain it was planned on; --goal moves the goal)")
+    p.add_argument("--at", type=float, metavar="SECONDS",
+                   help="with --replan: the time in the previous plan to start from (its nearest knot)")
     p.set_defaults(func=cmd_plan)
 
     p = sub.add_parser(
@@ -811,7 +895,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--suite", default="paper", metavar="SUITE",
                    help="paper, scaling, replan, robots or all (comma-separated; default: paper)")
     p.add_argument("--repeats", type=int, default=3, metavar="N",
-                   help="timed plans per row (replan: plans after the cold one); default 3")
+                   help="timed plans per row (replan: replans after the first plan); default 3")
     p.add_argument("--warmup", type=int, default=1, metavar="N", help="untimed plans per row first; default 1")
     p.add_argument("--time-limit", type=float, metavar="S", help="MILP time limit per plan, seconds")
     p.add_argument("--only", metavar="TEXT", help="keep rows whose label or terrain contains TEXT (comma-separated)")
