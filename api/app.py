@@ -8,8 +8,8 @@ codes (the README's "HTTP service" has the table):
   whatever the plan's status: ``infeasible`` and ``timeout`` are answers about
   the terrain and the robot, not errors of the request or the server (the
   ``X-Plan-Status`` header repeats the status). 400 malformed JSON, 413 body
-  too large, 415 not JSON, 422 invalid input, 503 queue full (Retry-After),
-  504 solve deadline exceeded.
+  too large, 415 not JSON, 422 invalid input, 404 / 409 a ``replan.previous_job``
+  unknown / not done, 503 queue full (Retry-After), 504 solve deadline exceeded.
 * ``POST /v1/jobs``: 202 with the job and a Location; ``GET``: 200 or 404;
   ``DELETE``: 200 (cancelled), 404, 409 (already finished).
 """

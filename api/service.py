@@ -94,7 +94,8 @@ class Service:
 
     async def _previous_job_plan(self, job_id: str) -> dict[str, Any]:
         """The plan of a done job, for ``replan.previous_job`` (404 unknown job, 409 no plan with motion)."""
-        where = {"field": "replan.previous_job", "pointer": "/replan/previous_job", "source": "request"}
+        where: dict[str, Any] = {"field": "replan.previous_job", "pointer": "/replan/previous_job",
+                                 "source": "request"}
         job = None
         if self.jobs is not None and _JOB_ID.match(job_id):
             job = await self.jobs.get(job_id)

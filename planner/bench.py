@@ -417,7 +417,9 @@ def run_replan(sc: Scenario, replans: int = 5, time_limit_s: float | None = None
     """
     call = call or _default_call()
     if replan_call is None:
-        from .solve import replan as replan_call
+        from .solve import replan as default_replan
+
+        replan_call = default_replan
     base = _make_problem(sc, time_limit_s)
     t0 = time.perf_counter()
     previous = call(base)
@@ -456,8 +458,8 @@ def run_replan(sc: Scenario, replans: int = 5, time_limit_s: float | None = None
     times = row["plan_s"] if warm else None
     row["plan_s"] = times
     row["worst_target_s"] = REPLAN_WORST_TARGET_S
-    row["meets_target"] = bool(warm) and bool(times) and all(r["status"] in FEASIBLE for r in warm) \
-        and times["median"] <= REPLAN_TARGET_S and times["max"] <= REPLAN_WORST_TARGET_S
+    row["meets_target"] = (times is not None and all(r["status"] in FEASIBLE for r in warm)
+                           and times["median"] <= REPLAN_TARGET_S and times["max"] <= REPLAN_WORST_TARGET_S)
     if not warm:
         row["message"] = f"no replan: the first plan is {cold['status']} ({cold['message']})"
     return row
