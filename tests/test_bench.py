@@ -69,9 +69,11 @@ def test_every_feasible_plan_passed_verification(quick: tuple[int, str, dict[str
 
 def test_replan_reports_cold_and_warm_plans(quick: tuple[int, str, dict[str, Any]]) -> None:
     (row,) = quick[2]["suites"]["replan"]["rows"]
-    assert len(row["runs"]) == 2  # one cold plan, one replan with a moved start and goal
+    assert len(row["runs"]) == 2  # one cold plan, one replan from its state at t = 1 s, goal moved
     assert row["runs"][0]["start_xy"] != row["runs"][1]["start_xy"]
-    assert row["runs"][0]["stats"]["footsteps"] == row["runs"][1]["stats"]["footsteps"]
+    assert row["runs"][1]["replan_path"] in ("fixed_integers", "milp")
+    # the replan plans the footsteps the cold plan had left after 1 s, not all of them again
+    assert row["runs"][1]["stats"]["footsteps"] < row["runs"][0]["stats"]["footsteps"]
     assert "cold_s" in row and "cold total s" in quick[1]
 
 
