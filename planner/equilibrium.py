@@ -140,6 +140,7 @@ __all__ = [
     "dd_cache_clear",
     "dd_cache_info",
     "dynamic_equilibrium",
+    "dynamic_equilibrium_margins",
     "friction_cone_generators",
     "max_com_acceleration",
     "static_equilibrium",
@@ -398,6 +399,19 @@ def _solve_lp(
     ``cols`` is (n, m): one row per variable (column of the constraint
     matrix).  Returns ("optimal" | "infeasible" | "error: ...", objective, x).
     """
+    h = _pass_lp(cols, rhs, cost, lower, upper)
+    h.run()
+    return _lp_result(h)
+
+
+def _pass_lp(
+    cols: np.ndarray,
+    rhs: np.ndarray,
+    cost: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+) -> Any:
+    """Load the LP of :func:`_solve_lp` into this thread's HiGHS object (not solved)."""
     import highspy
 
     n, m = cols.shape
@@ -416,7 +430,13 @@ def _solve_lp(
         int(highspy.ObjSense.kMaximize), 0.0,
         cost, lo, up, rhs, rhs, start, index, value, np.zeros(n, dtype=np.int32),
     )  # fmt: skip
-    h.run()
+    return h
+
+
+def _lp_result(h: Any) -> tuple[str, float, np.ndarray | None]:
+    """(status, objective, x) of the LP HiGHS object ``h`` has just solved."""
+    import highspy
+
     status = h.getModelStatus()
     if status == highspy.HighsModelStatus.kOptimal:
         x = np.asarray(h.getSolution().col_value, dtype=float)
@@ -718,3 +738,187 @@ def static_equilibrium_dd(
     if margin > tol:
         return EquilibriumResult(True, margin, None, "in_equilibrium")
     return EquilibriumResult(False, margin, None, "not_in_equilibrium")
+
+
+# ----------------------------------------------------------------------------
+# many knots on one contact set
+
+
+_BASIS_FEAS_TOL = 1e-10  # × cap (per unit mass): primal feasibility of a reused basis
+_BASIS_DUAL_TOL = 1e-9  # reduced costs (objective per unit b0): dual feasibility
+_DUAL_SIMPLEX_MAX_PIVOTS = 30
+
+
+def _lp_basis(n: int) -> tuple[np.ndarray, bool] | None:
+    """The optimal basis HiGHS just found for a robust LP with ``n`` generator columns.
+
+    Returns (indices of the 6 basic columns, True when b0 is nonbasic at its cap), or
+    None when the basis cannot be reused (invalid, a basic row, or a column nonbasic
+    anywhere but at the bound a reuse assumes).
+    """
+    import highspy
+
+    basis = _highs().getBasis()
+    if not basis.valid:
+        return None
+    basic_s = highspy.HighsBasisStatus.kBasic
+    if basic_s in basis.row_status:
+        return None
+    status = np.array([int(x) for x in basis.col_status])
+    if status.size != n + 1:
+        return None
+    basic = np.flatnonzero(status == int(basic_s))
+    if basic.size != 6:
+        return None
+    nonbasic = status != int(basic_s)
+    if np.any(status[:n][nonbasic[:n]] != int(highspy.HighsBasisStatus.kLower)):
+        return None
+    b0_at_cap = bool(nonbasic[n])
+    if b0_at_cap and status[n] != int(highspy.HighsBasisStatus.kUpper):
+        return None
+    return basic, b0_at_cap
+
+
+def _reduced_costs(a: np.ndarray, cost: np.ndarray, basis: np.ndarray,
+                   binv: np.ndarray) -> np.ndarray:
+    d = cost - (cost[basis] @ binv) @ a  # ≤ 0 on every column when dual feasible
+    d[basis] = 0.0
+    return d  # type: ignore[no-any-return]
+
+
+def _dual_simplex(
+    a: np.ndarray, cost: np.ndarray, b: np.ndarray, basis: np.ndarray, tol_p: float
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """max cost·x s.t. a x = b, x ≥ 0 by dual simplex from a dual-feasible ``basis``.
+
+    Returns (basis, B⁻¹) once x_B = B⁻¹ b ≥ −tol_p, with the dual feasibility of that
+    basis checked afresh (reduced costs ≤ 1e-9), i.e. an optimal basis; None when a
+    basis is singular, not dual feasible, or the pivots run out (the caller then asks
+    HiGHS).
+    """
+    for _ in range(_DUAL_SIMPLEX_MAX_PIVOTS):
+        try:
+            binv = np.linalg.inv(a[:, basis])
+        except np.linalg.LinAlgError:
+            return None
+        d = _reduced_costs(a, cost, basis, binv)
+        if d.max() > _BASIS_DUAL_TOL:
+            return None
+        xb = binv @ b
+        r = int(xb.argmin())
+        if xb[r] >= -tol_p:
+            return basis, binv
+        alpha = binv[r] @ a
+        cand = alpha < -1e-12
+        cand[basis] = False
+        idx = np.flatnonzero(cand)
+        if idx.size == 0:
+            return None  # primal infeasible: let HiGHS say so
+        j = int(idx[(d[idx] / alpha[idx]).argmin()])
+        basis = basis.copy()
+        basis[r] = j
+    return None
+
+
+def dynamic_equilibrium_margins(
+    positions: ArrayLike,
+    normals: ArrayLike,
+    friction: ArrayLike,
+    mass: float,
+    coms: ArrayLike,
+    com_accelerations: ArrayLike,
+    edges: int = 4,
+    angular_momentum_rates: ArrayLike | None = None,
+    gravity: Vec3 = DEFAULT_GRAVITY,
+) -> np.ndarray:
+    """The margins of :func:`dynamic_equilibrium` for many CoM states on one contact set.
+
+    Row i of ``coms``, ``com_accelerations`` and ``angular_momentum_rates`` ((n, 3)
+    each; the rates default to 0) is one robust LP, and entry i of the result (N) is
+    the ``margin`` that ``dynamic_equilibrium(positions, normals, friction, mass,
+    coms[i], com_accelerations[i], edges, angular_momentum_rates[i], gravity)``
+    returns, up to rounding.
+
+    With the moments taken about a fixed point (the centroid of the contacts) instead
+    of the CoM, and ``b0 = cap − b0'``, the LPs differ only in their right-hand side:
+    an optimal basis of one is dual feasible for all (reduced costs do not depend on
+    the right-hand side). The first row is solved by HiGHS (the very LP of
+    :func:`dynamic_equilibrium`); each next row starts from the last optimal basis and
+    pivots by dual simplex until the basis is primal feasible too (generator weights
+    ≥ −1e-10·cap), its dual feasibility checked again (reduced costs ≤ 1e-9): that is
+    the LP optimum, read from a 6 × 6 solve. A row where this fails (no usable basis,
+    singular, too many pivots) gets its own HiGHS LP. Cones that are not
+    full-dimensional (one or two contacts, where equalities decide) are solved by
+    HiGHS row by row.
+    """
+    pos, nrm, mu = _contacts(positions, normals, friction)
+    e = _edges(edges)
+    m = _positive_scalar(mass, "mass")
+    g = _vec3(gravity, "gravity")
+    c = _as_float_array(coms, "coms")
+    if c.ndim != 2 or c.shape[1] != 3:
+        raise _fail("coms", f"expected shape (n, 3), got {c.shape}")
+    n_rows = c.shape[0]
+    acc = _as_float_array(com_accelerations, "com_accelerations")
+    if acc.shape != (n_rows, 3):
+        raise _fail("com_accelerations", f"expected shape ({n_rows}, 3), got {acc.shape}")
+    ldot = (np.zeros((n_rows, 3)) if angular_momentum_rates is None
+            else _as_float_array(angular_momentum_rates, "angular_momentum_rates"))
+    if ldot.shape != (n_rows, 3):
+        raise _fail("angular_momentum_rates", f"expected shape ({n_rows}, 3), got {ldot.shape}")
+    for arr, field in ((c, "coms"), (acc, "com_accelerations"), (ldot, "angular_momentum_rates")):
+        _check_finite(arr, field)
+    v = _generators(nrm, mu, e)
+    n = pos.shape[0] * e
+    margins = np.full(n_rows, np.nan)
+    if n_rows == 0:
+        return margins
+    ref = pos.mean(axis=0)
+    gen = _wrench_generators(pos - ref, v)  # (n, 6), moments about ref
+    full = pos.shape[0] >= 3 and np.linalg.matrix_rank(gen) == 6
+    # standard form: columns [G | −G·1] for (γ, b0' = cap − b0) ≥ 0, maximize −b0'
+    a = np.empty((6, n + 1))
+    a[:, :n] = gen.T
+    a[:, n] = -gen.sum(axis=0)
+    cost = np.zeros(n + 1)
+    cost[n] = -1.0
+    force = m * (acc - g)  # (n_rows, 3)
+    rhs = np.concatenate([force, ldot + _cross(c - ref, force)], axis=1) / m  # about ref
+    cap_s = np.maximum(np.maximum(float(np.linalg.norm(g)), np.linalg.norm(g - acc, axis=1)),
+                       1.0)  # _cap / m, per row
+    b_std = rhs + cap_s[:, None] * a[:, n][None, :]  # rhs − cap·(G·1)
+    tol_p = _BASIS_FEAS_TOL * cap_s
+    todo = np.arange(n_rows)  # rows without a margin yet, in order
+    basis: np.ndarray | None = None
+    binv: np.ndarray | None = None
+    while todo.size:
+        if basis is not None and binv is not None:
+            # every open row for which the current optimal basis is primal feasible
+            xb = binv @ b_std[todo].T  # (6, t)
+            ok = np.all(xb >= -tol_p[todo][None, :], axis=0)
+            where = np.flatnonzero(basis == n)
+            b0p = np.maximum(xb[where[0]], 0.0) if where.size else np.zeros(todo.size)
+            margins[todo[ok]] = (cap_s[todo[ok]] - b0p[ok]) * m
+            todo = todo[~ok]
+            if not todo.size:
+                break
+            sol = _dual_simplex(a, cost, b_std[todo[0]], basis, float(tol_p[todo[0]]))
+            if sol is not None:
+                basis, binv = sol
+                continue
+        i = int(todo[0])
+        todo = todo[1:]
+        r = _robust_lp(pos - c[i], v, m, force[i], ldot[i], _cap(m, g, acc[i]))
+        margins[i] = r.margin
+        basis = binv = None
+        if full and math.isfinite(r.margin):
+            got = _lp_basis(n)
+            if got is not None:
+                # b0 basic ⇔ b0' basic; b0 at its cap ⇔ b0' = 0, nonbasic: the same columns
+                try:
+                    inv = np.linalg.inv(a[:, got[0]])
+                except np.linalg.LinAlgError:
+                    continue
+                if _reduced_costs(a, cost, got[0], inv).max() <= _BASIS_DUAL_TOL:
+                    basis, binv = got[0], inv
+    return margins

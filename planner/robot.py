@@ -430,6 +430,220 @@ class _LegKinematics:
         return best_q, best_err
 
 
+# ------------------------------------------------------------ batched kinematics
+#
+# The same FK, Jacobian and IK as _LegKinematics, for many leg configurations at once
+# (numpy over the points instead of one pinocchio call per point). The chain is read from
+# the pinocchio model (joint placements, revolute axes, the foot frame's placement) and
+# checked against pinocchio's own FK and Jacobian when it is built; a leg whose chain does
+# not reproduce them within 1e-9 falls back to a loop over the per-point functions.
+
+_BATCH_CHECK_TOL = 1e-9
+_BATCH_LOCK = threading.Lock()
+
+
+def _skew_batch(a: np.ndarray) -> np.ndarray:
+    z = np.zeros(a.shape[:-1])
+    return np.stack([
+        np.stack([z, -a[..., 2], a[..., 1]], axis=-1),
+        np.stack([a[..., 2], z, -a[..., 0]], axis=-1),
+        np.stack([-a[..., 1], a[..., 0], z], axis=-1),
+    ], axis=-2)  # fmt: skip
+
+
+class _BatchLegChain:
+    """Vectorized FK / Jacobian of one leg: base at the origin, other joints nominal."""
+
+    def __init__(self, kin: _LegKinematics, leg: str) -> None:
+        model = kin.model
+        fid = kin.frame_ids[leg]
+        chain: list[int] = []
+        j = int(model.frames[fid].parentJoint)
+        while j > 1:
+            chain.append(j)
+            j = int(model.parents[j])
+        chain.reverse()
+        data = model.createData()
+        pin.forwardKinematics(model, data, kin.q_base_origin)
+        root = data.oMi[int(model.parents[chain[0]])]
+        self.root_R = np.array(root.rotation, dtype=float)
+        self.root_p = np.array(root.translation, dtype=float)
+        self.place_R = [np.array(model.jointPlacements[j].rotation, dtype=float) for j in chain]
+        self.place_p = [np.array(model.jointPlacements[j].translation, dtype=float) for j in chain]
+        axes = []
+        for j in chain:
+            short = model.joints[j].shortname()
+            if short in ("JointModelRX", "JointModelRY", "JointModelRZ"):
+                axis = np.zeros(3)
+                axis["XYZ".index(short[-1])] = 1.0
+            else:
+                axis = np.array(model.joints[j].extract().axis, dtype=float).reshape(3)
+                axis = axis / np.linalg.norm(axis)
+            axes.append(axis)
+        self.axes = axes
+        self.skew = [_skew_batch(a) for a in axes]
+        self.foot_p = np.array(model.frames[fid].placement.translation, dtype=float)
+        self.com_offset = np.asarray(kin.com_offset_m, dtype=float)
+        self.exact = self._matches(kin, leg)
+
+    def fk_jac(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(n,3) feet relative to the nominal CoM and (n,3,3) Jacobians (base axes)."""
+        n = q.shape[0]
+        # every product is (n,3,3) times a constant: one (3n,3) @ (3,3) matrix product each
+        R = np.broadcast_to(self.root_R, (n, 3, 3))
+        p = np.broadcast_to(self.root_p, (n, 3))
+        origins, axes_w = [], []
+        for i in range(3):
+            p = p + (R.reshape(-1, 3) @ self.place_p[i]).reshape(n, 3)
+            A = (R.reshape(-1, 3) @ self.place_R[i]).reshape(n, 3, 3)
+            axes_w.append((A.reshape(-1, 3) @ self.axes[i]).reshape(n, 3))
+            K = self.skew[i]
+            AK = (A.reshape(-1, 3) @ K).reshape(n, 3, 3)
+            AKK = (AK.reshape(-1, 3) @ K).reshape(n, 3, 3)
+            th = q[:, i]
+            # Rodrigues: A exp([a]θ) = A + sin θ A[a] + (1 − cos θ) A[a]²
+            R = A + np.sin(th)[:, None, None] * AK + (1.0 - np.cos(th))[:, None, None] * AKK
+            origins.append(p)
+        foot = p + (R.reshape(-1, 3) @ self.foot_p).reshape(n, 3)
+        jac = np.empty((n, 3, 3))
+        for i in range(3):
+            w, r = axes_w[i], foot - origins[i]
+            jac[:, 0, i] = w[:, 1] * r[:, 2] - w[:, 2] * r[:, 1]
+            jac[:, 1, i] = w[:, 2] * r[:, 0] - w[:, 0] * r[:, 2]
+            jac[:, 2, i] = w[:, 0] * r[:, 1] - w[:, 1] * r[:, 0]
+        return foot - self.com_offset, jac
+
+    def _matches(self, kin: _LegKinematics, leg: str) -> bool:
+        rng = np.random.default_rng(0)
+        lo, hi = kin.lower_rad[leg], kin.upper_rad[leg]
+        qs = np.vstack([kin.q_leg_nominal[leg], lo + rng.random((5, 3)) * (hi - lo)])
+        pos, jac = self.fk_jac(qs)
+        for i, qi in enumerate(qs):
+            p_ref, j_ref = kin.fk_jac(leg, qi)
+            if (np.abs(pos[i] - p_ref).max() > _BATCH_CHECK_TOL
+                    or np.abs(jac[i] - j_ref).max() > _BATCH_CHECK_TOL):
+                return False
+        return True
+
+
+def _batch_chain(kin: _LegKinematics, leg: str) -> _BatchLegChain:
+    kin._check_leg(leg)
+    chains: dict[str, _BatchLegChain] | None = getattr(kin, "_batch_chains", None)
+    if chains is None or leg not in chains:
+        with _BATCH_LOCK:
+            chains = getattr(kin, "_batch_chains", None)
+            if chains is None:
+                chains = {}
+                kin._batch_chains = chains  # type: ignore[attr-defined]
+            if leg not in chains:
+                chains[leg] = _BatchLegChain(kin, leg)
+    return chains[leg]
+
+
+def _batch_fk_jac(kin: _LegKinematics, leg: str, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    chain = _batch_chain(kin, leg)
+    if chain.exact:
+        return chain.fk_jac(q)
+    pos = np.empty((q.shape[0], 3))
+    jac = np.empty((q.shape[0], 3, 3))
+    for i, qi in enumerate(q):
+        pos[i], jac[i] = kin.fk_jac(leg, qi)
+    return pos, jac
+
+
+def _batch_dls(
+    kin: _LegKinematics,
+    leg: str,
+    target: np.ndarray,
+    q0: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    tol_m: float,
+    max_iter: int = 60,
+) -> tuple[np.ndarray, np.ndarray]:
+    """_LegKinematics._dls on every row of ``target`` at once (same steps, same stopping)."""
+    n = target.shape[0]
+    q = np.minimum(np.maximum(q0, lower), upper)
+    best_q, best_err = q.copy(), np.full(n, math.inf)
+    damping2 = np.diag([1e-4, 1e-4, 1e-4])
+    eps = 1e-12
+    stalled = np.zeros(n, dtype=int)
+    live = np.arange(n)
+    for _ in range(max_iter):
+        if live.size == 0:
+            break
+        ql = q[live]
+        pos, jac = _batch_fk_jac(kin, leg, ql)
+        err_vec = target[live] - pos
+        err = np.sqrt(np.einsum("ij,ij->i", err_vec, err_vec))
+        improved = err < best_err[live] * (1.0 - 1e-6)
+        stalled[live] = np.where(improved, 0, stalled[live] + 1)
+        stop = ~improved & (stalled[live] >= 5)
+        better = (err < best_err[live]) & ~stop
+        best_q[live[better]] = ql[better]
+        best_err[live[better]] = err[better]
+        stop |= err < tol_m
+        grad = np.einsum("nij,ni->nj", jac, err_vec)
+        free = ~(((ql <= lower + eps) & (grad < 0)) | ((ql >= upper - eps) & (grad > 0)))
+        stop |= ~free.any(axis=1)
+        jf = jac * free[:, None, :]  # locked joints: zero columns (same as dropping them)
+        lhs = np.einsum("nij,nkj->nik", jf, jf) + damping2
+        step = np.einsum("nij,ni->nj", jf, np.linalg.solve(lhs, err_vec[..., None])[..., 0])
+        biggest = np.abs(step).max(axis=1)
+        big = biggest > 0.5
+        step[big] *= (0.5 / biggest[big])[:, None]
+        q_new = np.minimum(np.maximum(ql + step, lower), upper)
+        stop |= np.abs(q_new - ql).max(axis=1) < 1e-12
+        go = ~stop
+        q[live[go]] = q_new[go]
+        live = live[go]
+    return best_q, best_err
+
+
+def _batch_ik(
+    kin: _LegKinematics,
+    leg: str,
+    targets: np.ndarray,
+    q0: np.ndarray | None,
+    tol_m: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """_LegKinematics.ik for every row of ``targets``: the same starts in the same order."""
+    kin._check_leg(leg)
+    lower, upper = kin.lower_rad[leg], kin.upper_rad[leg]
+    n = targets.shape[0]
+    ps = kin.seed_p.get(leg)
+
+    def nearest_seed(rows: np.ndarray) -> np.ndarray:  # _LegKinematics._nearest_seed per row
+        assert ps is not None
+        tg = targets[rows]
+        d2 = np.sum((ps[None, :, :] - tg[:, None, :]) ** 2, axis=2)
+        return kin.seed_q[leg][np.argmin(d2, axis=1)]  # type: ignore[no-any-return]
+
+    starts: list[Any] = []
+    if q0 is not None:
+        starts.append(lambda rows: q0[rows])
+    starts.append(lambda rows: np.broadcast_to(kin.q_leg_nominal[leg], (rows.size, 3)))
+    if ps is not None:
+        starts.append(nearest_seed)  # only for the rows the first starts leave
+    first = np.asarray(q0, dtype=float) if q0 is not None else kin.q_leg_nominal[leg]
+    best_q = np.array(np.broadcast_to(np.minimum(np.maximum(first, lower), upper), (n, 3)))
+    best_err = np.full(n, math.inf)
+    todo = np.arange(n)
+    for start in starts:
+        if todo.size == 0:
+            break
+        q, err = _batch_dls(kin, leg, targets[todo], start(todo), lower, upper, tol_m)
+        better = err < best_err[todo]
+        best_q[todo[better]] = q[better]
+        best_err[todo[better]] = err[better]
+        todo = todo[best_err[todo] >= tol_m]
+    for i in todo:  # unreachable targets: the robust per-point fallback, as in ik()
+        q, err = kin._bounded_lsq(leg, targets[i], best_q[i], lower, upper)
+        if err < best_err[i]:
+            best_q[i], best_err[i] = q, err
+    return best_q, best_err
+
+
 # --------------------------------------------------------------- reach polytope
 
 
@@ -640,6 +854,37 @@ class Robot:
         """(3, 3) d foot / d q_leg in base axes (rows x y z, columns hip to knee)."""
         self._kin._check_leg(leg)
         return self._kin.fk_jac(leg, np.asarray(q_leg, dtype=float).reshape(3))[1].copy()
+
+    def leg_ik_batch(
+        self,
+        leg: str,
+        feet_rel_com_m: np.ndarray,
+        q_leg_init: np.ndarray | None = None,
+        tol_m: float = 1e-4,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`leg_ik` for many targets at once: (n, 3) targets, (n, 3) angles, (n,) errors.
+
+        Row i is what ``leg_ik(leg, feet_rel_com_m[i], q_leg_init[i], tol_m)`` computes
+        (the same damped least squares from the same starts, then the same bounded
+        least-squares fallback for targets none of them reaches), up to rounding: the
+        forward kinematics and the steps are evaluated with numpy over all rows.
+        ``q_leg_init`` is None (nominal angles), (3,) for every row, or (n, 3).
+        """
+        targets = np.asarray(feet_rel_com_m, dtype=float).reshape(-1, 3)
+        q0 = None
+        if q_leg_init is not None:
+            q0 = np.broadcast_to(np.asarray(q_leg_init, dtype=float), targets.shape)
+        return _batch_ik(self._kin, leg, targets, q0, tol_m)
+
+    def foot_positions(self, leg: str, q_leg: np.ndarray) -> np.ndarray:
+        """(n, 3) :meth:`foot_position` for (n, 3) leg angles (numpy over the rows)."""
+        q = np.asarray(q_leg, dtype=float).reshape(-1, 3)
+        return _batch_fk_jac(self._kin, leg, q)[0]
+
+    def leg_jacobians(self, leg: str, q_leg: np.ndarray) -> np.ndarray:
+        """(n, 3, 3) :meth:`leg_jacobian` for (n, 3) leg angles (numpy over the rows)."""
+        q = np.asarray(q_leg, dtype=float).reshape(-1, 3)
+        return _batch_fk_jac(self._kin, leg, q)[1]
 
     def reach_figures(self, pitch_rad: float = 0.0) -> ReachFigures:
         """Step length and largest riser that the reach polytopes allow.

@@ -120,7 +120,7 @@ from typing import Any
 
 import numpy as np
 
-from .equilibrium import dynamic_equilibrium, static_equilibrium
+from .equilibrium import dynamic_equilibrium_margins
 from .errors import InvalidInputError
 from .plan import LEGS, Check, Footstep, Plan, Verification
 from .robot import Robot
@@ -139,6 +139,7 @@ INSET_TOL_M = 1e-3  # stance foot: inset polygon (soft)
 FOOT_MATCH_TOL_M = 1e-3  # a foot "is on" a footstep within this distance (matching)
 FOOT_FIXED_TOL_M = 1e-4  # stance foot drift and distance to its footstep
 IK_TOL_M = 5e-3  # inverse-kinematics position error
+IK_SOLVE_TOL_M = 1e-10  # the IK is solved this tightly (its error is then the true residual)
 JOINT_LIMIT_TOL_RAD = 1e-6
 TORQUE_RATIO_TOL = 1.0  # |τ| / τ_max
 NEWTON_TOL_REL = 1e-3  # × m·g  (N)
@@ -432,7 +433,14 @@ def _check_foot_fixed(ctx: _Ctx) -> Check:
     return Check("stance_foot_fixed", bool(worst <= tol), worst, tol, "m", True, detail)
 
 
-def _check_kinematics(ctx: _Ctx) -> list[Check]:
+def _kinematics_arrays(ctx: _Ctx) -> tuple[np.ndarray, ...]:
+    """(4,K,3) feet rel. CoM (base axes); (4,K) IK error, limit excess, torque ratio; (4,K,3) τ.
+
+    One batched IK per leg (:meth:`Robot.leg_ik_batch`, the same damped least squares
+    as :meth:`Robot.leg_ik` on every knot at once, from the nominal angles, solved to
+    ``IK_SOLVE_TOL_M`` so that the result does not depend on the starting point), then
+    forward kinematics and Jacobians at the solutions, batched too.
+    """
     robot = ctx.robot
     rel = _to_base(ctx, ctx.P - ctx.com[None])  # (4,K,3) foot rel. CoM, base axes
     f_base = _to_base(ctx, ctx.F)
@@ -445,31 +453,26 @@ def _check_kinematics(ctx: _Ctx) -> list[Check]:
     ratio = np.zeros(ctx.C.shape)
     tau_at = np.zeros(ctx.C.shape + (3,))
     for li, leg in enumerate(LEGS):
-        q_prev = None
-        key_prev = b""
-        e = 0.0
-        jac: np.ndarray | None = None
-        for k in range(ctx.K):
-            target = rel[li, k]
-            key = target.tobytes()
-            if key != key_prev:  # a foot that stays put relative to a still body: same IK
-                # leg_ik falls back to the nominal angles and a seed grid on its own
-                q, _ = robot.leg_ik(leg, target, q_leg_init=q_prev)
-                q = np.asarray(q, dtype=float)
-                # the error is recomputed by forward kinematics, not taken from the IK
-                e = float(np.linalg.norm(np.asarray(robot.foot_position(leg, q)) - target))
-                jac = None
-                key_prev = key
-            q_prev = q
-            err[li, k] = e
-            lim[li, k] = max(0.0, float(np.max(lower[li] - q)), float(np.max(q - upper[li])))
-            f = f_base[li, k]
-            if np.any(f != 0.0):
-                if jac is None:
-                    jac = np.asarray(robot.leg_jacobian(leg, q), dtype=float)
-                tau = jac.T @ f
-                tau_at[li, k] = tau
-                ratio[li, k] = float(np.max(np.abs(tau) / limit[li]))
+        # leg_ik_batch falls back to the nominal angles, a seed grid and bounded least squares
+        q, _ = robot.leg_ik_batch(leg, rel[li], tol_m=IK_SOLVE_TOL_M)
+        # the error is recomputed by forward kinematics, not taken from the IK
+        err[li] = np.linalg.norm(robot.foot_positions(leg, q) - rel[li], axis=1)
+        lim[li] = np.maximum(0.0, np.maximum(np.max(lower[li] - q, axis=1),
+                                             np.max(q - upper[li], axis=1)))
+        f = f_base[li]
+        loaded = np.any(f != 0.0, axis=1)
+        if loaded.any():
+            jac = robot.leg_jacobians(leg, q[loaded])
+            tau = np.einsum("kij,ki->kj", jac, f[loaded])  # Jᵀ f
+            tau_at[li, loaded] = tau
+            ratio[li, loaded] = np.max(np.abs(tau) / limit[li], axis=1)
+    return rel, err, lim, ratio, tau_at
+
+
+def _check_kinematics(ctx: _Ctx) -> list[Check]:
+    tau_max = np.asarray(ctx.robot.torque_limits_nm, dtype=float)
+    limit = np.where(tau_max > 0, tau_max, np.inf)
+    rel, err, lim, ratio, tau_at = _kinematics_arrays(ctx)
     out = []
     li, k = _argmax2(err)
     out.append(Check("kinematics_ik", bool(err[li, k] <= IK_TOL_M), float(err[li, k]), IK_TOL_M,
@@ -689,18 +692,27 @@ def _check_body_rotation(ctx: _Ctx) -> Check:
                  f"(ω = {_vec(omega[k])} rad/s)")
 
 
-def _check_equilibrium(ctx: _Ctx) -> list[Check]:
+def _equilibrium_margins(ctx: _Ctx) -> tuple[np.ndarray, list[str], np.ndarray, np.ndarray]:
+    """(K,) dynamic LP margins (N), their notes, the (K,) standing-still mask and static margins.
+
+    Knots on the same contact set (same feet, normals and friction) are solved together
+    by :func:`~planner.equilibrium.dynamic_equilibrium_margins`: the same robust LPs as
+    :func:`~planner.equilibrium.dynamic_equilibrium`, knot by knot, except that a knot
+    whose LP has the optimal basis of an earlier one reads its margin from that basis.
+    Identical LPs (a still body on the same feet) are solved once.
+    """
     N, mu = _stance_normals(ctx)
     g = np.array([0.0, 0.0, -GRAVITY_MPS2])
-    tol = -EQUILIBRIUM_TOL_REL * ctx.mg
     ftol = FREE_FLIGHT_TOL_REL * ctx.mg
     atol = ANGULAR_TOL_REL * ctx.mg * float(ctx.robot.leg_length_m)  # Ldot in free flight
-    cache: dict[bytes, tuple[float, str]] = {}
     margins = np.full(ctx.K, np.inf)
     notes: list[str] = [""] * ctx.K
     still = ((np.linalg.norm(ctx.vel, axis=1) < STILL_VEL_MPS)
              & (np.linalg.norm(ctx.acc, axis=1) < STILL_ACC_MPS2))
     smargins = np.full(ctx.K, np.inf)
+    # contact set -> (its arrays, {LP key: knots}, {static LP key: knots})
+    groups: dict[bytes, tuple[tuple[np.ndarray, ...], dict[bytes, list[int]],
+                              dict[bytes, list[int]]]] = {}
     for k in range(ctx.K):
         legs = np.nonzero(ctx.C[:, k])[0]
         if legs.size == 0:
@@ -717,27 +729,39 @@ def _check_equilibrium(ctx: _Ctx) -> list[Check]:
             margins[k] = -np.inf
             notes[k] = "a stance foot has no surface"
             continue
-        key = np.concatenate([pos.ravel(), nrm.ravel(), fr, ctx.com[k], ctx.acc[k],
-                              ctx.Ldot[k]]).tobytes()
-        if key not in cache:
-            try:
-                r = dynamic_equilibrium(pos, nrm, fr, ctx.m, ctx.com[k], ctx.acc[k],
-                                        edges=EQUILIBRIUM_CONE_EDGES,
-                                        angular_momentum_rate=ctx.Ldot[k])
-                cache[key] = (float(r.margin), "")
-            except InvalidInputError as exc:
-                cache[key] = (-np.inf, f"LP refused the input: {exc}")
-        margins[k], notes[k] = cache[key]
+        cset = np.concatenate([pos.ravel(), nrm.ravel(), fr]).tobytes()
+        if cset not in groups:
+            groups[cset] = ((pos, nrm, fr), {}, {})
+        _, dyn, sta = groups[cset]
+        dyn.setdefault(np.concatenate([ctx.com[k], ctx.acc[k], ctx.Ldot[k]]).tobytes(),
+                       []).append(k)
         if still[k]:
-            skey = b"s" + key
-            if skey not in cache:
-                try:
-                    r = static_equilibrium(pos, nrm, fr, ctx.m, ctx.com[k],
-                                           edges=EQUILIBRIUM_CONE_EDGES)
-                    cache[skey] = (float(r.margin), "")
-                except InvalidInputError as exc:
-                    cache[skey] = (-np.inf, f"LP refused the input: {exc}")
-            smargins[k] = cache[skey][0]
+            sta.setdefault(ctx.com[k].tobytes(), []).append(k)
+    for (pos, nrm, fr), dyn, sta in groups.values():
+        for lps, static, out in ((dyn, False, margins), (sta, True, smargins)):
+            if not lps:
+                continue
+            first = np.array([knots[0] for knots in lps.values()])
+            try:
+                z = np.zeros((first.size, 3))
+                m = dynamic_equilibrium_margins(
+                    pos, nrm, fr, ctx.m, ctx.com[first], z if static else ctx.acc[first],
+                    edges=EQUILIBRIUM_CONE_EDGES,
+                    angular_momentum_rates=z if static else ctx.Ldot[first])
+                for knots, mk in zip(lps.values(), m, strict=True):
+                    out[knots] = float(mk)
+            except InvalidInputError as exc:
+                for knots in lps.values():
+                    out[knots] = -np.inf
+                    if not static:
+                        for k in knots:
+                            notes[k] = f"LP refused the input: {exc}"
+    return margins, notes, still, smargins
+
+
+def _check_equilibrium(ctx: _Ctx) -> list[Check]:
+    tol = -EQUILIBRIUM_TOL_REL * ctx.mg
+    margins, notes, still, smargins = _equilibrium_margins(ctx)
     margins = np.where(np.isnan(margins), -np.inf, margins)
     k = int(np.argmin(margins))
     legs_txt = "+".join(LEGS[i] for i in np.nonzero(ctx.C[:, k])[0]) or "none"
