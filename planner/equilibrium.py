@@ -796,18 +796,29 @@ def _dual_simplex(
     basis is singular, not dual feasible, or the pivots run out (the caller then asks
     HiGHS).
     """
+    try:
+        binv = np.linalg.inv(a[:, basis])
+    except np.linalg.LinAlgError:
+        return None
+    basis = basis.copy()
     for _ in range(_DUAL_SIMPLEX_MAX_PIVOTS):
-        try:
-            binv = np.linalg.inv(a[:, basis])
-        except np.linalg.LinAlgError:
-            return None
         d = _reduced_costs(a, cost, basis, binv)
+        xb = binv @ b
+        if xb.min() >= -tol_p:
+            # certify with a fresh inverse (the pivots below update it in product form)
+            try:
+                binv = np.linalg.inv(a[:, basis])
+            except np.linalg.LinAlgError:
+                return None
+            if ((binv @ b).min() < -tol_p
+                    or _reduced_costs(a, cost, basis, binv).max() > _BASIS_DUAL_TOL):
+                return None
+            return basis, binv
         if d.max() > _BASIS_DUAL_TOL:
             return None
-        xb = binv @ b
-        r = int(xb.argmin())
-        if xb[r] >= -tol_p:
-            return basis, binv
+        # leaving row: the largest infeasibility relative to its row of B⁻¹ (dual
+        # steepest edge with the reference weights ‖B⁻¹_r‖²)
+        r = int((np.minimum(xb, 0.0) ** 2 / np.einsum("ij,ij->i", binv, binv)).argmax())
         alpha = binv[r] @ a
         cand = alpha < -1e-12
         cand[basis] = False
@@ -815,7 +826,10 @@ def _dual_simplex(
         if idx.size == 0:
             return None  # primal infeasible: let HiGHS say so
         j = int(idx[(d[idx] / alpha[idx]).argmin()])
-        basis = basis.copy()
+        col = binv @ a[:, j]  # col[r] == alpha[j]
+        pivot_row = binv[r] / col[r]
+        binv = binv - np.outer(col, pivot_row)
+        binv[r] = pivot_row
         basis[r] = j
     return None
 

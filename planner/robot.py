@@ -638,9 +638,9 @@ def _batch_ik(
         best_err[todo[better]] = err[better]
         todo = todo[best_err[todo] >= tol_m]
     for i in todo:  # unreachable targets: the robust per-point fallback, as in ik()
-        q, err = kin._bounded_lsq(leg, targets[i], best_q[i], lower, upper)
-        if err < best_err[i]:
-            best_q[i], best_err[i] = q, err
+        q_i, err_i = kin._bounded_lsq(leg, targets[i], best_q[i], lower, upper)
+        if err_i < best_err[i]:
+            best_q[i], best_err[i] = q_i, err_i
     return best_q, best_err
 
 

@@ -648,24 +648,35 @@ def _top_height(ctx: _Ctx, xy: np.ndarray) -> np.ndarray:
 
 
 def _check_swing_path(ctx: _Ctx) -> Check:
-    """The straight path between consecutive knots of a swinging foot stays above the terrain."""
+    """The straight path between consecutive knots of a swinging foot stays above the terrain.
+
+    All segments' sample points are stacked (leg-major, then knot, then along the
+    segment) and tested against the surfaces at once; the worst is the first deepest point
+    in that order, as a loop over legs, knots and samples would find it.
+    """
     worst, detail = 0.0, "no swing"
-    n_seg = 0
-    for li in range(4):
-        for k in range(ctx.K - 1):
-            if ctx.C[li, k] and ctx.C[li, k + 1]:
-                continue
-            a, b = ctx.P[li, k], ctx.P[li, k + 1]
-            n = max(2, int(math.ceil(float(np.linalg.norm(b - a)) / SWING_PATH_STEP_M)) + 1)
-            s = np.linspace(0.0, 1.0, n)
-            pts = a[None, :] + s[:, None] * (b - a)[None, :]
-            depth = _top_height(ctx, pts[:, :2]) - pts[:, 2]
-            i = int(np.argmax(depth))
-            n_seg += 1
-            if depth[i] > worst:
-                worst = float(depth[i])
-                detail = (f"{ctx.at(k, li)}: the path to knot {k + 1} passes {_fmt(worst)} m below the "
-                          f"terrain at ({pts[i, 0]:.3f}, {pts[i, 1]:.3f}) m")
+    if ctx.K < 2:
+        return Check("swing_path", True, worst, PENETRATION_TOL_M, "m", True, detail)
+    seg = ~(ctx.C[:, :-1] & ctx.C[:, 1:])  # (4, K-1): a swinging foot at either end
+    legs, knots = np.nonzero(seg)
+    n_seg = int(legs.size)
+    if n_seg:
+        a = ctx.P[legs, knots]
+        b = ctx.P[legs, knots + 1]
+        length = np.linalg.norm(b - a, axis=1)
+        counts = np.array([max(2, int(math.ceil(float(x) / SWING_PATH_STEP_M)) + 1)
+                           for x in length])
+        lin = {int(c): np.linspace(0.0, 1.0, int(c)) for c in np.unique(counts)}
+        sv = np.concatenate([lin[int(c)] for c in counts])
+        owner = np.repeat(np.arange(n_seg), counts)
+        pts = a[owner] + sv[:, None] * (b - a)[owner]
+        depth = _top_height(ctx, pts[:, :2]) - pts[:, 2]
+        i = int(np.argmax(depth))
+        if depth[i] > worst:
+            worst = float(depth[i])
+            li, k = int(legs[owner[i]]), int(knots[owner[i]])
+            detail = (f"{ctx.at(k, li)}: the path to knot {k + 1} passes {_fmt(worst)} m below the "
+                      f"terrain at ({pts[i, 0]:.3f}, {pts[i, 1]:.3f}) m")
     if n_seg and worst <= SWING_PATH_EPS_M:
         detail = f"{n_seg} swing segments, none below the terrain"
     return Check("swing_path", bool(worst <= PENETRATION_TOL_M), worst, PENETRATION_TOL_M, "m", True, detail)
