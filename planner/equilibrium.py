@@ -83,6 +83,17 @@ status is then ``"margin_capped"``.  The robot is in equilibrium when
 a small angular-momentum rate :math:`\dot k`, pass it as
 ``angular_momentum_rate`` (N·m) to test the exact equations it uses.
 
+Many knots on one contact set (:func:`dynamic_equilibrium_margins`)
+-------------------------------------------------------------------
+With the moments taken about a fixed point (the contacts' centroid) and
+:math:`b_0 = b_{max} - b_0'`, the robust LPs of one contact set differ only in
+the right-hand side: an optimal basis of one stays dual feasible for all.
+The first is solved by HiGHS, the next ones by dual simplex from the last
+optimal basis until it is primal feasible, its optimality checked with a
+fresh inverse (primal ≥ −1e-10·b_max, reduced costs ≤ 1e-9); where that fails,
+HiGHS again. The margins are those of :func:`dynamic_equilibrium` up to
+rounding (HiGHS's own tolerances: ≈ 1e-7 N for HyQ).
+
 CoM acceleration bound (:func:`max_com_acceleration`, Fernbach et al. 2017)
 ---------------------------------------------------------------------------
 .. math::
@@ -802,7 +813,6 @@ def _dual_simplex(
         return None
     basis = basis.copy()
     for _ in range(_DUAL_SIMPLEX_MAX_PIVOTS):
-        d = _reduced_costs(a, cost, basis, binv)
         xb = binv @ b
         if xb.min() >= -tol_p:
             # certify with a fresh inverse (the pivots below update it in product form)
@@ -814,21 +824,18 @@ def _dual_simplex(
                     or _reduced_costs(a, cost, basis, binv).max() > _BASIS_DUAL_TOL):
                 return None
             return basis, binv
-        if d.max() > _BASIS_DUAL_TOL:
-            return None
+        d = _reduced_costs(a, cost, basis, binv)
         # leaving row: the largest infeasibility relative to its row of B⁻¹ (dual
         # steepest edge with the reference weights ‖B⁻¹_r‖²)
-        r = int((np.minimum(xb, 0.0) ** 2 / np.einsum("ij,ij->i", binv, binv)).argmax())
-        alpha = binv[r] @ a
-        cand = alpha < -1e-12
-        cand[basis] = False
-        idx = np.flatnonzero(cand)
+        r = int((np.minimum(xb, 0.0) ** 2 / (binv * binv).sum(axis=1)).argmax())
+        alpha = binv[r] @ a  # 1 on the leaving column, 0 on the other basic ones
+        idx = np.flatnonzero(alpha < -1e-12)
         if idx.size == 0:
             return None  # primal infeasible: let HiGHS say so
         j = int(idx[(d[idx] / alpha[idx]).argmin()])
         col = binv @ a[:, j]  # col[r] == alpha[j]
         pivot_row = binv[r] / col[r]
-        binv = binv - np.outer(col, pivot_row)
+        binv = binv - col[:, None] * pivot_row[None, :]
         binv[r] = pivot_row
         basis[r] = j
     return None

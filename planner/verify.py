@@ -102,10 +102,19 @@ robust LP's smallest generator weight of the best force distribution (see
 :mod:`planner.equilibrium`), not a force a foot could lose; identical LPs
 (a still body on the same feet) are solved once.
 
-Cost: one IK (warm-started from the previous knot, skipped when the foot has
-not moved relative to the body) and one LP per knot; about 0.1 s for a
-90-knot HyQ plan. Unreachable feet make the IK fall back to bounded least
-squares, several milliseconds each.
+``kinematics_ik`` solves the IK of every knot (from the nominal angles, then
+the seeds of :meth:`~planner.robot.Robot.leg_ik`) to ``IK_SOLVE_TOL_M`` =
+1e-10 m, so its worst value is the true residual of the URDF IK (≈ 0 for a
+reachable foot) and does not depend on where the solver started.
+
+Cost: the IK, forward kinematics and Jacobians are batched over the knots of a
+leg (:meth:`~planner.robot.Robot.leg_ik_batch`, numpy instead of one pinocchio
+call per knot); the LPs of the knots on one contact set are solved together
+(:func:`~planner.equilibrium.dynamic_equilibrium_margins`: HiGHS for the first,
+then dual simplex from the last optimal basis, each optimum checked); the
+swing paths are sampled in one array. About 0.06-0.08 s of CPU for a
+310-370-knot HyQ paper plan (0.26-0.34 s knot by knot). Unreachable feet make
+the IK fall back to bounded least squares, several milliseconds each.
 
 Torques ignore the legs' own weight and inertia (the centroidal model of the
 plan): ``τ = J(q)ᵀ Rᵀ f`` at the IK configuration, magnitudes compared
@@ -707,9 +716,9 @@ def _equilibrium_margins(ctx: _Ctx) -> tuple[np.ndarray, list[str], np.ndarray, 
     """(K,) dynamic LP margins (N), their notes, the (K,) standing-still mask and static margins.
 
     Knots on the same contact set (same feet, normals and friction) are solved together
-    by :func:`~planner.equilibrium.dynamic_equilibrium_margins`: the same robust LPs as
-    :func:`~planner.equilibrium.dynamic_equilibrium`, knot by knot, except that a knot
-    whose LP has the optimal basis of an earlier one reads its margin from that basis.
+    by :func:`~planner.equilibrium.dynamic_equilibrium_margins`: the robust LPs of
+    :func:`~planner.equilibrium.dynamic_equilibrium`, knot by knot, the later ones by
+    dual simplex from an earlier optimal basis (an optimum checked as such, else HiGHS).
     Identical LPs (a still body on the same feet) are solved once.
     """
     N, mu = _stance_normals(ctx)
@@ -721,31 +730,37 @@ def _equilibrium_margins(ctx: _Ctx) -> tuple[np.ndarray, list[str], np.ndarray, 
     still = ((np.linalg.norm(ctx.vel, axis=1) < STILL_VEL_MPS)
              & (np.linalg.norm(ctx.acc, axis=1) < STILL_ACC_MPS2))
     smargins = np.full(ctx.K, np.inf)
+    stance = ctx.C.T  # (K,4)
+    # per knot: the stance feet's positions, normals and friction (zeros elsewhere) and
+    # which feet they are: equal rows <=> the same contact set
+    cset_rows = np.concatenate([
+        np.where(stance[..., None], ctx.P.transpose(1, 0, 2), 0.0).reshape(ctx.K, 12),
+        np.where(stance[..., None], N.transpose(1, 0, 2), 0.0).reshape(ctx.K, 12),
+        np.where(stance, mu.T, 0.0), stance.astype(float)], axis=1)
+    surfaced = np.all(~stance | (np.all(np.isfinite(N), axis=2).T & np.isfinite(mu.T)), axis=1)
+    lp_rows = np.concatenate([ctx.com, ctx.acc, ctx.Ldot], axis=1)
+    free_res = ctx.m * np.linalg.norm(ctx.acc - g, axis=1)
+    free_ok = (free_res <= ftol) & (np.linalg.norm(ctx.Ldot, axis=1) <= atol)
     # contact set -> (its arrays, {LP key: knots}, {static LP key: knots})
     groups: dict[bytes, tuple[tuple[np.ndarray, ...], dict[bytes, list[int]],
                               dict[bytes, list[int]]]] = {}
+    n_stance = stance.sum(axis=1)
     for k in range(ctx.K):
-        legs = np.nonzero(ctx.C[:, k])[0]
-        if legs.size == 0:
-            free = ctx.m * float(np.linalg.norm(ctx.acc[k] - g))
-            ok = free <= ftol and float(np.linalg.norm(ctx.Ldot[k])) <= atol
-            margins[k] = 0.0 if ok else -np.inf
-            notes[k] = ("no stance foot, free flight" if ok else
-                        f"no stance foot but m|a − g| = {free:.3g} N")
+        if n_stance[k] == 0:
+            margins[k] = 0.0 if free_ok[k] else -np.inf
+            notes[k] = ("no stance foot, free flight" if free_ok[k] else
+                        f"no stance foot but m|a − g| = {free_res[k]:.3g} N")
             continue
-        pos = ctx.P[legs, k]
-        nrm = N[legs, k]
-        fr = mu[legs, k]
-        if not (np.all(np.isfinite(nrm)) and np.all(np.isfinite(fr))):
+        if not surfaced[k]:
             margins[k] = -np.inf
             notes[k] = "a stance foot has no surface"
             continue
-        cset = np.concatenate([pos.ravel(), nrm.ravel(), fr]).tobytes()
+        cset = cset_rows[k].tobytes()
         if cset not in groups:
-            groups[cset] = ((pos, nrm, fr), {}, {})
+            legs = np.nonzero(stance[k])[0]
+            groups[cset] = ((ctx.P[legs, k], N[legs, k], mu[legs, k]), {}, {})
         _, dyn, sta = groups[cset]
-        dyn.setdefault(np.concatenate([ctx.com[k], ctx.acc[k], ctx.Ldot[k]]).tobytes(),
-                       []).append(k)
+        dyn.setdefault(lp_rows[k].tobytes(), []).append(k)
         if still[k]:
             sta.setdefault(ctx.com[k].tobytes(), []).append(k)
     for (pos, nrm, fr), dyn, sta in groups.values():
