@@ -758,6 +758,7 @@ def static_equilibrium_dd(
 _BASIS_FEAS_TOL = 1e-10  # × cap (per unit mass): primal feasibility of a reused basis
 _BASIS_DUAL_TOL = 1e-9  # reduced costs (objective per unit b0): dual feasibility
 _DUAL_SIMPLEX_MAX_PIVOTS = 30
+_PIVOT_TOL = 1e-9  # entering columns: |alpha_j| at least this × max |alpha|
 
 
 def _lp_basis(n: int) -> tuple[np.ndarray, bool] | None:
@@ -814,7 +815,10 @@ def _dual_simplex(
     basis = basis.copy()
     for _ in range(_DUAL_SIMPLEX_MAX_PIVOTS):
         xb = binv @ b
-        if xb.min() >= -tol_p:
+        low = float(xb.min())
+        if not math.isfinite(low):
+            return None
+        if low >= -tol_p:
             # certify with a fresh inverse (the pivots below update it in product form)
             try:
                 binv = np.linalg.inv(a[:, basis])
@@ -829,11 +833,13 @@ def _dual_simplex(
         # steepest edge with the reference weights ‖B⁻¹_r‖²)
         r = int((np.minimum(xb, 0.0) ** 2 / (binv * binv).sum(axis=1)).argmax())
         alpha = binv[r] @ a  # 1 on the leaving column, 0 on the other basic ones
-        idx = np.flatnonzero(alpha < -1e-12)
+        idx = np.flatnonzero(alpha < -_PIVOT_TOL * float(np.abs(alpha).max()))
         if idx.size == 0:
-            return None  # primal infeasible: let HiGHS say so
+            return None  # primal infeasible (or only tiny pivots): let HiGHS decide
         j = int(idx[(d[idx] / alpha[idx]).argmin()])
         col = binv @ a[:, j]  # col[r] == alpha[j]
+        if not col[r] < 0.0:
+            return None
         pivot_row = binv[r] / col[r]
         binv = binv - col[:, None] * pivot_row[None, :]
         binv[r] = pivot_row
@@ -896,7 +902,7 @@ def dynamic_equilibrium_margins(
         return margins
     ref = pos.mean(axis=0)
     gen = _wrench_generators(pos - ref, v)  # (n, 6), moments about ref
-    full = pos.shape[0] >= 3 and np.linalg.matrix_rank(gen) == 6
+    full = n_rows > 1 and pos.shape[0] >= 3 and np.linalg.matrix_rank(gen) == 6
     # standard form: columns [G | −G·1] for (γ, b0' = cap − b0) ≥ 0, maximize −b0'
     a = np.empty((6, n + 1))
     a[:, :n] = gen.T
@@ -932,7 +938,7 @@ def dynamic_equilibrium_margins(
         r = _robust_lp(pos - c[i], v, m, force[i], ldot[i], _cap(m, g, acc[i]))
         margins[i] = r.margin
         basis = binv = None
-        if full and math.isfinite(r.margin):
+        if full and todo.size and math.isfinite(r.margin):
             got = _lp_basis(n)
             if got is not None:
                 # b0 basic ⇔ b0' basic; b0 at its cap ⇔ b0' = 0, nonbasic: the same columns
