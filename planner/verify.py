@@ -107,10 +107,19 @@ robust LP's smallest generator weight of the best force distribution (see
 :mod:`planner.equilibrium`), not a force a foot could lose; identical LPs
 (a still body on the same feet) are solved once.
 
-Cost: one IK (warm-started from the previous knot, skipped when the foot has
-not moved relative to the body) and one LP per knot; about 0.1 s for a
-90-knot HyQ plan. Unreachable feet make the IK fall back to bounded least
-squares, several milliseconds each.
+``kinematics_ik`` solves the IK of every knot (from the nominal angles, then
+the seeds of :meth:`~planner.robot.Robot.leg_ik`) to ``IK_SOLVE_TOL_M`` =
+1e-10 m, so its worst value is the true residual of the URDF IK (≈ 0 for a
+reachable foot) and does not depend on where the solver started.
+
+Cost: the IK, forward kinematics and Jacobians are batched over the knots of a
+leg (:meth:`~planner.robot.Robot.leg_ik_batch`, numpy instead of one pinocchio
+call per knot); the LPs of the knots on one contact set are solved together
+(:func:`~planner.equilibrium.dynamic_equilibrium_margins`: HiGHS for the first,
+then dual simplex from the last optimal basis, each optimum checked); the
+swing paths are sampled in one array. About 0.06-0.08 s of CPU for a
+310-370-knot HyQ paper plan (0.26-0.34 s knot by knot). Unreachable feet make
+the IK fall back to bounded least squares, several milliseconds each.
 
 Torques ignore the legs' own weight and inertia (the centroidal model of the
 plan): ``τ = J(q)ᵀ Rᵀ f`` at the IK configuration, magnitudes compared
@@ -125,7 +134,7 @@ from typing import Any
 
 import numpy as np
 
-from .equilibrium import dynamic_equilibrium, static_equilibrium
+from .equilibrium import dynamic_equilibrium_margins
 from .errors import InvalidInputError
 from .plan import LEGS, Check, Footstep, Plan, Verification
 from .robot import Robot
@@ -145,6 +154,7 @@ INSET_TOL_M = 1e-3  # stance foot: inset polygon (soft)
 FOOT_MATCH_TOL_M = 1e-3  # a foot "is on" a footstep within this distance (matching)
 FOOT_FIXED_TOL_M = 1e-4  # stance foot drift and distance to its footstep
 IK_TOL_M = 5e-3  # inverse-kinematics position error
+IK_SOLVE_TOL_M = 1e-10  # the IK is solved this tightly (its error is then the true residual)
 JOINT_LIMIT_TOL_RAD = 1e-6
 TORQUE_RATIO_TOL = 1.0  # |τ| / τ_max
 NEWTON_TOL_REL = 1e-3  # × m·g  (N)
@@ -438,7 +448,14 @@ def _check_foot_fixed(ctx: _Ctx) -> Check:
     return Check("stance_foot_fixed", bool(worst <= tol), worst, tol, "m", True, detail)
 
 
-def _check_kinematics(ctx: _Ctx) -> list[Check]:
+def _kinematics_arrays(ctx: _Ctx) -> tuple[np.ndarray, ...]:
+    """(4,K,3) feet rel. CoM (base axes); (4,K) IK error, limit excess, torque ratio; (4,K,3) τ.
+
+    One batched IK per leg (:meth:`Robot.leg_ik_batch`, the same damped least squares
+    as :meth:`Robot.leg_ik` on every knot at once, from the nominal angles, solved to
+    ``IK_SOLVE_TOL_M`` so that the result does not depend on the starting point), then
+    forward kinematics and Jacobians at the solutions, batched too.
+    """
     robot = ctx.robot
     rel = _to_base(ctx, ctx.P - ctx.com[None])  # (4,K,3) foot rel. CoM, base axes
     f_base = _to_base(ctx, ctx.F)
@@ -451,31 +468,26 @@ def _check_kinematics(ctx: _Ctx) -> list[Check]:
     ratio = np.zeros(ctx.C.shape)
     tau_at = np.zeros(ctx.C.shape + (3,))
     for li, leg in enumerate(LEGS):
-        q_prev = None
-        key_prev = b""
-        e = 0.0
-        jac: np.ndarray | None = None
-        for k in range(ctx.K):
-            target = rel[li, k]
-            key = target.tobytes()
-            if key != key_prev:  # a foot that stays put relative to a still body: same IK
-                # leg_ik falls back to the nominal angles and a seed grid on its own
-                q, _ = robot.leg_ik(leg, target, q_leg_init=q_prev)
-                q = np.asarray(q, dtype=float)
-                # the error is recomputed by forward kinematics, not taken from the IK
-                e = float(np.linalg.norm(np.asarray(robot.foot_position(leg, q)) - target))
-                jac = None
-                key_prev = key
-            q_prev = q
-            err[li, k] = e
-            lim[li, k] = max(0.0, float(np.max(lower[li] - q)), float(np.max(q - upper[li])))
-            f = f_base[li, k]
-            if np.any(f != 0.0):
-                if jac is None:
-                    jac = np.asarray(robot.leg_jacobian(leg, q), dtype=float)
-                tau = jac.T @ f
-                tau_at[li, k] = tau
-                ratio[li, k] = float(np.max(np.abs(tau) / limit[li]))
+        # leg_ik_batch falls back to the nominal angles, a seed grid and bounded least squares
+        q, _ = robot.leg_ik_batch(leg, rel[li], tol_m=IK_SOLVE_TOL_M)
+        # the error is recomputed by forward kinematics, not taken from the IK
+        err[li] = np.linalg.norm(robot.foot_positions(leg, q) - rel[li], axis=1)
+        lim[li] = np.maximum(0.0, np.maximum(np.max(lower[li] - q, axis=1),
+                                             np.max(q - upper[li], axis=1)))
+        f = f_base[li]
+        loaded = np.any(f != 0.0, axis=1)
+        if loaded.any():
+            jac = robot.leg_jacobians(leg, q[loaded])
+            tau = np.einsum("kij,ki->kj", jac, f[loaded])  # Jᵀ f
+            tau_at[li, loaded] = tau
+            ratio[li, loaded] = np.max(np.abs(tau) / limit[li], axis=1)
+    return rel, err, lim, ratio, tau_at
+
+
+def _check_kinematics(ctx: _Ctx) -> list[Check]:
+    tau_max = np.asarray(ctx.robot.torque_limits_nm, dtype=float)
+    limit = np.where(tau_max > 0, tau_max, np.inf)
+    rel, err, lim, ratio, tau_at = _kinematics_arrays(ctx)
     out = []
     li, k = _argmax2(err)
     out.append(Check("kinematics_ik", bool(err[li, k] <= IK_TOL_M), float(err[li, k]), IK_TOL_M,
@@ -651,24 +663,35 @@ def _top_height(ctx: _Ctx, xy: np.ndarray) -> np.ndarray:
 
 
 def _check_swing_path(ctx: _Ctx) -> Check:
-    """The straight path between consecutive knots of a swinging foot stays above the terrain."""
+    """The straight path between consecutive knots of a swinging foot stays above the terrain.
+
+    All segments' sample points are stacked (leg-major, then knot, then along the
+    segment) and tested against the surfaces at once; the worst is the first deepest point
+    in that order, as a loop over legs, knots and samples would find it.
+    """
     worst, detail = 0.0, "no swing"
-    n_seg = 0
-    for li in range(4):
-        for k in range(ctx.K - 1):
-            if ctx.C[li, k] and ctx.C[li, k + 1]:
-                continue
-            a, b = ctx.P[li, k], ctx.P[li, k + 1]
-            n = max(2, int(math.ceil(float(np.linalg.norm(b - a)) / SWING_PATH_STEP_M)) + 1)
-            s = np.linspace(0.0, 1.0, n)
-            pts = a[None, :] + s[:, None] * (b - a)[None, :]
-            depth = _top_height(ctx, pts[:, :2]) - pts[:, 2]
-            i = int(np.argmax(depth))
-            n_seg += 1
-            if depth[i] > worst:
-                worst = float(depth[i])
-                detail = (f"{ctx.at(k, li)}: the path to knot {k + 1} passes {_fmt(worst)} m below the "
-                          f"terrain at ({pts[i, 0]:.3f}, {pts[i, 1]:.3f}) m")
+    if ctx.K < 2:
+        return Check("swing_path", True, worst, PENETRATION_TOL_M, "m", True, detail)
+    seg = ~(ctx.C[:, :-1] & ctx.C[:, 1:])  # (4, K-1): a swinging foot at either end
+    legs, knots = np.nonzero(seg)
+    n_seg = int(legs.size)
+    if n_seg:
+        a = ctx.P[legs, knots]
+        b = ctx.P[legs, knots + 1]
+        length = np.linalg.norm(b - a, axis=1)
+        counts = np.array([max(2, int(math.ceil(float(x) / SWING_PATH_STEP_M)) + 1)
+                           for x in length])
+        lin = {int(c): np.linspace(0.0, 1.0, int(c)) for c in np.unique(counts)}
+        sv = np.concatenate([lin[int(c)] for c in counts])
+        owner = np.repeat(np.arange(n_seg), counts)
+        pts = a[owner] + sv[:, None] * (b - a)[owner]
+        depth = _top_height(ctx, pts[:, :2]) - pts[:, 2]
+        i = int(np.argmax(depth))
+        if depth[i] > worst:
+            worst = float(depth[i])
+            li, k = int(legs[owner[i]]), int(knots[owner[i]])
+            detail = (f"{ctx.at(k, li)}: the path to knot {k + 1} passes {_fmt(worst)} m below the "
+                      f"terrain at ({pts[i, 0]:.3f}, {pts[i, 1]:.3f}) m")
     if n_seg and worst <= SWING_PATH_EPS_M:
         detail = f"{n_seg} swing segments, none below the terrain"
     return Check("swing_path", bool(worst <= PENETRATION_TOL_M), worst, PENETRATION_TOL_M, "m", True, detail)
@@ -695,55 +718,82 @@ def _check_body_rotation(ctx: _Ctx) -> Check:
                  f"(ω = {_vec(omega[k])} rad/s)")
 
 
-def _check_equilibrium(ctx: _Ctx) -> list[Check]:
+def _equilibrium_margins(ctx: _Ctx) -> tuple[np.ndarray, list[str], np.ndarray, np.ndarray]:
+    """(K,) dynamic LP margins (N), their notes, the (K,) standing-still mask and static margins.
+
+    Knots on the same contact set (same feet, normals and friction) are solved together
+    by :func:`~planner.equilibrium.dynamic_equilibrium_margins`: the robust LPs of
+    :func:`~planner.equilibrium.dynamic_equilibrium`, knot by knot, the later ones by
+    dual simplex from an earlier optimal basis (an optimum checked as such, else HiGHS).
+    Identical LPs (a still body on the same feet) are solved once.
+    """
     N, mu = _stance_normals(ctx)
     g = np.array([0.0, 0.0, -GRAVITY_MPS2])
-    tol = -EQUILIBRIUM_TOL_REL * ctx.mg
     ftol = FREE_FLIGHT_TOL_REL * ctx.mg
     atol = ANGULAR_TOL_REL * ctx.mg * float(ctx.robot.leg_length_m)  # Ldot in free flight
-    cache: dict[bytes, tuple[float, str]] = {}
     margins = np.full(ctx.K, np.inf)
     notes: list[str] = [""] * ctx.K
     still = ((np.linalg.norm(ctx.vel, axis=1) < STILL_VEL_MPS)
              & (np.linalg.norm(ctx.acc, axis=1) < STILL_ACC_MPS2))
     smargins = np.full(ctx.K, np.inf)
+    stance = ctx.C.T  # (K,4)
+    # per knot: the stance feet's positions, normals and friction (zeros elsewhere) and
+    # which feet they are: equal rows <=> the same contact set
+    cset_rows = np.concatenate([
+        np.where(stance[..., None], ctx.P.transpose(1, 0, 2), 0.0).reshape(ctx.K, 12),
+        np.where(stance[..., None], N.transpose(1, 0, 2), 0.0).reshape(ctx.K, 12),
+        np.where(stance, mu.T, 0.0), stance.astype(float)], axis=1)
+    surfaced = np.all(~stance | (np.all(np.isfinite(N), axis=2).T & np.isfinite(mu.T)), axis=1)
+    lp_rows = np.concatenate([ctx.com, ctx.acc, ctx.Ldot], axis=1)
+    free_res = ctx.m * np.linalg.norm(ctx.acc - g, axis=1)
+    free_ok = (free_res <= ftol) & (np.linalg.norm(ctx.Ldot, axis=1) <= atol)
+    # contact set -> (its arrays, {LP key: knots}, {static LP key: knots})
+    groups: dict[bytes, tuple[tuple[np.ndarray, ...], dict[bytes, list[int]],
+                              dict[bytes, list[int]]]] = {}
+    n_stance = stance.sum(axis=1)
     for k in range(ctx.K):
-        legs = np.nonzero(ctx.C[:, k])[0]
-        if legs.size == 0:
-            free = ctx.m * float(np.linalg.norm(ctx.acc[k] - g))
-            ok = free <= ftol and float(np.linalg.norm(ctx.Ldot[k])) <= atol
-            margins[k] = 0.0 if ok else -np.inf
-            notes[k] = ("no stance foot, free flight" if ok else
-                        f"no stance foot but m|a − g| = {free:.3g} N")
+        if n_stance[k] == 0:
+            margins[k] = 0.0 if free_ok[k] else -np.inf
+            notes[k] = ("no stance foot, free flight" if free_ok[k] else
+                        f"no stance foot but m|a − g| = {free_res[k]:.3g} N")
             continue
-        pos = ctx.P[legs, k]
-        nrm = N[legs, k]
-        fr = mu[legs, k]
-        if not (np.all(np.isfinite(nrm)) and np.all(np.isfinite(fr))):
+        if not surfaced[k]:
             margins[k] = -np.inf
             notes[k] = "a stance foot has no surface"
             continue
-        key = np.concatenate([pos.ravel(), nrm.ravel(), fr, ctx.com[k], ctx.acc[k],
-                              ctx.Ldot[k]]).tobytes()
-        if key not in cache:
-            try:
-                r = dynamic_equilibrium(pos, nrm, fr, ctx.m, ctx.com[k], ctx.acc[k],
-                                        edges=EQUILIBRIUM_CONE_EDGES,
-                                        angular_momentum_rate=ctx.Ldot[k])
-                cache[key] = (float(r.margin), "")
-            except InvalidInputError as exc:
-                cache[key] = (-np.inf, f"LP refused the input: {exc}")
-        margins[k], notes[k] = cache[key]
+        cset = cset_rows[k].tobytes()
+        if cset not in groups:
+            legs = np.nonzero(stance[k])[0]
+            groups[cset] = ((ctx.P[legs, k], N[legs, k], mu[legs, k]), {}, {})
+        _, dyn, sta = groups[cset]
+        dyn.setdefault(lp_rows[k].tobytes(), []).append(k)
         if still[k]:
-            skey = b"s" + key
-            if skey not in cache:
-                try:
-                    r = static_equilibrium(pos, nrm, fr, ctx.m, ctx.com[k],
-                                           edges=EQUILIBRIUM_CONE_EDGES)
-                    cache[skey] = (float(r.margin), "")
-                except InvalidInputError as exc:
-                    cache[skey] = (-np.inf, f"LP refused the input: {exc}")
-            smargins[k] = cache[skey][0]
+            sta.setdefault(ctx.com[k].tobytes(), []).append(k)
+    for (pos, nrm, fr), dyn, sta in groups.values():
+        for lps, static, out in ((dyn, False, margins), (sta, True, smargins)):
+            if not lps:
+                continue
+            first = np.array([knots[0] for knots in lps.values()])
+            try:
+                z = np.zeros((first.size, 3))
+                m = dynamic_equilibrium_margins(
+                    pos, nrm, fr, ctx.m, ctx.com[first], z if static else ctx.acc[first],
+                    edges=EQUILIBRIUM_CONE_EDGES,
+                    angular_momentum_rates=z if static else ctx.Ldot[first])
+                for knots, mk in zip(lps.values(), m, strict=True):
+                    out[knots] = float(mk)
+            except InvalidInputError as exc:
+                for knots in lps.values():
+                    out[knots] = -np.inf
+                    if not static:
+                        for k in knots:
+                            notes[k] = f"LP refused the input: {exc}"
+    return margins, notes, still, smargins
+
+
+def _check_equilibrium(ctx: _Ctx) -> list[Check]:
+    tol = -EQUILIBRIUM_TOL_REL * ctx.mg
+    margins, notes, still, smargins = _equilibrium_margins(ctx)
     margins = np.where(np.isnan(margins), -np.inf, margins)
     k = int(np.argmin(margins))
     legs_txt = "+".join(LEGS[i] for i in np.nonzero(ctx.C[:, k])[0]) or "none"
