@@ -302,3 +302,40 @@ def reference_from_trajectory(time_s: np.ndarray, com_m: np.ndarray, yaw_rad: np
     return BodyReference(time_s=np.asarray(time_s, float), xy_m=com[:, :2], yaw_rad=np.asarray(yaw_rad, float),
                          pitch_rad=np.asarray(pitch_rad, float), roll_rad=np.asarray(roll_rad, float),
                          com_height_m=com[:, 2])
+
+
+@dataclass(frozen=True)
+class BlendedReference:
+    """A reference whose yaw starts on ``head`` and hands over to ``tail`` within ``blend_s`` seconds.
+
+    ``head`` is a :class:`BodyReference` over time from 0 (e.g. the rest of the plan a window
+    starts from: the body keeps its angular velocity at the start); ``tail`` anything with
+    ``reference(times_s, motion_end_s)`` (a guide) or a :class:`BodyReference`. The weight of
+    the head falls from 1 to 0 by a smoothstep over ``blend_s`` (yaw blended on the head's branch).
+    """
+
+    head: BodyReference
+    tail: object
+    blend_s: float
+
+    def reference(self, times_s: np.ndarray, motion_end_s: float | None = None) -> BodyReference:
+        t = np.asarray(times_s, float)
+        tail = self.tail
+        if hasattr(tail, "reference"):
+            b = tail.reference(t, motion_end_s)
+        else:
+            b = sample_reference(tail, t)  # type: ignore[arg-type]
+        a = sample_reference(self.head, t)
+        u = np.clip(t / max(self.blend_s, 1e-9), 0.0, 1.0)
+        w = 1.0 - (3 * u**2 - 2 * u**3)
+        yaw_b = np.asarray(b.yaw_rad) + 2 * math.pi * np.round((np.asarray(a.yaw_rad) - np.asarray(b.yaw_rad))
+                                                               / (2 * math.pi))
+
+        def mix(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+            x, y = np.asarray(x, float), np.asarray(y, float)
+            return w.reshape((-1,) + (1,) * (x.ndim - 1)) * x + (1 - w).reshape((-1,) + (1,) * (x.ndim - 1)) * y
+
+        # roll and pitch stay the tail's: a planned body's sway is its own freedom, not a reference
+        return BodyReference(time_s=t, xy_m=mix(a.xy_m, b.xy_m), yaw_rad=mix(a.yaw_rad, yaw_b),
+                             pitch_rad=np.asarray(b.pitch_rad), roll_rad=np.asarray(b.roll_rad),
+                             com_height_m=mix(a.com_height_m, b.com_height_m))

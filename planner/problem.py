@@ -17,6 +17,7 @@ from .terrain import Pose2D, Terrain, load_terrain
 
 if TYPE_CHECKING:
     from .body_reference import BodyReference
+    from .guide import Guide
     from .state import StartState
 
 GAITS: tuple[str, ...] = ("walk", "trot", "free")
@@ -137,7 +138,10 @@ class Problem:
         reference: the body's reference pose over time (a
             :class:`planner.body_reference.BodyReference` whose ``time_s`` starts at 0; None:
             computed from the terrain, the start and the goal). Replanning passes the previous
-            plan's orientation, a guide path its own.
+            plan's orientation. A :class:`planner.guide.Guide` (anything with a
+            ``reference(times_s, motion_end_s)`` method) is stretched to the plan's motion.
+        surface_ids: the surfaces the footsteps may use (None: every surface); a guide path
+            prunes the candidates to the surfaces its legs reach near the route.
     """
 
     terrain: Terrain
@@ -147,7 +151,8 @@ class Problem:
     gait: str
     options: Options
     start_state: StartState | None = None
-    reference: BodyReference | None = None
+    reference: BodyReference | Guide | None = None
+    surface_ids: frozenset[str] | None = None
 
     def start_record(self) -> dict[str, Any]:
         """The plan's ``start`` field: CoM xy and yaw, and the state planned from (if any)."""

@@ -114,6 +114,10 @@ def plan(problem: Problem) -> Plan:
     """
     t_start = time.perf_counter()
     footsteps = choose_footsteps(problem)
+    from .long_course import needs_windows, plan_long_course
+
+    if needs_windows(problem, footsteps):
+        return plan_long_course(problem, plan, t_start)
     result = _plan_with(problem, footsteps, t_start)
     if problem.options.footsteps is not None:
         return result

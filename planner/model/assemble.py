@@ -51,7 +51,9 @@ def stage_reference(problem: Problem, schedule: Schedule) -> tuple[BodyReference
     nodes_t = np.asarray(schedule.slot_start, float)
     motion_end = float(nodes_t[-1])
     times = np.concatenate([schedule.time, nodes_t])
-    if problem.reference is not None:
+    if problem.reference is not None and hasattr(problem.reference, "reference"):  # a guide path
+        ref = problem.reference.reference(times, motion_end)
+    elif problem.reference is not None:
         ref = sample_reference(problem.reference, times)
     else:
         ref = reference_pose(problem.terrain, problem.robot, np.asarray(problem.start.xy), problem.start.yaw,
@@ -139,6 +141,9 @@ def build_model(problem: Problem, stage: str, schedule: Schedule, fixed: Fixed |
         cand = regions.candidates(ctx, step, radius)
         usable = [i for i, s in enumerate(ctx.surfaces) if s.inset_vertices is not None]
         cand = [[r for r in c if r in usable] for c in cand]
+        if problem.surface_ids is not None:  # the surfaces a guide path says this plan may use
+            allowed = {i for i, s in enumerate(ctx.surfaces) if s.id in problem.surface_ids}
+            cand = [[r for r in c if r in allowed] for c in cand]
         ctx.extra["candidates"] = cand
         if any(len(c) == 0 for c in cand):
             ctx.extra["no_candidate"] = [i for i, c in enumerate(cand) if not c]

@@ -304,7 +304,9 @@ def polish_forces(ctx: ModelContext, feet: list[np.ndarray], com: np.ndarray, ac
 
         tilt = cp.Variable((k, 2), name="polish_tilt")
         cons += [tilt[0] == 0] + abs_le(tilt, float(ctx.problem.options.max_tilt_deviation_rad))
-        cons += abs_le(difference_matrix(sch.time) @ tilt, yaw.TILT_RATE_BOUND_RAD_S)
+        cons += yaw.tilt_acceleration_bound(tilt, sch.time)
+        # forward differences: a central-difference bound leaves knot-to-knot zig-zag free
+        cons += abs_le(cp.multiply(1.0 / sch.dt[:, None], cp.diff(tilt, axis=0)), yaw.TILT_RATE_BOUND_RAD_S)
         for leg in range(4):
             rows = np.nonzero(contact[:, leg])[0]
             if len(rows):

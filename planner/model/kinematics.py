@@ -91,6 +91,7 @@ def constraint_polytopes(ctx: ModelContext) -> list[tuple[np.ndarray, np.ndarray
         shrink = (np.linalg.norm(a[:, :2], axis=1) * deviation_shrink_m(ctx, rho, float(np.linalg.norm(c[:2])))
                   + deviation_shrink_m(ctx, 0.0, 0.0, rho3, float(np.linalg.norm(c))))
         b = np.asarray(poly.b, float) - a @ c - shrink
+        ctx.extra.setdefault("polytope_shrink", {})[leg] = (shrink, rho, rho3)
         if np.any(b <= 0.002):
             raise InvalidInputError("<options>", "max_yaw_deviation_rad",
                                     f"a yaw deviation of ±{ctx.problem.options.max_yaw_deviation_rad:g} rad "
@@ -199,7 +200,40 @@ def polytope_rows(ctx: ModelContext, leg: int, points, rows: np.ndarray, com=Non
         lhs = (lhs - sp.kron(pick, sp.csr_matrix(roll_coef[:, None])) @ tilt[:, 0]
                - sp.kron(pick, sp.csr_matrix(pitch_coef[:, None])) @ tilt[:, 1])
     rhs = np.tile(b + c[2] * a[:, 2], n)
+    relief = early_relief_m(ctx, leg, rows)
+    if relief is not None:
+        rhs = rhs + relief
     return lhs, rhs
+
+
+def early_relief_m(ctx: ModelContext, leg: int, rows: np.ndarray) -> np.ndarray | None:
+    """(n·m,) the part of the deviation shrink that knots ``rows`` of a plan from a state do not need, m.
+
+    The shrink of :func:`constraint_polytopes` covers the largest yaw and tilt deviation; at the
+    start of a plan from a state both deviations are 0 (the reference starts at the state's
+    orientation) and grow at a bounded rate (yaw: linearly to the first slot boundary node;
+    tilt: :data:`planner.model.yaw.TILT_RATE_BOUND_RAD_S`), so the first knots need less, and
+    knot 0 none but the chord error: the measured stance is then not refused for a margin it
+    cannot use. None for a plan from rest.
+    """
+    if ctx.problem.start_state is None or len(rows) == 0:
+        return None
+    from .yaw import TILT_RATE_BOUND_RAD_S
+
+    constraint_polytopes(ctx)
+    a, _, c = constraint_polytopes(ctx)[leg]
+    full, rho, rho3 = ctx.extra["polytope_shrink"][leg]
+    sch = ctx.schedule
+    t = sch.time[rows] - sch.slot_start[0]
+    first = float(sch.slot_start[1] - sch.slot_start[0]) if sch.n_slots else 1.0
+    lo, hi = deviation_range(ctx)
+    d_psi = max(abs(lo), abs(hi)) * np.clip(t / max(first, 1e-9), 0.0, 1.0)
+    d_tilt = np.minimum(float(ctx.problem.options.max_tilt_deviation_rad), TILT_RATE_BOUND_RAD_S * t)
+    axy = np.linalg.norm(a[:, :2], axis=1)
+    early = (axy[None, :] * (2 * rho * np.sin(d_psi / 2) + math.sqrt(2) * max_chord_error(ctx)
+                             * float(np.linalg.norm(c[:2])))[:, None]
+             + (d_tilt * rho3 + d_psi * d_tilt * float(np.linalg.norm(c)))[:, None])
+    return np.maximum(full[None, :] - early, 0.0).ravel()
 
 
 def reach_constraints(ctx: ModelContext, leg: int, points, rows: np.ndarray) -> list:  # type: ignore[no-untyped-def, type-arg]

@@ -18,11 +18,11 @@ import math
 import cvxpy as cp
 import numpy as np
 
-from ..body_reference import difference_matrix
 from .context import ModelContext, abs_le
 
 SEGMENT_WIDTH_RAD = 0.35
 TILT_RATE_BOUND_RAD_S = 0.25  # roll and pitch deviation rates: a sway, not a rocking body
+TILT_ACCEL_BOUND_RAD_S2 = 2.0  # ... and their changes: the sway's rate turns smoothly, not knot to knot
 
 
 def deviation_range(ctx: ModelContext) -> tuple[float, float]:
@@ -103,7 +103,9 @@ def add_yaw(ctx: ModelContext) -> None:
         tilt = cp.Variable((sch.n_knots, 2), name="tilt_deviation")
         bound = float(p.options.max_tilt_deviation_rad)
         cons += [tilt[0] == 0] + abs_le(tilt, bound)
-        cons += abs_le(difference_matrix(sch.time) @ tilt, TILT_RATE_BOUND_RAD_S)
+        cons += tilt_acceleration_bound(tilt, sch.time)
+        # forward differences: a central-difference bound leaves knot-to-knot zig-zag free
+        cons += abs_le(cp.multiply(1.0 / sch.dt[:, None], cp.diff(tilt, axis=0)), TILT_RATE_BOUND_RAD_S)
         ctx.tilt_deviation = tilt
     ctx.yaw_deviation_nodes = dev_nodes
     ctx.yaw_nodes = ctx.ref_nodes.yaw_rad + dev_nodes
@@ -112,6 +114,22 @@ def add_yaw(ctx: ModelContext) -> None:
     ctx.extra["yaw_breaks"] = breaks
     ctx.extra["yaw_var"] = dev
     ctx.extra["yaw_interp"] = interpolation_matrix(ctx)
+
+
+def tilt_acceleration_bound(tilt, times_s: np.ndarray) -> list:  # type: ignore[no-untyped-def, type-arg]
+    """|second difference of the roll and pitch deviation| ≤ ``TILT_ACCEL_BOUND_RAD_S2``.
+
+    Without it the sway's rate may reverse from one knot to the next, which the body's
+    angular momentum (tied to I ω by central differences) does not see; where two plans are
+    joined (a replan, the windows of a long course) such a reversal would show at the seam.
+    """
+    t = np.asarray(times_s, float)
+    if len(t) < 3:
+        return []
+    h = np.diff(t)
+    rate = cp.multiply(1.0 / h[:, None], cp.diff(tilt, axis=0))
+    mid = 0.5 * (h[1:] + h[:-1])
+    return abs_le(cp.multiply(1.0 / mid[:, None], cp.diff(rate, axis=0)), TILT_ACCEL_BOUND_RAD_S2)
 
 
 def max_chord_error(ctx: ModelContext) -> float:
