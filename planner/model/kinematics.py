@@ -96,9 +96,43 @@ def constraint_polytopes(ctx: ModelContext) -> list[tuple[np.ndarray, np.ndarray
                                     f"a yaw deviation of ±{ctx.problem.options.max_yaw_deviation_rad:g} rad "
                                     f"leaves no kinematic room for the {('LF', 'RF', 'LH', 'RH')[leg]} foot; "
                                     "use a smaller deviation")
+        if ctx.stage == "conic":
+            keep = implied_rows_removed(a, b)
+            a, b = a[keep], b[keep]
         out.append((a, b, c))
     ctx.extra["constraint_polytopes"] = out
     return out
+
+
+_KEEP_CACHE: dict[bytes, np.ndarray] = {}
+IMPLIED_MARGIN_M = 1e-7  # a row is dropped only if every vertex clears it by this much
+
+
+def implied_rows_removed(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Indices of the rows of ``{y : A y ≤ b}`` (b > 0: y = 0 strictly inside) that the others do not imply.
+
+    The shrink of :func:`constraint_polytopes` moves every facet inwards by its own amount, so
+    a facet of the reach polytope can end up outside the shrunk intersection of the others.
+    The polytope is bounded, so it is the hull of its vertices (qhull's halfspace
+    intersection about the interior point 0): a row that every vertex satisfies with
+    :data:`IMPLIED_MARGIN_M` to spare holds on the whole polytope, whatever y is.
+    """
+    key = a.tobytes() + b.tobytes()
+    cached = _KEEP_CACHE.get(key)
+    if cached is not None:
+        return cached
+    keep = np.arange(len(b))
+    try:
+        from scipy.spatial import HalfspaceIntersection
+
+        verts = HalfspaceIntersection(np.column_stack([a, -b]), np.zeros(3)).intersections
+        if np.all(np.isfinite(verts)) and len(verts) >= 4 and np.all(a @ verts.T <= b[:, None] + 1e-9):
+            slack = b - np.max(a @ verts.T, axis=1)
+            keep = np.nonzero(slack <= IMPLIED_MARGIN_M)[0]
+    except Exception:  # qhull failed (degenerate input): keep every row
+        keep = np.arange(len(b))
+    _KEEP_CACHE[key] = keep
+    return keep
 
 
 def lever_bounds(ctx: ModelContext) -> tuple[np.ndarray, np.ndarray]:
@@ -178,6 +212,12 @@ def polytope_rows(ctx: ModelContext, leg: int, points, rows: np.ndarray, com=Non
     fix them (the force polish keeps only the body sway free).
     """
     a, b, c = constraint_polytopes(ctx)[leg]
+    return _rows(ctx, a, b, c, points, rows, com, cos_nodes, sin_nodes, tilt)
+
+
+def _rows(ctx: ModelContext, a: np.ndarray, b: np.ndarray, c: np.ndarray, points, rows: np.ndarray,  # type: ignore[no-untyped-def]
+          com=None, cos_nodes=None, sin_nodes=None, tilt=None):
+    """:func:`polytope_rows` for the rows ``A y ≤ b'`` given as data (``a`` (m,3), ``b`` (m,), ``c`` (3,))."""
     n = len(rows)
     w = ctx.extra["yaw_interp"][rows]
     mats = ctx.ref_rotations()[rows] @ a.T  # (n,3,m)
@@ -203,9 +243,24 @@ def polytope_rows(ctx: ModelContext, leg: int, points, rows: np.ndarray, com=Non
 
 
 def reach_constraints(ctx: ModelContext, leg: int, points, rows: np.ndarray) -> list:  # type: ignore[no-untyped-def, type-arg]
-    """Eq. 12 for (n,3) foot ``points`` (expressions) relative to the CoM at knots ``rows``."""
-    lhs, rhs = polytope_rows(ctx, leg, points, rows)
-    return [lhs <= rhs]
+    """Eq. 12 for (n,3) foot ``points`` (expressions) relative to the CoM at knots ``rows``.
+
+    Conic stage: through the (n,3) point ``y = R_refᵀ(p − r) − Rz~(δψ) c − d × c`` of each
+    knot as an auxiliary variable (three equality rows that each couple the foot, the CoM, the
+    yaw chords and the sway), then ``A y ≤ b'`` on it (three entries per row), instead of
+    every one of the m rows coupling all of those: the same feasible set with about a third of
+    the matrix entries, which is what Clarabel's factorization pays for.
+    """
+    if ctx.stage != "conic" or len(rows) == 0:
+        lhs, rhs = polytope_rows(ctx, leg, points, rows)
+        return [lhs <= rhs]
+    a, b, c = constraint_polytopes(ctx)[leg]
+    n = len(rows)
+    # the rows of A = I: the point y + (0, 0, c_z), flattened row by row (the constant c_z goes right)
+    point, _ = _rows(ctx, np.eye(3), np.zeros(3), c, points, rows)
+    y = cp.Variable(n * 3, name=f"reach_point_{leg}")
+    stacked = sp.kron(sp.identity(n, format="csr"), sp.csr_matrix(a), format="csr")
+    return [y == point, stacked @ y <= np.tile(b + c[2] * a[:, 2], n)]
 
 
 def add_kinematics(ctx: ModelContext) -> None:
