@@ -44,6 +44,8 @@ SWING_IK_TOL_M = 1e-3  # swing knots must be reachable by IK within this distanc
 TORQUE_REPAIR_ROUNDS = 4  # stage-2 re-solves with tightened joint torque limits after a torque failure
 TORQUE_REPAIR_TARGET = 0.97  # a repaired joint aims at this fraction of its URDF torque limit
 POLISH_BELOW = math.inf  # try the force polish once the SCP residual is below this many tolerances
+# Clarabel settings of the conic stage, shared with the force polish (see the constant's comment)
+CLARABEL_SETTINGS = dynamics.CLARABEL_SETTINGS
 
 
 def _durations(problem: Problem) -> tuple[float, float, float]:
@@ -192,7 +194,7 @@ def _scp(model: Model, fixed: Fixed, problem: Problem) -> tuple[str, int, float,
     for it in range(1, o.scp_iterations + 1):
         t0 = time.perf_counter()
         try:
-            model.problem.solve(solver="CLARABEL", ignore_dpp=True)
+            model.problem.solve(solver="CLARABEL", ignore_dpp=True, **CLARABEL_SETTINGS)
         except cp.error.SolverError as exc:
             solve_s += time.perf_counter() - t0
             return "error", it, worst, solve_s, f"Clarabel failed: {exc}", None

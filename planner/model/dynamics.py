@@ -39,7 +39,7 @@ import numpy as np
 from ..body_reference import angular_velocity, difference_matrix
 from . import friction as friction_module
 from . import torque
-from .context import GRAVITY, ModelContext, abs_le, in_frames
+from .context import GRAVITY, ModelContext, abs_le, block_map, flat, in_frames
 
 HYQ_COM_HEIGHT_M = 0.527  # the authors' CoM height, the reference for scaling
 VEL_BOUND_HYQ = np.array([0.5, 0.4, 0.5])  # m/s
@@ -240,6 +240,15 @@ def exact_rate(feet: list[np.ndarray], com: np.ndarray, forces: list[np.ndarray]
     return sum(cross(feet[leg] - com, forces[leg]) for leg in range(4))  # type: ignore[no-any-return]
 
 
+# Clarabel settings of the conic stage (planner.solve.CLARABEL_SETTINGS is this dict) and of the
+# force polish: no iterative refinement of the KKT solves (about half of each interior-point
+# iteration's time; the regularized steps converge in as many iterations) and gap / feasibility
+# tolerances of 1e-6 / 1e-7 instead of 1e-8 (two to three iterations fewer), far below the
+# planner's own (the angular residual's 1e-3 m·g·h; every plan is verified independently)
+CLARABEL_SETTINGS: dict[str, object] = {"iterative_refinement_enable": False, "tol_gap_abs": 1e-6,
+                                      "tol_gap_rel": 1e-6, "tol_feas": 1e-7}
+
+
 def polish_forces(ctx: ModelContext, feet: list[np.ndarray], com: np.ndarray, acc: np.ndarray,
                   normals: np.ndarray, friction: np.ndarray,
                   orientation: dict[str, np.ndarray], sway: bool = True) -> dict[str, np.ndarray] | None:
@@ -275,7 +284,9 @@ def polish_forces(ctx: ModelContext, feet: list[np.ndarray], com: np.ndarray, ac
     ang = cp.Variable((k, 3), name="polish_angular_momentum")
     cons: list = [margin >= 0, margin <= m * 9.81]  # type: ignore[type-arg]
     cons.append(sum(forces) == m * (acc - GRAVITY[None, :]))  # type: ignore[arg-type]
-    rate = sum(cross(feet[leg] - com, forces[leg]) for leg in range(4))
+    # Σ (p_l − r) × λ_l as one sparse map per leg: row k applies [d_k]× = (−[d_k]×)ᵀ to λ_k
+    rate = sum(cp.reshape(block_map(-_skew(feet[leg] - com)) @ flat(forces[leg]), (k, 3), order="C")
+               for leg in range(4))
     dt = sch.dt[:, None]
     bound = angular_momentum_bound(ctx)
     cons += [ang[1:] == ang[:-1] + cp.multiply(dt, rate[:-1]), ang[0] == 0, ang[k - 1] == 0]  # type: ignore[index]
@@ -286,13 +297,14 @@ def polish_forces(ctx: ModelContext, feet: list[np.ndarray], com: np.ndarray, ac
         tilt = cp.Variable((k, 2), name="polish_tilt")
         cons += [tilt[0] == 0] + abs_le(tilt, float(ctx.problem.options.max_tilt_deviation_rad))
         cons += abs_le(difference_matrix(sch.time) @ tilt, yaw.TILT_RATE_BOUND_RAD_S)
+        dt_max = float(ctx.problem.options.max_tilt_deviation_rad)
         for leg in range(4):
             rows = np.nonzero(contact[:, leg])[0]
             if len(rows):
-                lhs, rhs = kinematics.polytope_rows(ctx, leg, feet[leg][rows], rows, com=com,
-                                                    cos_nodes=orientation["cos_nodes"],
-                                                    sin_nodes=orientation["sin_nodes"], tilt=tilt)
-                cons.append(lhs <= rhs)
+                lhs, rhs = kinematics.sway_rows(ctx, leg, feet[leg][rows], rows, com, orientation["cos_nodes"],
+                                                orientation["sin_nodes"], tilt, dt_max)
+                if lhs is not None:
+                    cons.append(lhs <= rhs)
     body_momentum = body_angular_momentum(ctx, orientation["yaw_deviation_nodes"],
                                           tilt if tilt is not None else orientation["tilt"])
     cons += abs_le(ang, bound) + abs_le(ang - body_momentum, rotation_tolerance(ctx.problem.robot))
@@ -301,9 +313,12 @@ def polish_forces(ctx: ModelContext, feet: list[np.ndarray], com: np.ndarray, ac
         swing = np.nonzero(~contact[:, leg])[0]
         if len(swing):
             cons.append(f[swing] == 0)
-        # the same torque limits as the model (nominal Jacobian, or the repair's per-knot ones)
-        cons += abs_le(torque.torque_rows(ctx, leg, f), np.tile(torque.torque_bounds(ctx, leg), (k, 1)))
         rows = np.nonzero(contact[:, leg])[0]
+        # the same torque limits as the model (nominal Jacobian, or the repair's per-knot ones), at
+        # the stance knots: a swing foot's force is zero, so are its torques
+        if len(rows):
+            tau_max = np.tile(torque.torque_bounds(ctx, leg), (len(rows), 1))
+            cons += abs_le(torque.torque_rows(ctx, leg, f)[rows], tau_max)
         keys = {tuple(np.round(normals[leg, kk], 9)) + (round(float(friction[leg, kk]), 9),) for kk in rows}
         for key in keys:
             n, mu = np.asarray(key[:3]), key[3]
@@ -317,7 +332,7 @@ def polish_forces(ctx: ModelContext, feet: list[np.ndarray], com: np.ndarray, ac
                  - w.margin * cp.sum(margin) - w.min_margin * cp.min(margin))
     prob = cp.Problem(cp.Minimize(objective), cons)
     try:
-        prob.solve(solver="CLARABEL")
+        prob.solve(solver="CLARABEL", ignore_dpp=True, **CLARABEL_SETTINGS)  # no parameters: skip the DPP analysis
     except cp.error.SolverError:
         return None
     if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):

@@ -242,6 +242,38 @@ def _rows(ctx: ModelContext, a: np.ndarray, b: np.ndarray, c: np.ndarray, points
     return lhs, rhs
 
 
+def sway_rows(ctx: ModelContext, leg: int, points: np.ndarray, rows: np.ndarray, com: np.ndarray,  # type: ignore[no-untyped-def]
+              cos_nodes: np.ndarray, sin_nodes: np.ndarray, tilt, tilt_bound: float):
+    """Eq. 12 for numeric feet, CoM and yaw: rows linear in the sway ``tilt`` (K,2) alone.
+
+    Returns (lhs, rhs) of the rows that some sway within ``|tilt| ≤ tilt_bound`` (a constraint
+    of the caller's problem) can violate, (None, None) if there is none: row i at knot k reads
+    ``e_ik − g_ik·d_k ≤ rhs_i`` and holds for every such d_k when ``e_ik + ‖g_i‖₁·bound ≤ rhs_i``.
+    """
+    a, b, c = constraint_polytopes(ctx)[leg]
+    n, m = len(rows), len(b)
+    # the rows of _rows at zero sway, in numbers: A R_refᵀ(p − r) − cos δψ·u − sin δψ·v
+    w = ctx.extra["yaw_interp"][rows]
+    local = np.einsum("kji,kj->ki", ctx.ref_rotations()[rows], np.asarray(points, float) - np.asarray(com, float)[rows])
+    u = c[0] * a[:, 0] + c[1] * a[:, 1]
+    v = c[0] * a[:, 1] - c[1] * a[:, 0]
+    e = (local @ a.T - np.outer(w @ np.asarray(cos_nodes, float), u)
+         - np.outer(w @ np.asarray(sin_nodes, float), v)).ravel()
+    rhs = np.tile(b + c[2] * a[:, 2], n)
+    roll_coef = -c[2] * a[:, 1] + c[1] * a[:, 2]
+    pitch_coef = c[2] * a[:, 0] - c[0] * a[:, 2]
+    reach = np.tile((np.abs(roll_coef) + np.abs(pitch_coef)) * tilt_bound, n)
+    keep = np.nonzero(e + reach > rhs - 1e-9)[0]
+    if len(keep) == 0:
+        return None, None
+    knot = rows[keep // m]
+    i = keep % m
+    g = sp.csr_matrix((np.concatenate([roll_coef[i], pitch_coef[i]]),
+                       (np.tile(np.arange(len(keep)), 2), np.concatenate([2 * knot, 2 * knot + 1]))),
+                      shape=(len(keep), 2 * ctx.n_knots))
+    return e[keep] - g @ cp.reshape(tilt, (2 * ctx.n_knots,), order="C"), rhs[keep]
+
+
 def reach_constraints(ctx: ModelContext, leg: int, points, rows: np.ndarray) -> list:  # type: ignore[no-untyped-def, type-arg]
     """Eq. 12 for (n,3) foot ``points`` (expressions) relative to the CoM at knots ``rows``.
 

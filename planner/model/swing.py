@@ -65,16 +65,20 @@ def add_swing(ctx: ModelContext) -> None:
         # reach at mid-swing (both heights: the polytope is convex, so the segment between them is)
         mid = (p0 + p1) / 2
         up = np.array([0.0, 0.0, EDGE_CLEARANCE_M])
-        for z in (p0[:, 2:3], p1[:, 2:3]):
-            cons += reach_constraints(ctx, leg, cp.hstack([mid[:, :2], z]) + up[None, :], mids_a)
+        sets = [(cp.hstack([mid[:, :2], z]), mids_a) for z in (p0[:, 2:3], p1[:, 2:3])]
         # lifting straight up from p0 (coming straight down onto p1) to the height of the other
         # foothold plus a clearance: the swing clears a riser between them without cutting its edge
         # (on a grid with at least three knots per swing: with fewer, the first and last swing
         # knots are the same instant and these points would bound the whole step at once)
         if sch.timing.swing_knots >= 3:
             first_a, last_a = np.array(first), np.array(last)
-            for pts, rows in ((cp.hstack([p0[:, :2], p1[:, 2:3]]), first_a), (p0, first_a),
-                              (cp.hstack([p1[:, :2], p0[:, 2:3]]), last_a), (p1, last_a)):
+            sets += [(cp.hstack([p0[:, :2], p1[:, 2:3]]), first_a), (p0, first_a),
+                     (cp.hstack([p1[:, :2], p0[:, 2:3]]), last_a), (p1, last_a)]
+        if ctx.stage == "conic":  # one block of rows per leg (one cvxpy operator, not one per point set)
+            pts = cp.vstack([q for q, _ in sets]) if len(sets) > 1 else sets[0][0]
+            cons += reach_constraints(ctx, leg, pts + up[None, :], np.concatenate([r for _, r in sets]))
+        else:  # the MILP's rows in their order (HiGHS's search depends on it)
+            for pts, rows in sets:
                 cons += reach_constraints(ctx, leg, pts + up[None, :], rows)
 
 
