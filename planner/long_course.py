@@ -51,6 +51,9 @@ WINDOW_AHEAD_M = 1.2  # a window's sub-goal lies this far along the guide from w
 LAST_WINDOW_M = 1.6  # the window that starts this close to the goal (along the guide) plans to it, m
 CANDIDATE_MARGIN_M = 0.4  # surfaces a guide leg reaches within this arc length of a window count, m
 MAX_WINDOWS = 60
+# the windows' body sway turns smoothly: where two windows join, the verifier's central
+# difference of the orientation mixes both, and a rate that reverses within a knot would show
+WINDOW_TILT_ACCELERATION_RAD_S2 = 2.0
 SHORT_AHEAD_FRACTION = 0.6  # a failed window is tried again with its sub-goal this much nearer
 
 
@@ -171,7 +174,8 @@ def plan_long_course(problem: Problem, plan_window: Any, t_start: float | None =
                                          blend_s=_slot_s(problem))
         window = replace(problem, goal=type(problem.goal)(xy=(goal[0], goal[1]), yaw=goal[2]),
                          start_state=state, reference=reference, surface_ids=_surfaces_near(guide, s_from, s_to),
-                         options=replace(problem.options, footsteps=None, verify=True))
+                         options=replace(problem.options, footsteps=None, verify=True,
+                                         tilt_acceleration_rad_s2=WINDOW_TILT_ACCELERATION_RAD_S2))
         if state is not None:
             window = replace(window, start=type(problem.start)(xy=(state.com_m[0], state.com_m[1]),
                                                                yaw=state.yaw_rad))

@@ -81,6 +81,9 @@ class Options:
             reference (conic stage), rad: the body may sway about the reference so that
             its angular momentum is that of its own rotation; the polytopes shrink by
             the linearization error it allows.
+        tilt_acceleration_rad_s2: bound on the angular acceleration of that sway, rad/s² (None:
+            none). Long courses set it (:data:`planner.long_course.WINDOW_TILT_ACCELERATION_RAD_S2`)
+            so that the sway's rate does not reverse between two knots where windows are joined.
         swing_height_m: apex of a swing above the higher of lift-off and touch-down
             (None: 0.25 × nominal CoM height).
         torque_limit_fraction: fraction of the URDF effort limit the approximate
@@ -111,6 +114,7 @@ class Options:
     max_yaw_step_rad: float = math.pi / 8
     max_yaw_deviation_rad: float = 0.1
     max_tilt_deviation_rad: float = 0.05
+    tilt_acceleration_rad_s2: float | None = None
     swing_height_m: float | None = None
     torque_limit_fraction: float = 0.9
     payload_kg: float = 0.0
@@ -268,6 +272,10 @@ def _check_options(o: Options, gait: str) -> None:
             bad(name, f"must be a positive finite number, got {v!r}")
     if not 0.005 <= o.dt <= 0.2:
         bad("dt", f"{o.dt} s is outside the supported 0.005–0.2 s")
+    if o.tilt_acceleration_rad_s2 is not None and not (math.isfinite(o.tilt_acceleration_rad_s2)
+                                                       and o.tilt_acceleration_rad_s2 > 0):
+        bad("tilt_acceleration_rad_s2",
+            f"must be a positive number of rad/s² or None, got {o.tilt_acceleration_rad_s2!r}")
     if not (math.isfinite(o.max_tilt_deviation_rad) and 0 <= o.max_tilt_deviation_rad <= 0.2):
         bad("max_tilt_deviation_rad", f"must be in [0, 0.2] rad, got {o.max_tilt_deviation_rad}")
     if o.max_yaw_deviation_rad > 0.5:

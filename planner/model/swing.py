@@ -19,6 +19,7 @@ reaches every knot) and falling to the touch-down height.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import cvxpy as cp
 import numpy as np
@@ -74,8 +75,7 @@ def add_swing(ctx: ModelContext) -> None:
         # reach at mid-swing (both heights: the polytope is convex, so the segment between them is)
         mid = (p0 + p1) / 2
         up = np.array([0.0, 0.0, EDGE_CLEARANCE_M])
-        for z in (p0[:, 2:3], p1[:, 2:3]):
-            cons += reach_constraints(ctx, leg, cp.hstack([mid[:, :2], z]) + up[None, :], mids_a)
+        sets: list[tuple[Any, np.ndarray]] = [(cp.hstack([mid[:, :2], z]), mids_a) for z in (p0[:, 2:3], p1[:, 2:3])]
         # lifting straight up from p0 (coming straight down onto p1) to the height of the other
         # foothold plus a clearance: the swing clears a riser between them without cutting its edge
         # (on a grid with at least three knots per swing: with fewer, the first and last swing
@@ -83,12 +83,15 @@ def add_swing(ctx: ModelContext) -> None:
         if sch.timing.swing_knots >= 3:
             first_a, last_a = np.array(first), np.array(last)
             lift = np.nonzero(np.asarray(lifts, dtype=bool))[0]
-            for pts, rows, sel in ((cp.hstack([p0[:, :2], p1[:, 2:3]]), first_a, lift), (p0, first_a, lift),
-                                   (cp.hstack([p1[:, :2], p0[:, 2:3]]), last_a, None), (p1, last_a, None)):
-                if sel is None:
-                    cons += reach_constraints(ctx, leg, pts + up[None, :], rows)
-                elif len(sel):
-                    cons += reach_constraints(ctx, leg, pts[sel] + up[None, :], rows[sel])
+            if len(lift):  # (a swing under way at the start has no lift-off points)
+                sets += [(cp.hstack([p0[:, :2], p1[:, 2:3]])[lift], first_a[lift]), (p0[lift], first_a[lift])]
+            sets += [(cp.hstack([p1[:, :2], p0[:, 2:3]]), last_a), (p1, last_a)]
+        if ctx.stage == "conic":  # one block of rows per leg (one cvxpy operator, not one per point set)
+            pts = cp.vstack([q for q, _ in sets]) if len(sets) > 1 else sets[0][0]
+            cons += reach_constraints(ctx, leg, pts + up[None, :], np.concatenate([r for _, r in sets]))
+        else:  # the MILP's rows in their order (HiGHS's search depends on it)
+            for pts, rows in sets:
+                cons += reach_constraints(ctx, leg, pts + up[None, :], rows)
 
 
 def swing_positions(p0: np.ndarray, p1: np.ndarray, phase: np.ndarray, apex_z: float,

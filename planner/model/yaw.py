@@ -22,7 +22,6 @@ from .context import ModelContext, abs_le
 
 SEGMENT_WIDTH_RAD = 0.35
 TILT_RATE_BOUND_RAD_S = 0.25  # roll and pitch deviation rates: a sway, not a rocking body
-TILT_ACCEL_BOUND_RAD_S2 = 2.0  # ... and their changes: the sway's rate turns smoothly, not knot to knot
 
 
 def deviation_range(ctx: ModelContext) -> tuple[float, float]:
@@ -103,7 +102,7 @@ def add_yaw(ctx: ModelContext) -> None:
         tilt = cp.Variable((sch.n_knots, 2), name="tilt_deviation")
         bound = float(p.options.max_tilt_deviation_rad)
         cons += [tilt[0] == 0] + abs_le(tilt, bound)
-        cons += tilt_acceleration_bound(tilt, sch.time)
+        cons += tilt_acceleration_bound(tilt, sch.time, p.options.tilt_acceleration_rad_s2)
         # forward differences: a central-difference bound leaves knot-to-knot zig-zag free
         cons += abs_le(cp.multiply(1.0 / sch.dt[:, None], cp.diff(tilt, axis=0)), TILT_RATE_BOUND_RAD_S)
         ctx.tilt_deviation = tilt
@@ -116,20 +115,20 @@ def add_yaw(ctx: ModelContext) -> None:
     ctx.extra["yaw_interp"] = interpolation_matrix(ctx)
 
 
-def tilt_acceleration_bound(tilt, times_s: np.ndarray) -> list:  # type: ignore[no-untyped-def, type-arg]
-    """|second difference of the roll and pitch deviation| ≤ ``TILT_ACCEL_BOUND_RAD_S2``.
+def tilt_acceleration_bound(tilt, times_s: np.ndarray, bound_rad_s2: float | None) -> list:  # type: ignore[no-untyped-def, type-arg]
+    """|second difference of the roll and pitch deviation| ≤ ``bound_rad_s2`` (None: no bound).
 
     Without it the sway's rate may reverse from one knot to the next, which the body's
     angular momentum (tied to I ω by central differences) does not see; where two plans are
     joined (a replan, the windows of a long course) such a reversal would show at the seam.
     """
     t = np.asarray(times_s, float)
-    if len(t) < 3:
+    if len(t) < 3 or bound_rad_s2 is None:
         return []
     h = np.diff(t)
     rate = cp.multiply(1.0 / h[:, None], cp.diff(tilt, axis=0))
     mid = 0.5 * (h[1:] + h[:-1])
-    return abs_le(cp.multiply(1.0 / mid[:, None], cp.diff(rate, axis=0)), TILT_ACCEL_BOUND_RAD_S2)
+    return abs_le(cp.multiply(1.0 / mid[:, None], cp.diff(rate, axis=0)), float(bound_rad_s2))
 
 
 def max_chord_error(ctx: ModelContext) -> float:

@@ -28,6 +28,8 @@ RESIDUAL_TOL_FRACTION = 1e-3  # SCP stops when |k̇ − Σ(p−r)×λ| < this ×
 FIRST_TRUST_RADIUS_M = 0.3  # trust region of footholds and CoM about the MILP motion, first SCP step
 TRUST_RADIUS_M = 0.05  # trust region of the following SCP steps (halved when progress stalls)
 POLISH_BELOW = math.inf  # try the force polish once the SCP residual is below this many tolerances
+# Clarabel settings of the conic stage, shared with the force polish (see the constant's comment)
+CLARABEL_SETTINGS = dynamics.CLARABEL_SETTINGS
 
 
 @dataclass(frozen=True)
@@ -137,7 +139,7 @@ def run_scp(model: Model, fixed: Fixed, problem: Problem) -> ScpResult:
     for it in range(1, o.scp_iterations + 1):
         t0 = time.perf_counter()
         try:
-            model.problem.solve(solver="CLARABEL", ignore_dpp=True)
+            model.problem.solve(solver="CLARABEL", ignore_dpp=True, **CLARABEL_SETTINGS)
         except cp.error.SolverError as exc:
             solve_s += time.perf_counter() - t0
             return ScpResult("error", it, worst, solve_s, f"Clarabel failed: {exc}")
