@@ -175,24 +175,6 @@ def total_turn_rad(robot: Robot, start_xy: np.ndarray, start_yaw: float, goal_xy
     return float(np.sum(np.abs(np.diff(yaws))))
 
 
-def _foot_heights(terrain: Terrain, robot: Robot, xy: np.ndarray, yaw: float, window_m: float) -> np.ndarray:
-    """(4,) mean top-surface height under each nominal foot's step window (nan: no surface), metres."""
-    nom = np.asarray(robot.nominal_feet_m)[:, :2]
-    c, s = math.cos(yaw), math.sin(yaw)
-    rz = np.array([[c, -s], [s, c]])
-    out = np.full(4, np.nan)
-    for leg in range(4):
-        hs = []
-        for u in np.linspace(-window_m, window_m, _WINDOW_SAMPLES):
-            p = xy + rz @ (nom[leg] + np.array([u, 0.0]))
-            h = terrain.height_at(float(p[0]), float(p[1]))
-            if h is not None:
-                hs.append(h)
-        if hs:
-            out[leg] = float(np.mean(hs))
-    return out
-
-
 def _fill_gaps(h: np.ndarray) -> np.ndarray:
     """Legs over no surface take the mean of their end of the body (front/hind), else of all."""
     out = h.copy()
@@ -241,18 +223,19 @@ def reference_pose(terrain: Terrain, robot: Robot, start_xy: np.ndarray, start_y
     lo, hi = np.asarray(robot.reach_lower_m), np.asarray(robot.reach_upper_m)
     window = 0.5 * float(np.min(hi[:, 0] - lo[:, 0]))
     design = np.column_stack([np.ones(4), nom[:, 0], nom[:, 1]])
-    pitch = np.zeros(len(t))
-    roll = np.zeros(len(t))
-    base = np.zeros(len(t))
-    gx = np.zeros(len(t))
-    gy = np.zeros(len(t))
-    cache: dict[tuple[float, float, float], np.ndarray] = {}
-    for i in range(len(t)):
-        key = (round(float(xy[i, 0]), 6), round(float(xy[i, 1]), 6), round(float(yaw[i]), 6))
-        if key not in cache:
-            cache[key] = _fill_gaps(_foot_heights(terrain, robot, xy[i], float(yaw[i]), window))
-        coef, *_ = np.linalg.lstsq(design, cache[key], rcond=None)
-        base[i], gx[i], gy[i] = coef
+    # the mean top height under each nominal foot's step window, every knot at once
+    c, sn = np.cos(yaw), np.sin(yaw)
+    u = np.linspace(-window, window, _WINDOW_SAMPLES)
+    local = nom[None, :, None, :2] + np.stack([u, np.zeros_like(u)], axis=1)[None, None, :, :]  # (1,4,S,2)
+    wx = c[:, None, None] * local[..., 0] - sn[:, None, None] * local[..., 1] + xy[:, 0, None, None]
+    wy = sn[:, None, None] * local[..., 0] + c[:, None, None] * local[..., 1] + xy[:, 1, None, None]
+    h = terrain.heights_at(np.column_stack([wx.ravel(), wy.ravel()])).reshape(wx.shape)  # (K,4,S)
+    with np.errstate(invalid="ignore"):
+        counts = np.sum(np.isfinite(h), axis=2)
+        heights = np.where(counts > 0, np.nansum(h, axis=2) / np.maximum(counts, 1), np.nan)  # (K,4)
+    heights = np.array([_fill_gaps(row) for row in heights]) if np.isnan(heights).any() else heights
+    coef = np.linalg.pinv(design) @ heights.T  # least squares through the four feet, per knot
+    base, gx, gy = coef[0], coef[1], coef[2]
     pitch = np.clip(-TILT_FOLLOW * np.arctan(gx), -MAX_BODY_PITCH_RAD, MAX_BODY_PITCH_RAD)
     roll = np.clip(TILT_FOLLOW * np.arctan(gy), -MAX_BODY_ROLL_RAD, MAX_BODY_ROLL_RAD)
     pitch = _smooth(pitch, t, smooth_s)

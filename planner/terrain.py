@@ -221,6 +221,23 @@ class Terrain:
         under = self.surfaces_under(x, y)
         return under[0].height_at(x, y) if under else None
 
+    def heights_at(self, xy: np.ndarray) -> FloatArray:
+        """(n,) height (m) of the highest surface under each of the (n,2) points, nan where there is none.
+
+        The vectorized :meth:`height_at` (same polygons, same 1e-9 m edge tolerance).
+        """
+        pts = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        best = np.full(len(pts), -np.inf)
+        for s in self.surfaces:
+            if s.A is None or s.b is None:
+                continue
+            n = s.normal
+            z = (s.offset - n[0] * pts[:, 0] - n[1] * pts[:, 1]) / n[2]
+            p3 = np.column_stack([pts, z])
+            inside = np.all(p3 @ s.A.T <= s.b[None, :] + 1e-9, axis=1)
+            best = np.where(inside & (z > best), z, best)
+        return np.where(np.isfinite(best), best, np.nan)
+
     @property
     def bounds(self) -> tuple[FloatArray, FloatArray]:
         """(min xyz, max xyz) in metres over all vertices."""
