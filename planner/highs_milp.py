@@ -11,6 +11,12 @@ and before the branch and bound builds an incumbent by relax-and-round:
 3. the LP with those binaries fixed gives a complete feasible point, passed to
    HiGHS with ``setSolution``.
 
+All these LPs are solved by one HiGHS instance: each after the first is a change of
+column bounds, warm-started from the previous basis. Objectives reported here
+(``objective``, ``start_objective``, ``bound``) are all on the scale of
+``prob.value``: cvxpy's constant part of the objective, which HiGHS never sees, is
+added back.
+
 A good incumbent lets HiGHS stop at the requested gap without waiting for its own
 heuristics. The solution goes back into the cvxpy variables through cvxpy's own
 ``unpack_results``, so the rest of the planner reads ``variable.value`` as usual.
@@ -21,14 +27,14 @@ HiGHS keeps one scheduler per process: no ``threads`` option is ever set here.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import cvxpy as cp
 import highspy
 import numpy as np
-from cvxpy.settings import PARAM_PROB
+from cvxpy.settings import OFFSET, PARAM_PROB
 
 DIVE_ROUNDS = 4  # relax-and-round rounds of the MIP start (each: two LPs)
 TINY_COEFFICIENT = 1e-11  # matrix entries below this magnitude are dropped before HiGHS sees them
@@ -44,10 +50,13 @@ class MilpResult:
     objective: float
     mip_gap: float
     compile_s: float
-    start_s: float  # relax-and-round MIP start (both LPs)
-    solve_s: float  # HiGHS branch and bound
-    start_objective: float = float("nan")  # objective of the MIP start (nan: none)
+    start_s: float  # relax-and-round MIP start (all its LPs)
+    solve_s: float  # HiGHS branch and bound, and the polish LP
+    start_objective: float = float("nan")  # objective of the MIP start (nan: none), on ``objective``'s scale
     nodes: int = 0
+    bound: float = float("nan")  # HiGHS's dual bound on ``objective``'s scale (nan: none)
+    polish_s: float = 0.0  # the polish LP (part of ``solve_s``)
+    polish_objective: float = float("nan")  # objective + polish terms at the polished point (nan: no polish)
     info: dict[str, Any] = field(default_factory=dict)
 
 
@@ -97,29 +106,45 @@ def _highs(options: dict[str, Any]) -> highspy.Highs:
 
 
 def _relax_and_round(lp: highspy.HighsLp, ints: np.ndarray, offsets: dict[int, int],
-                     rounding: Rounding, time_limit_s: float) -> tuple[np.ndarray | None, float]:
-    """(complete feasible point or None, its objective) by relax-and-round with diving.
+                     rounding: Rounding, time_limit_s: float) -> tuple[np.ndarray | None, float, highspy.Highs]:
+    """(feasible point or None, its objective without cvxpy's constant, the LP solver) by relax-and-round.
 
     Each round solves the LP relaxation (with the binaries fixed so far), rounds every
     binary with ``rounding`` and solves the LP with all of them fixed; if that LP is
     infeasible, the binaries the relaxation already sets to (nearly) one are fixed to one
-    and the next round starts from the new relaxation.
+    and the next round starts from the new relaxation. The binaries in the callback's
+    ``fixed_before`` attribute (a dict like its answer; the rounding sets them whatever the
+    relaxation says) are fixed from the first relaxation on, which makes it smaller.
+
+    One HiGHS instance solves all of these LPs: after the first, each is a change of column
+    bounds, re-solved by the dual simplex from the previous basis (a few hundred iterations
+    instead of a few thousand from scratch); it is returned for the polish LP.
     """
     t_end = time.perf_counter() + time_limit_s
     lower0 = np.asarray(lp.col_lower_).copy()
     upper0 = np.asarray(lp.col_upper_).copy()
     dive_lower = lower0.copy()
+    dive_upper = upper0.copy()
+    for var, vals in (getattr(rounding, "fixed_before", None) or {}).items():
+        cols = offsets[var.id] + np.arange(int(np.prod(var.shape)))
+        flat = np.asarray(vals, float).reshape(-1, order="F")
+        dive_lower[cols] = dive_upper[cols] = flat
     all_cols = np.arange(lp.num_col_, dtype=np.int32)
-    for _ in range(DIVE_ROUNDS):
+    h = _highs({})
+    h.passModel(lp)
+
+    def solve(lower: np.ndarray, upper: np.ndarray) -> bool:
         remaining = t_end - time.perf_counter()
         if remaining <= 0:
-            break
-        h = _highs({"time_limit": remaining})
-        h.passModel(lp)
-        h.changeColsBounds(lp.num_col_, all_cols, dive_lower, upper0)
+            return False
+        h.setOptionValue("time_limit", max(0.05, remaining))
+        h.changeColsBounds(lp.num_col_, all_cols, lower, upper)
         h.run()
-        if h.getModelStatus() != highspy.HighsModelStatus.kOptimal:
-            return None, float("nan")
+        return h.getModelStatus() == highspy.HighsModelStatus.kOptimal
+
+    for _ in range(DIVE_ROUNDS):
+        if not solve(dive_lower, dive_upper):
+            return None, float("nan"), h
         x = np.asarray(h.getSolution().col_value)
 
         def value(var: cp.Variable, x: np.ndarray = x) -> np.ndarray:
@@ -128,10 +153,11 @@ def _relax_and_round(lp: highspy.HighsLp, ints: np.ndarray, offsets: dict[int, i
 
         fixed = rounding(value)
         if fixed is None:
-            return None, float("nan")
+            return None, float("nan"), h
         lower = dive_lower.copy()
-        upper = upper0.copy()
+        upper = dive_upper.copy()
         covered = np.zeros(lp.num_col_, dtype=bool)
+        covered[dive_lower == dive_upper] = True
         for var, vals in fixed.items():
             off = offsets[var.id]
             cols = off + np.arange(int(np.prod(var.shape)))
@@ -139,28 +165,93 @@ def _relax_and_round(lp: highspy.HighsLp, ints: np.ndarray, offsets: dict[int, i
             lower[cols] = upper[cols] = flat
             covered[cols] = True
         if len(ints) and not np.all(covered[ints]):
-            return None, float("nan")  # some binary has no rounding rule: no start
-        h2 = _highs({"time_limit": max(0.1, t_end - time.perf_counter())})
-        h2.passModel(lp)
-        h2.changeColsBounds(lp.num_col_, all_cols, lower, upper)
-        h2.run()
-        if h2.getModelStatus() == highspy.HighsModelStatus.kOptimal:
-            return np.asarray(h2.getSolution().col_value), float(h2.getInfo().objective_function_value)
+            return None, float("nan"), h  # some binary has no rounding rule: no start
+        if solve(lower, upper):
+            return np.asarray(h.getSolution().col_value), float(h.getInfo().objective_function_value), h
+        if time.perf_counter() >= t_end:
+            break
         confident = ints[(x[ints] > 0.9) & (dive_lower[ints] < 0.5)]
         if len(confident) == 0:
             break
         dive_lower[confident] = 1.0
-    return None, float("nan")
+    return None, float("nan"), h
+
+
+PolishTerms = Sequence[tuple[cp.Variable, Any]]
+
+
+def _polish(lp: highspy.HighsLp, ints: np.ndarray, x: np.ndarray, terms: PolishTerms,
+            offsets: dict[int, int], slack: float, time_limit_s: float,
+            h: highspy.Highs | None = None) -> tuple[np.ndarray, float] | None:
+    """(point, its objective with the polish terms) of the polish LP, or None if it fails.
+
+    The integers stay at their values in ``x``; the objective ``cᵀx`` may rise by at most
+    ``slack`` above its value at ``x``; within that, ``cᵀx`` plus the polish terms (pairs
+    of a variable and its coefficients, broadcast to its shape) is minimized. ``h``: a
+    HiGHS instance that holds ``lp`` as an LP (continuous columns), to warm-start from its
+    basis (it is changed); None: a new one.
+    """
+    n = lp.num_col_
+    c = np.asarray(lp.col_cost_, float)
+    extra = np.zeros(n)
+    for var, coef in terms:
+        cols = offsets[var.id] + np.arange(int(np.prod(var.shape)))
+        extra[cols] += np.broadcast_to(np.asarray(coef, float), var.shape).reshape(-1, order="F")
+    lower = np.asarray(lp.col_lower_, float).copy()
+    upper = np.asarray(lp.col_upper_, float).copy()
+    if len(ints):
+        lower[ints] = upper[ints] = np.round(x[ints])
+    all_cols = np.arange(n, dtype=np.int32)
+    if h is None:
+        h = _highs({})
+        h.passModel(lp)
+        if len(ints):
+            h.changeColsIntegrality(len(ints), ints.astype(np.int32),
+                                    np.full(len(ints), highspy.HighsVarType.kContinuous))
+    h.setOptionValue("time_limit", max(0.1, time_limit_s))
+    h.changeColsBounds(n, all_cols, lower, upper)
+    nz = np.flatnonzero(c).astype(np.int32)
+    h.addRow(-highspy.kHighsInf, float(c @ x) + slack, len(nz), nz, c[nz])
+    h.changeColsCost(n, all_cols, c + extra)
+    h.run()
+    if h.getModelStatus() != highspy.HighsModelStatus.kOptimal:
+        return None
+    return np.asarray(h.getSolution().col_value)[:n], float(h.getInfo().objective_function_value)
+
+
+def user_objective(prob: cp.Problem, inverse: list[Any], solver_objective: float) -> float:
+    """``prob``'s objective value for HiGHS's objective value ``solver_objective``.
+
+    cvxpy hands HiGHS the objective without its constant part (``inverse[-1]["offset"]``,
+    added back when cvxpy unpacks a solution; for a fixed gait the stage-1 time term is
+    such a constant) and negated for a ``Maximize``; the same is done here so a MIP start's
+    objective compares with ``prob.value``.
+    """
+    value = float(solver_objective) + float(inverse[-1][OFFSET])
+    return -value if isinstance(prob.objective, cp.Maximize) else value
 
 
 def solve_milp(prob: cp.Problem, *, time_limit_s: float, mip_rel_gap: float, mip_abs_gap: float,
-               rounding: Rounding | None = None, improve_limit_s: float | None = None) -> MilpResult:
+               rounding: Rounding | None = None, improve_limit_s: float | None = None,
+               polish: PolishTerms | None = None) -> MilpResult:
     """Solve the cvxpy MILP ``prob`` with HiGHS; variable values are set on success.
 
     With a MIP start, HiGHS gets at most ``improve_limit_s`` seconds to improve it or prove
     the gap (within ``time_limit_s`` overall); the status is then ``improve_limit`` with
     the incumbent. Without a start the whole ``time_limit_s`` goes to the search.
+
+    ``polish`` (default: the ``polish`` attribute of ``rounding``, if any) lists linear
+    terms (variable, coefficients) that the search leaves out of the objective, such as a
+    reward whose LP relaxation is weak. Once HiGHS stops, one LP with the integers fixed
+    re-optimizes the continuous variables on ``prob``'s objective plus those terms, letting
+    ``prob``'s objective rise by at most the gap HiGHS was asked to prove
+    (max(``mip_abs_gap``, ``mip_rel_gap`` |objective|)); the variables then hold that point.
+    ``objective`` (= ``prob.value``), ``start_objective`` and ``bound`` stay those of the
+    search, so they compare with one another; ``polish_objective`` is the polished point's
+    objective with the polish terms.
     """
+    if polish is None:
+        polish = getattr(rounding, "polish", None)
     t0 = time.perf_counter()
     data, chain, inverse = prob.get_problem_data("HIGHS")
     lp, ints = _lp_from_data(data)
@@ -168,9 +259,12 @@ def solve_milp(prob: cp.Problem, *, time_limit_s: float, mip_rel_gap: float, mip
     offsets = dict(data[PARAM_PROB].var_id_to_col)
     start = None
     start_obj = float("nan")
+    h_lp = None  # an LP instance of the model with a basis, for the polish
     t1 = time.perf_counter()
     if rounding is not None and len(ints):
-        start, start_obj = _relax_and_round(lp, ints, offsets, rounding, max(1.0, 0.25 * time_limit_s))
+        start, start_lp_obj, h_lp = _relax_and_round(lp, ints, offsets, rounding, max(1.0, 0.25 * time_limit_s))
+        if start is not None:
+            start_obj = user_objective(prob, inverse, start_lp_obj)
     start_s = time.perf_counter() - t1
     if len(ints):
         integrality = [highspy.HighsVarType.kContinuous] * lp.num_col_
@@ -198,16 +292,31 @@ def solve_milp(prob: cp.Problem, *, time_limit_s: float, mip_rel_gap: float, mip
     solve_s = time.perf_counter() - t2
     status = h.getModelStatus()
     info = h.getInfo()
-    results = {"solution": h.getSolution(), "basis": h.getBasis(), "info": info,
+    solution = h.getSolution()
+    results = {"solution": solution, "basis": h.getBasis(), "info": info,
                "model_status": status.name, "run_time": h.getRunTime()}
     if status == highspy.HighsModelStatus.kInfeasible:
         results["dual_ray"] = (False, None, np.zeros(lp.num_row_))
     has_solution = int(info.primal_solution_status) == 2
     nodes = int(getattr(info, "mip_node_count", 0))
+    bound = float(getattr(info, "mip_dual_bound", float("nan"))) if len(ints) else float(info.objective_function_value)
+    bound = user_objective(prob, inverse, bound) if np.isfinite(bound) else float("nan")
+    polish_s, polish_obj = 0.0, float("nan")
+    if polish and (status == highspy.HighsModelStatus.kOptimal or has_solution):
+        t3 = time.perf_counter()
+        x = np.asarray(solution.col_value)
+        slack = max(mip_abs_gap, mip_rel_gap * abs(float(np.asarray(lp.col_cost_) @ x)))
+        polished = _polish(lp, ints, x, polish, offsets, slack, time_limit_s - (time.perf_counter() - t0), h_lp)
+        if polished is not None:
+            solution.col_value = list(polished[0])  # cvxpy unpacks the polished point
+            polish_obj = user_objective(prob, inverse, polished[1])
+        polish_s = time.perf_counter() - t3
+        solve_s += polish_s
     if status == highspy.HighsModelStatus.kOptimal:
         prob.unpack_results(results, chain, inverse)
         gap = float(info.mip_gap) if np.isfinite(info.mip_gap) else 0.0
-        return MilpResult("optimal", float(prob.value), gap, compile_s, start_s, solve_s, start_obj, nodes)
+        return MilpResult("optimal", float(prob.value), gap, compile_s, start_s, solve_s, start_obj, nodes, bound,
+                          polish_s, polish_obj)
     if status in (highspy.HighsModelStatus.kTimeLimit, highspy.HighsModelStatus.kInterrupt,
                   highspy.HighsModelStatus.kIterationLimit, highspy.HighsModelStatus.kSolutionLimit):
         if has_solution:
@@ -215,7 +324,7 @@ def solve_milp(prob: cp.Problem, *, time_limit_s: float, mip_rel_gap: float, mip
             prob.unpack_results(results, chain, inverse)
             status_name = "improve_limit" if capped else "timeout_with_plan"
             return MilpResult(status_name, float(prob.value), float(info.mip_gap), compile_s, start_s,
-                              solve_s, start_obj, nodes)
+                              solve_s, start_obj, nodes, bound, polish_s, polish_obj)
         return MilpResult("timeout", float("nan"), float("nan"), compile_s, start_s, solve_s, start_obj, nodes)
     if status in (highspy.HighsModelStatus.kInfeasible, highspy.HighsModelStatus.kUnboundedOrInfeasible):
         return MilpResult("infeasible", float("nan"), float("nan"), compile_s, start_s, solve_s, start_obj, nodes)

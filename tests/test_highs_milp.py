@@ -1,0 +1,147 @@
+"""The MILP stage's HiGHS driver (planner.highs_milp) and its relax-and-round start.
+
+Checked: the MIP start is a feasible point of the MILP; every objective the driver reports
+(start, incumbent, bound) is on the scale of ``prob.value`` (cvxpy keeps the objective's
+constant part from HiGHS); the stopping rule stops where it says (an ``optimal`` answer is
+within the gaps of its bound, a capped one never worse than its start); and the stage-1
+objective holds costs only, so its bound is not below zero and a gap means something.
+"""
+
+from __future__ import annotations
+
+import cvxpy as cp
+import numpy as np
+import pytest
+from cvxpy.settings import PARAM_PROB
+
+from planner.highs_milp import _lp_from_data, _relax_and_round, solve_milp
+from planner.model.assemble import build_model
+from planner.model.gait import build_schedule, fixed_gait_matrix, make_timing
+from planner.model.rounding import mip_start
+from planner.problem import make_problem
+from planner.solve import _durations, choose_footsteps
+
+
+def _milp(terrain: str, gait: str = "walk", robot: str = "hyq", **kw):
+    problem = make_problem(terrain, robot, gait=gait, **kw)
+    o = problem.options
+    swing_s, shift_s, final_s = _durations(problem)
+    sched = build_schedule(gait, choose_footsteps(problem),
+                           make_timing(swing_s, shift_s, final_s, o.dt, o.milp_swing_knots))
+    return problem, build_model(problem, "milp", sched)
+
+
+def _toy(constant: float):
+    """min x + 2y + constant, x + y >= 1.5, y binary, 0 <= x <= 1: optimum y = 1, x = 0.5."""
+    x = cp.Variable(name="x")
+    y = cp.Variable(boolean=True, name="y")
+    prob = cp.Problem(cp.Minimize(x + 2 * y + constant), [x + y >= 1.5, x >= 0, x <= 1])
+    return prob, x, y
+
+
+@pytest.mark.parametrize("constant", [0.0, 10.5, -7.0])
+def test_start_objective_bound_and_objective_are_on_the_scale_of_prob_value(constant):
+    prob, x, y = _toy(constant)
+
+    def rounding(value):
+        return {y: np.ones(())}
+
+    res = solve_milp(prob, time_limit_s=5.0, mip_rel_gap=0.0, mip_abs_gap=0.0, rounding=rounding)
+    assert res.status == "optimal"
+    assert res.objective == pytest.approx(2.5 + constant, abs=1e-6)
+    assert res.objective == pytest.approx(float(prob.value), abs=1e-9)
+    # the start is the optimum here: the same number as the MILP's answer, constant included
+    assert res.start_objective == pytest.approx(res.objective, abs=1e-6)
+    assert res.bound == pytest.approx(res.objective, abs=1e-6)
+
+
+def test_maximize_objectives_keep_their_sign():
+    x = cp.Variable(name="x")
+    y = cp.Variable(boolean=True, name="y")
+    prob = cp.Problem(cp.Maximize(-x - 2 * y + 4.0), [x + y >= 1.5, x >= 0, x <= 1])
+    res = solve_milp(prob, time_limit_s=5.0, mip_rel_gap=0.0, mip_abs_gap=0.0,
+                     rounding=lambda value: {y: np.ones(())})
+    assert res.objective == pytest.approx(1.5, abs=1e-6)
+    assert res.start_objective == pytest.approx(1.5, abs=1e-6)
+
+
+def _check_feasible(lp, ints, x, tol=1e-6):
+    a = lp.a_matrix_
+    import scipy.sparse as sp
+
+    mat = sp.csc_matrix((np.asarray(a.value_), np.asarray(a.index_), np.asarray(a.start_)),
+                        shape=(lp.num_row_, lp.num_col_))
+    row = mat @ x
+    assert np.all(row <= np.asarray(lp.row_upper_) + tol * (1 + np.abs(lp.row_upper_)))
+    assert np.all(row >= np.asarray(lp.row_lower_) - tol * (1 + np.abs(lp.row_lower_)))
+    assert np.all(x >= np.asarray(lp.col_lower_) - tol) and np.all(x <= np.asarray(lp.col_upper_) + tol)
+    assert np.allclose(x[ints], np.round(x[ints]), atol=1e-9)
+
+
+@pytest.mark.parametrize(("terrain", "gait"), [("exp1_step_up", "walk"), ("exp4_uneven", "free")])
+def test_mip_start_is_feasible_for_the_milp_and_its_objective_is_its_cost(terrain, gait):
+    _, model = _milp(terrain, gait)
+    data, _, inverse = model.problem.get_problem_data("HIGHS")
+    lp, ints = _lp_from_data(data)
+    assert len(ints)
+    offsets = dict(data[PARAM_PROB].var_id_to_col)
+    rounding = mip_start(model.ctx)
+    x, obj, _ = _relax_and_round(lp, ints, offsets, rounding, 30.0)
+    assert x is not None
+    _check_feasible(lp, ints, x)
+    assert obj == pytest.approx(float(np.asarray(lp.col_cost_) @ x), rel=1e-7, abs=1e-9)
+    if gait == "free":  # the free gait's start is the walk, fixed before the first relaxation
+        off = offsets[model.ctx.swing.id]
+        walk = fixed_gait_matrix("walk", model.ctx.schedule.n_slots)
+        swing = x[off:off + walk.size].reshape(walk.shape, order="F")
+        assert np.array_equal(np.round(swing), walk)
+        assert set(rounding.fixed_before) == {model.ctx.swing}
+
+
+@pytest.mark.parametrize(("terrain", "gait"), [("exp4_uneven", "walk"), ("exp2_gap_and_step", "walk")])
+def test_stage1_closes_within_its_gaps_and_never_reports_worse_than_its_start(terrain, gait):
+    problem, model = _milp(terrain, gait)
+    o = problem.options
+    res = solve_milp(model.problem, time_limit_s=60.0, mip_rel_gap=o.mip_gap, mip_abs_gap=o.mip_abs_gap,
+                     rounding=mip_start(model.ctx), improve_limit_s=60.0)
+    # without a cap that binds, HiGHS stops at the gap it was given: the answer is within it of the bound
+    assert res.status == "optimal", res
+    assert res.objective == pytest.approx(float(model.problem.value), abs=1e-9)
+    allowed = max(o.mip_abs_gap, o.mip_gap * abs(res.objective))
+    assert res.objective - res.bound <= allowed + 1e-7
+    assert res.objective <= res.start_objective + 1e-6
+    # the stage-1 objective holds costs only: its bound cannot go below zero (no reward to trade)
+    assert res.bound >= -1e-7
+    assert res.start_objective >= res.objective - 1e-6 >= -1e-6
+    # the polish LP moved the continuous variables to a large margin, the costs staying within the gap
+    assert float(model.problem.objective.value) <= res.objective + allowed + 1e-7
+    margin_sum = float(np.sum(model.ctx.margin.value))
+    assert margin_sum > 0
+    terms = sum(float(np.sum(np.broadcast_to(coef, var.shape) * var.value))
+                for var, coef in model.ctx.extra["milp_polish"])
+    assert res.polish_objective == pytest.approx(float(model.problem.objective.value) + terms, rel=1e-6, abs=1e-6)
+    # the force bounds of the polish are tight there: its force term is the L1 force cost
+    for leg, f in enumerate(model.ctx.forces):
+        bound_var = model.ctx.extra["milp_polish"][1 + leg][0]
+        assert np.allclose(bound_var.value, np.abs(f.value), atol=1e-6)
+
+
+def test_improve_limit_returns_the_incumbent_no_worse_than_the_start():
+    problem, model = _milp("exp4_uneven", "free")
+    res = solve_milp(model.problem, time_limit_s=30.0, mip_rel_gap=0.0, mip_abs_gap=0.0,
+                     rounding=mip_start(model.ctx), improve_limit_s=0.2)
+    assert res.status in ("improve_limit", "optimal")
+    assert np.isfinite(res.start_objective)
+    assert res.objective <= res.start_objective + 1e-6
+    assert res.objective == pytest.approx(float(model.problem.value), abs=1e-9)
+    if res.status == "improve_limit":  # a bound, if the root LP finished, is below the incumbent
+        assert np.isnan(res.bound) or res.bound <= res.objective + 1e-7
+
+
+def test_stage1_objective_has_no_reward_terms():
+    _, model = _milp("exp1_step_up")
+    # margin and forces are the conic stage's: the MILP objective reads neither
+    used = {v.id for v in model.problem.objective.variables()}
+    assert model.ctx.margin.id not in used
+    assert not any(f.id in used for f in model.ctx.forces)
+    assert model.ctx.acc.id in used
