@@ -240,15 +240,15 @@ def solve_milp(prob: cp.Problem, *, time_limit_s: float, mip_rel_gap: float, mip
     the gap (within ``time_limit_s`` overall); the status is then ``improve_limit`` with
     the incumbent. Without a start the whole ``time_limit_s`` goes to the search.
 
-    ``polish`` (default: the ``polish`` attribute of ``rounding``, if any) lists linear
-    terms (variable, coefficients) that the search leaves out of the objective, such as a
-    reward whose LP relaxation is weak. Once HiGHS stops, one LP with the integers fixed
-    re-optimizes the continuous variables on ``prob``'s objective plus those terms, letting
-    ``prob``'s objective rise by at most the gap HiGHS was asked to prove
-    (max(``mip_abs_gap``, ``mip_rel_gap`` |objective|)); the variables then hold that point.
-    ``objective`` (= ``prob.value``), ``start_objective`` and ``bound`` stay those of the
-    search, so they compare with one another; ``polish_objective`` is the polished point's
-    objective with the polish terms.
+    ``polish`` (default: the ``polish`` attribute of ``rounding``, if any; the planner's
+    model passes none today) lists linear terms (variable, coefficients) that the search
+    leaves out of the objective, such as a reward whose LP relaxation is weak. Once HiGHS
+    stops, one LP with the integers fixed re-optimizes the continuous variables on
+    ``prob``'s objective plus those terms, letting ``prob``'s objective rise by at most the
+    gap HiGHS was asked to prove (max(``mip_abs_gap``, ``mip_rel_gap`` |objective|)); the
+    variables then hold that point, and ``objective`` (= ``prob.value``) is ``prob``'s
+    objective there (up to that much above the incumbent's); ``start_objective`` and
+    ``bound`` are on the same scale; ``polish_objective`` adds the polish terms.
     """
     if polish is None:
         polish = getattr(rounding, "polish", None)

@@ -63,13 +63,10 @@ class Options:
             this many more seconds to improve it or prove ``mip_gap``, seconds; None:
             up to ``time_limit_s``. The two-stage plan re-optimizes every continuous
             variable afterwards, so the MILP's job is mainly the integer choices.
-        mip_gap: relative MIP gap at which HiGHS stops. The MILP's objective holds
-            costs only (L1 CoM acceleration, goal errors and, free gait, the time term;
-            :mod:`planner.model.costs`), so it is ≥ 0 and the gap is relative to them.
-        mip_abs_gap: absolute MIP gap at which HiGHS stops, in the units of those costs
-            (weighted m/s² summed over the MILP's knots; the free gait's time term moves
-            in steps of ``weights.time``). It is also how far the polish LP that adds the
-            margin reward after the search may raise them.
+        mip_gap: relative MIP gap at which HiGHS stops.
+        mip_abs_gap: absolute MIP gap (objective units) at which HiGHS stops; the
+            objective mixes rewards and costs and can be near zero, where a relative
+            gap alone never closes.
         goal_tolerance_m: the final CoM must be within this distance of the goal (x, y).
         max_yaw_step_rad: largest change of the yaw deviation per slot, rad.
         max_yaw_deviation_rad: largest deviation of the body yaw from the reference yaw

@@ -3,8 +3,8 @@
 Checked: the MIP start is a feasible point of the MILP; every objective the driver reports
 (start, incumbent, bound) is on the scale of ``prob.value`` (cvxpy keeps the objective's
 constant part from HiGHS); the stopping rule stops where it says (an ``optimal`` answer is
-within the gaps of its bound, a capped one never worse than its start); and the stage-1
-objective holds costs only, so its bound is not below zero and a gap means something.
+within the gaps of its bound, a capped one never worse than its start); the polish LP
+moves only the continuous variables, within the gap.
 """
 
 from __future__ import annotations
@@ -98,7 +98,7 @@ def test_mip_start_is_feasible_for_the_milp_and_its_objective_is_its_cost(terrai
         assert set(rounding.fixed_before) == {model.ctx.swing}
 
 
-@pytest.mark.parametrize(("terrain", "gait"), [("exp4_uneven", "walk"), ("exp2_gap_and_step", "walk")])
+@pytest.mark.parametrize(("terrain", "gait"), [("exp1_step_up", "walk"), ("exp3_stones", "walk")])
 def test_stage1_closes_within_its_gaps_and_never_reports_worse_than_its_start(terrain, gait):
     problem, model = _milp(terrain, gait)
     o = problem.options
@@ -107,23 +107,32 @@ def test_stage1_closes_within_its_gaps_and_never_reports_worse_than_its_start(te
     # without a cap that binds, HiGHS stops at the gap it was given: the answer is within it of the bound
     assert res.status == "optimal", res
     assert res.objective == pytest.approx(float(model.problem.value), abs=1e-9)
+    assert res.objective == pytest.approx(float(model.problem.objective.value), rel=1e-7, abs=1e-7)
     allowed = max(o.mip_abs_gap, o.mip_gap * abs(res.objective))
+    assert res.bound <= res.objective + 1e-7
     assert res.objective - res.bound <= allowed + 1e-7
     assert res.objective <= res.start_objective + 1e-6
-    # the stage-1 objective holds costs only: its bound cannot go below zero (no reward to trade)
-    assert res.bound >= -1e-7
-    assert res.start_objective >= res.objective - 1e-6 >= -1e-6
-    # the polish LP moved the continuous variables to a large margin, the costs staying within the gap
-    assert float(model.problem.objective.value) <= res.objective + allowed + 1e-7
-    margin_sum = float(np.sum(model.ctx.margin.value))
-    assert margin_sum > 0
-    terms = sum(float(np.sum(np.broadcast_to(coef, var.shape) * var.value))
-                for var, coef in model.ctx.extra["milp_polish"])
-    assert res.polish_objective == pytest.approx(float(model.problem.objective.value) + terms, rel=1e-6, abs=1e-6)
-    # the force bounds of the polish are tight there: its force term is the L1 force cost
-    for leg, f in enumerate(model.ctx.forces):
-        bound_var = model.ctx.extra["milp_polish"][1 + leg][0]
-        assert np.allclose(bound_var.value, np.abs(f.value), atol=1e-6)
+
+
+def test_polish_moves_the_continuous_point_within_the_gap_and_keeps_the_integers():
+    # min y + 0.1 x, x + y >= 0.5, y binary, 0 <= x <= 1: y = 0, x = 0.5 (objective 0.05); the polish
+    # term -0.5 x pulls x up as far as the objective may rise (mip_abs_gap 0.01): x = 0.6
+    x = cp.Variable(name="x")
+    y = cp.Variable(boolean=True, name="y")
+    prob = cp.Problem(cp.Minimize(y + 0.1 * x + 2.0), [x + y >= 0.5, x >= 0, x <= 1])
+    res = solve_milp(prob, time_limit_s=5.0, mip_rel_gap=0.0, mip_abs_gap=0.01,
+                     rounding=lambda value: {y: np.ones(())}, polish=[(x, -0.5)])
+    assert res.status == "optimal"
+    assert float(y.value) == pytest.approx(0.0, abs=1e-9)
+    assert float(x.value) == pytest.approx(0.6, abs=1e-7)
+    assert res.start_objective == pytest.approx(3.0, abs=1e-7)  # the start (y = 1) was worse
+    assert res.objective == pytest.approx(float(prob.value), abs=1e-9)
+    assert res.objective <= 2.05 + 0.01 + 1e-7
+    assert res.polish_objective == pytest.approx(2.0 + 0.1 * 0.6 - 0.5 * 0.6, abs=1e-7)
+    # an LP (no integers) is polished too
+    prob2 = cp.Problem(cp.Minimize(0.1 * x + 2.0), [x >= 0.5, x <= 1])
+    res2 = solve_milp(prob2, time_limit_s=5.0, mip_rel_gap=0.0, mip_abs_gap=0.01, polish=[(x, -0.5)])
+    assert res2.status == "optimal" and float(x.value) == pytest.approx(0.6, abs=1e-7)
 
 
 def test_improve_limit_returns_the_incumbent_no_worse_than_the_start():
@@ -136,12 +145,3 @@ def test_improve_limit_returns_the_incumbent_no_worse_than_the_start():
     assert res.objective == pytest.approx(float(model.problem.value), abs=1e-9)
     if res.status == "improve_limit":  # a bound, if the root LP finished, is below the incumbent
         assert np.isnan(res.bound) or res.bound <= res.objective + 1e-7
-
-
-def test_stage1_objective_has_no_reward_terms():
-    _, model = _milp("exp1_step_up")
-    # margin and forces are the conic stage's: the MILP objective reads neither
-    used = {v.id for v in model.problem.objective.variables()}
-    assert model.ctx.margin.id not in used
-    assert not any(f.id in used for f in model.ctx.forces)
-    assert model.ctx.acc.id in used

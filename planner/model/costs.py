@@ -1,17 +1,7 @@
 """Costs (eq. 1–3): smooth CoM motion, small forces, large margin, early finish, reach the goal.
 
-MILP stage (HiGHS accepts only linear objectives): L1 surrogates of the costs only,
-  q_a Σ|r̈| + q_t Σ_j j·T_j + q_g |r_T − r_G|₁ + q_ψ |ψ_T − ψ_G|,
-which decide the integers; then, with the integers fixed, one polish LP adds the
-margin reward and the force cost, − q_α Σα + q_f Σ|λ| (``ctx.extra["milp_polish"]``,
-see :func:`planner.highs_milp.solve_milp`), letting the costs rise by at most the MIP gap.
-In the branch and bound the margin reward (≈ −20 against costs of ≈ 0.4 on the
-paper's scenes) made the objective a difference around zero, where the relative gap
-means nothing, and its LP relaxation (fractional surfaces widen the friction cones)
-was so weak that HiGHS could not close the root of Exp. 4 within seconds; without it
-every term is ≥ 0. The polish keeps the stage-1 point the conic stage starts from (its
-linearization point) as it was: without the margin there, the conic stage ends in a
-worse local optimum (and without the force cost, feet step back a few cm on flat walks).
+MILP stage (HiGHS accepts only linear objectives): L1 surrogates,
+  q_a Σ|r̈| + q_f Σ|λ| − q_α Σα + q_t Σ_j j·T_j + q_g |r_T − r_G|₁ + q_ψ |ψ_T − ψ_G|.
 Conic stage: the paper's quadratic forms,
   q_a Σ‖r̈‖² + q_f/(m g) Σ‖λ‖² + q_k Σ‖k − Iω‖² − q_α Σα + q_g ‖r_T − r_G‖² + q_ψ (ψ_T − ψ_G)².
 Weights are ``Options.weights`` (see :class:`planner.problem.Weights` for units).
@@ -38,14 +28,8 @@ def add_costs(ctx: ModelContext) -> cp.Expression:
     terms = []
     if ctx.stage == "milp":
         terms.append(w.com_acceleration * cp.sum(cp.abs(ctx.acc)))
-        # the polish terms, (variable, coefficient) pairs linear in the columns: the margin reward
-        # and the L1 force cost through explicit bounds t ≥ |λ| (free in the search, tight in the polish)
-        polish = [(ctx.margin, -w.margin)]
-        for leg, f in enumerate(ctx.forces):
-            t = cp.Variable(f.shape, nonneg=True, name=f"force_abs_{leg}")
-            ctx.constraints += [t >= f, t >= -f]
-            polish.append((t, w.force))
-        ctx.extra["milp_polish"] = polish
+        terms.append(w.force * sum(cp.sum(cp.abs(f)) for f in ctx.forces))
+        terms.append(-w.margin * cp.sum(ctx.margin))
         terms.append(w.goal * cp.sum(cp.abs(ctx.com[k - 1, :2] - goal)))
         terms.append(w.goal_yaw * cp.abs(ctx.yaw_nodes[-1] - goal_yaw))
         slot_index = np.arange(1, ctx.schedule.n_slots + 1)

@@ -7,8 +7,7 @@ contains its relaxed yaw, and the free gait's matrix to the walk's crawl order
 (walk is a special case of the free gait, so this start is always admissible
 for the gait rules). The callback's ``fixed_before`` names what it sets whatever
 the relaxation says (the free gait's matrix), so the relaxation is solved with it
-already fixed; its ``polish`` carries the stage-1 objective's polish terms
-(``ctx.extra["milp_polish"]``) to :func:`planner.highs_milp.solve_milp`.
+already fixed.
 """
 
 from __future__ import annotations
@@ -63,6 +62,4 @@ def mip_start(ctx: ModelContext) -> Callable[[Callable[[cp.Variable], np.ndarray
     # then the walk's relaxation (half the simplex iterations of the free gait's)
     rounding.fixed_before = (  # type: ignore[attr-defined]
         {ctx.swing: fixed_gait_matrix("walk", ctx.schedule.n_slots)} if ctx.is_free() else {})
-    # the model's polish terms (planner.model.costs) travel with its MIP start to solve_milp
-    rounding.polish = list(ctx.extra.get("milp_polish", []))  # type: ignore[attr-defined]
     return rounding
