@@ -11,8 +11,8 @@ and before the branch and bound builds an incumbent by relax-and-round:
 3. the LP with those binaries fixed gives a complete feasible point, passed to
    HiGHS with ``setSolution``.
 
-All these LPs are solved by one HiGHS instance: each after the first is a change of
-column bounds, warm-started from the previous basis. Objectives reported here
+The relaxations of a dive share one HiGHS instance (bound changes, warm-started);
+the fixed-binaries LP is solved cold. Objectives reported here
 (``objective``, ``start_objective``, ``bound``) are all on the scale of
 ``prob.value``: cvxpy's constant part of the objective, which HiGHS never sees, is
 added back.
@@ -116,9 +116,9 @@ def _relax_and_round(lp: highspy.HighsLp, ints: np.ndarray, offsets: dict[int, i
     ``fixed_before`` attribute (a dict like its answer; the rounding sets them whatever the
     relaxation says) are fixed from the first relaxation on, which makes it smaller.
 
-    One HiGHS instance solves all of these LPs: after the first, each is a change of column
-    bounds, re-solved by the dual simplex from the previous basis (a few hundred iterations
-    instead of a few thousand from scratch); it is returned for the polish LP.
+    One HiGHS instance solves the relaxations: after the first, each is a change of column
+    bounds, re-solved by the dual simplex from the previous basis; it is returned for the
+    polish LP. The LP with every binary fixed is solved from scratch (see below).
     """
     t_end = time.perf_counter() + time_limit_s
     lower0 = np.asarray(lp.col_lower_).copy()
@@ -166,8 +166,16 @@ def _relax_and_round(lp: highspy.HighsLp, ints: np.ndarray, offsets: dict[int, i
             covered[cols] = True
         if len(ints) and not np.all(covered[ints]):
             return None, float("nan"), h  # some binary has no rounding rule: no start
-        if solve(lower, upper):
-            return np.asarray(h.getSolution().col_value), float(h.getInfo().objective_function_value), h
+        # the point with every binary fixed is solved from scratch (with presolve), not from the
+        # relaxation's basis: its LP is degenerate, and the vertex a warm start lands on moves the
+        # conic stage, which starts from it (stairs_20cm HyQ walk then fails verification)
+        h_fixed = _highs({"time_limit": max(0.05, t_end - time.perf_counter())})
+        h_fixed.passModel(lp)
+        h_fixed.changeColsBounds(lp.num_col_, all_cols, lower, upper)
+        h_fixed.run()
+        if h_fixed.getModelStatus() == highspy.HighsModelStatus.kOptimal:
+            return (np.asarray(h_fixed.getSolution().col_value),
+                    float(h_fixed.getInfo().objective_function_value), h)
         if time.perf_counter() >= t_end:
             break
         confident = ints[(x[ints] > 0.9) & (dive_lower[ints] < 0.5)]
