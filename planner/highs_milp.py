@@ -11,8 +11,8 @@ and before the branch and bound builds an incumbent by relax-and-round:
 3. the LP with those binaries fixed gives a complete feasible point, passed to
    HiGHS with ``setSolution``.
 
-The relaxations of a dive share one HiGHS instance (bound changes, warm-started);
-the fixed-binaries LP is solved cold. Objectives reported here
+Every LP is solved cold (a warm start picks other vertices of these degenerate LPs,
+and the conic stage starts from the MILP's point). Objectives reported here
 (``objective``, ``start_objective``, ``bound``) are all on the scale of
 ``prob.value``: cvxpy's constant part of the objective, which HiGHS never sees, is
 added back.
@@ -116,9 +116,11 @@ def _relax_and_round(lp: highspy.HighsLp, ints: np.ndarray, offsets: dict[int, i
     ``fixed_before`` attribute (a dict like its answer; the rounding sets them whatever the
     relaxation says) are fixed from the first relaxation on, which makes it smaller.
 
-    One HiGHS instance solves the relaxations: after the first, each is a change of column
-    bounds, re-solved by the dual simplex from the previous basis; it is returned for the
-    polish LP. The LP with every binary fixed is solved from scratch (see below).
+    Every LP is solved from scratch (with presolve): warm-started from the previous basis
+    they took 10-30% less time, but these LPs are degenerate, a warm start lands on another
+    optimal vertex, and the conic stage, which starts from the MILP's point, then ended
+    elsewhere (stairs_20cm HyQ walk failed verification). The last relaxation's instance
+    is returned (for the polish LP).
     """
     t_end = time.perf_counter() + time_limit_s
     lower0 = np.asarray(lp.col_lower_).copy()
@@ -131,13 +133,14 @@ def _relax_and_round(lp: highspy.HighsLp, ints: np.ndarray, offsets: dict[int, i
         dive_lower[cols] = dive_upper[cols] = flat
     all_cols = np.arange(lp.num_col_, dtype=np.int32)
     h = _highs({})
-    h.passModel(lp)
 
     def solve(lower: np.ndarray, upper: np.ndarray) -> bool:
+        nonlocal h
         remaining = t_end - time.perf_counter()
         if remaining <= 0:
             return False
-        h.setOptionValue("time_limit", max(0.05, remaining))
+        h = _highs({"time_limit": max(0.05, remaining)})  # cold, see the docstring
+        h.passModel(lp)
         h.changeColsBounds(lp.num_col_, all_cols, lower, upper)
         h.run()
         return h.getModelStatus() == highspy.HighsModelStatus.kOptimal
@@ -166,9 +169,6 @@ def _relax_and_round(lp: highspy.HighsLp, ints: np.ndarray, offsets: dict[int, i
             covered[cols] = True
         if len(ints) and not np.all(covered[ints]):
             return None, float("nan"), h  # some binary has no rounding rule: no start
-        # the point with every binary fixed is solved from scratch (with presolve), not from the
-        # relaxation's basis: its LP is degenerate, and the vertex a warm start lands on moves the
-        # conic stage, which starts from it (stairs_20cm HyQ walk then fails verification)
         h_fixed = _highs({"time_limit": max(0.05, t_end - time.perf_counter())})
         h_fixed.passModel(lp)
         h_fixed.changeColsBounds(lp.num_col_, all_cols, lower, upper)
