@@ -27,7 +27,7 @@ HiGHS keeps one scheduler per process: no ``threads`` option is ever set here.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -51,12 +51,10 @@ class MilpResult:
     mip_gap: float
     compile_s: float
     start_s: float  # relax-and-round MIP start (all its LPs)
-    solve_s: float  # HiGHS branch and bound, and the polish LP
+    solve_s: float  # HiGHS branch and bound
     start_objective: float = float("nan")  # objective of the MIP start (nan: none), on ``objective``'s scale
     nodes: int = 0
     bound: float = float("nan")  # HiGHS's dual bound on ``objective``'s scale (nan: none)
-    polish_s: float = 0.0  # the polish LP (part of ``solve_s``)
-    polish_objective: float = float("nan")  # objective + polish terms at the polished point (nan: no polish)
     info: dict[str, Any] = field(default_factory=dict)
 
 
@@ -120,7 +118,7 @@ def _relax_and_round(lp: highspy.HighsLp, ints: np.ndarray, offsets: dict[int, i
     they took 10-30% less time, but these LPs are degenerate, a warm start lands on another
     optimal vertex, and the conic stage, which starts from the MILP's point, then ended
     elsewhere (stairs_20cm HyQ walk failed verification). The last relaxation's instance
-    is returned (for the polish LP).
+    is returned.
     """
     t_end = time.perf_counter() + time_limit_s
     lower0 = np.asarray(lp.col_lower_).copy()
@@ -185,48 +183,6 @@ def _relax_and_round(lp: highspy.HighsLp, ints: np.ndarray, offsets: dict[int, i
     return None, float("nan"), h
 
 
-PolishTerms = Sequence[tuple[cp.Variable, Any]]
-
-
-def _polish(lp: highspy.HighsLp, ints: np.ndarray, x: np.ndarray, terms: PolishTerms,
-            offsets: dict[int, int], slack: float, time_limit_s: float,
-            h: highspy.Highs | None = None) -> tuple[np.ndarray, float] | None:
-    """(point, its objective with the polish terms) of the polish LP, or None if it fails.
-
-    The integers stay at their values in ``x``; the objective ``cᵀx`` may rise by at most
-    ``slack`` above its value at ``x``; within that, ``cᵀx`` plus the polish terms (pairs
-    of a variable and its coefficients, broadcast to its shape) is minimized. ``h``: a
-    HiGHS instance that holds ``lp`` as an LP (continuous columns), to warm-start from its
-    basis (it is changed); None: a new one.
-    """
-    n = lp.num_col_
-    c = np.asarray(lp.col_cost_, float)
-    extra = np.zeros(n)
-    for var, coef in terms:
-        cols = offsets[var.id] + np.arange(int(np.prod(var.shape)))
-        extra[cols] += np.broadcast_to(np.asarray(coef, float), var.shape).reshape(-1, order="F")
-    lower = np.asarray(lp.col_lower_, float).copy()
-    upper = np.asarray(lp.col_upper_, float).copy()
-    if len(ints):
-        lower[ints] = upper[ints] = np.round(x[ints])
-    all_cols = np.arange(n, dtype=np.int32)
-    if h is None:
-        h = _highs({})
-        h.passModel(lp)
-        if len(ints):
-            h.changeColsIntegrality(len(ints), ints.astype(np.int32),
-                                    np.full(len(ints), highspy.HighsVarType.kContinuous))
-    h.setOptionValue("time_limit", max(0.1, time_limit_s))
-    h.changeColsBounds(n, all_cols, lower, upper)
-    nz = np.flatnonzero(c).astype(np.int32)
-    h.addRow(-highspy.kHighsInf, float(c @ x) + slack, len(nz), nz, c[nz])
-    h.changeColsCost(n, all_cols, c + extra)
-    h.run()
-    if h.getModelStatus() != highspy.HighsModelStatus.kOptimal:
-        return None
-    return np.asarray(h.getSolution().col_value)[:n], float(h.getInfo().objective_function_value)
-
-
 def user_objective(prob: cp.Problem, inverse: list[Any], solver_objective: float) -> float:
     """``prob``'s objective value for HiGHS's objective value ``solver_objective``.
 
@@ -240,26 +196,16 @@ def user_objective(prob: cp.Problem, inverse: list[Any], solver_objective: float
 
 
 def solve_milp(prob: cp.Problem, *, time_limit_s: float, mip_rel_gap: float, mip_abs_gap: float,
-               rounding: Rounding | None = None, improve_limit_s: float | None = None,
-               polish: PolishTerms | None = None) -> MilpResult:
+               rounding: Rounding | None = None, improve_limit_s: float | None = None) -> MilpResult:
     """Solve the cvxpy MILP ``prob`` with HiGHS; variable values are set on success.
 
     With a MIP start, HiGHS gets at most ``improve_limit_s`` seconds to improve it or prove
     the gap (within ``time_limit_s`` overall); the status is then ``improve_limit`` with
     the incumbent. Without a start the whole ``time_limit_s`` goes to the search.
 
-    ``polish`` (default: the ``polish`` attribute of ``rounding``, if any; the planner's
-    model passes none today) lists linear terms (variable, coefficients) that the search
-    leaves out of the objective, such as a reward whose LP relaxation is weak. Once HiGHS
-    stops, one LP with the integers fixed re-optimizes the continuous variables on
-    ``prob``'s objective plus those terms, letting ``prob``'s objective rise by at most the
-    gap HiGHS was asked to prove (max(``mip_abs_gap``, ``mip_rel_gap`` |objective|)); the
-    variables then hold that point, and ``objective`` (= ``prob.value``) is ``prob``'s
-    objective there (up to that much above the incumbent's); ``start_objective`` and
-    ``bound`` are on the same scale; ``polish_objective`` adds the polish terms.
+    ``objective`` (= ``prob.value``), ``start_objective`` and ``bound`` (HiGHS's dual bound)
+    are on one scale: cvxpy's constant part of the objective included.
     """
-    if polish is None:
-        polish = getattr(rounding, "polish", None)
     t0 = time.perf_counter()
     data, chain, inverse = prob.get_problem_data("HIGHS")
     lp, ints = _lp_from_data(data)
@@ -267,10 +213,9 @@ def solve_milp(prob: cp.Problem, *, time_limit_s: float, mip_rel_gap: float, mip
     offsets = dict(data[PARAM_PROB].var_id_to_col)
     start = None
     start_obj = float("nan")
-    h_lp = None  # an LP instance of the model with a basis, for the polish
     t1 = time.perf_counter()
     if rounding is not None and len(ints):
-        start, start_lp_obj, h_lp = _relax_and_round(lp, ints, offsets, rounding, max(1.0, 0.25 * time_limit_s))
+        start, start_lp_obj, _ = _relax_and_round(lp, ints, offsets, rounding, max(1.0, 0.25 * time_limit_s))
         if start is not None:
             start_obj = user_objective(prob, inverse, start_lp_obj)
     start_s = time.perf_counter() - t1
@@ -309,22 +254,10 @@ def solve_milp(prob: cp.Problem, *, time_limit_s: float, mip_rel_gap: float, mip
     nodes = int(getattr(info, "mip_node_count", 0))
     bound = float(getattr(info, "mip_dual_bound", float("nan"))) if len(ints) else float(info.objective_function_value)
     bound = user_objective(prob, inverse, bound) if np.isfinite(bound) else float("nan")
-    polish_s, polish_obj = 0.0, float("nan")
-    if polish and (status == highspy.HighsModelStatus.kOptimal or has_solution):
-        t3 = time.perf_counter()
-        x = np.asarray(solution.col_value)
-        slack = max(mip_abs_gap, mip_rel_gap * abs(float(np.asarray(lp.col_cost_) @ x)))
-        polished = _polish(lp, ints, x, polish, offsets, slack, time_limit_s - (time.perf_counter() - t0), h_lp)
-        if polished is not None:
-            solution.col_value = list(polished[0])  # cvxpy unpacks the polished point
-            polish_obj = user_objective(prob, inverse, polished[1])
-        polish_s = time.perf_counter() - t3
-        solve_s += polish_s
     if status == highspy.HighsModelStatus.kOptimal:
         prob.unpack_results(results, chain, inverse)
         gap = float(info.mip_gap) if np.isfinite(info.mip_gap) else 0.0
-        return MilpResult("optimal", float(prob.value), gap, compile_s, start_s, solve_s, start_obj, nodes, bound,
-                          polish_s, polish_obj)
+        return MilpResult("optimal", float(prob.value), gap, compile_s, start_s, solve_s, start_obj, nodes, bound)
     if status in (highspy.HighsModelStatus.kTimeLimit, highspy.HighsModelStatus.kInterrupt,
                   highspy.HighsModelStatus.kIterationLimit, highspy.HighsModelStatus.kSolutionLimit):
         if has_solution:
@@ -332,7 +265,7 @@ def solve_milp(prob: cp.Problem, *, time_limit_s: float, mip_rel_gap: float, mip
             prob.unpack_results(results, chain, inverse)
             status_name = "improve_limit" if capped else "timeout_with_plan"
             return MilpResult(status_name, float(prob.value), float(info.mip_gap), compile_s, start_s,
-                              solve_s, start_obj, nodes, bound, polish_s, polish_obj)
+                              solve_s, start_obj, nodes, bound)
         return MilpResult("timeout", float("nan"), float("nan"), compile_s, start_s, solve_s, start_obj, nodes)
     if status in (highspy.HighsModelStatus.kInfeasible, highspy.HighsModelStatus.kUnboundedOrInfeasible):
         return MilpResult("infeasible", float("nan"), float("nan"), compile_s, start_s, solve_s, start_obj, nodes)

@@ -3,8 +3,7 @@
 Checked: the MIP start is a feasible point of the MILP; every objective the driver reports
 (start, incumbent, bound) is on the scale of ``prob.value`` (cvxpy keeps the objective's
 constant part from HiGHS); the stopping rule stops where it says (an ``optimal`` answer is
-within the gaps of its bound, a capped one never worse than its start); the polish LP
-moves only the continuous variables, within the gap.
+within the gaps of its bound, a capped one never worse than its start).
 """
 
 from __future__ import annotations
@@ -112,27 +111,6 @@ def test_stage1_closes_within_its_gaps_and_never_reports_worse_than_its_start(te
     assert res.bound <= res.objective + 1e-7
     assert res.objective - res.bound <= allowed + 1e-7
     assert res.objective <= res.start_objective + 1e-6
-
-
-def test_polish_moves_the_continuous_point_within_the_gap_and_keeps_the_integers():
-    # min y + 0.1 x, x + y >= 0.5, y binary, 0 <= x <= 1: y = 0, x = 0.5 (objective 0.05); the polish
-    # term -0.5 x pulls x up as far as the objective may rise (mip_abs_gap 0.01): x = 0.6
-    x = cp.Variable(name="x")
-    y = cp.Variable(boolean=True, name="y")
-    prob = cp.Problem(cp.Minimize(y + 0.1 * x + 2.0), [x + y >= 0.5, x >= 0, x <= 1])
-    res = solve_milp(prob, time_limit_s=5.0, mip_rel_gap=0.0, mip_abs_gap=0.01,
-                     rounding=lambda value: {y: np.ones(())}, polish=[(x, -0.5)])
-    assert res.status == "optimal"
-    assert float(y.value) == pytest.approx(0.0, abs=1e-9)
-    assert float(x.value) == pytest.approx(0.6, abs=1e-7)
-    assert res.start_objective == pytest.approx(3.0, abs=1e-7)  # the start (y = 1) was worse
-    assert res.objective == pytest.approx(float(prob.value), abs=1e-9)
-    assert res.objective <= 2.05 + 0.01 + 1e-7
-    assert res.polish_objective == pytest.approx(2.0 + 0.1 * 0.6 - 0.5 * 0.6, abs=1e-7)
-    # an LP (no integers) is polished too
-    prob2 = cp.Problem(cp.Minimize(0.1 * x + 2.0), [x >= 0.5, x <= 1])
-    res2 = solve_milp(prob2, time_limit_s=5.0, mip_rel_gap=0.0, mip_abs_gap=0.01, polish=[(x, -0.5)])
-    assert res2.status == "optimal" and float(x.value) == pytest.approx(0.6, abs=1e-7)
 
 
 def test_improve_limit_returns_the_incumbent_no_worse_than_the_start():
