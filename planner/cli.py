@@ -534,13 +534,51 @@ def cmd_plot(args: argparse.Namespace) -> int:
     if getattr(args, "simulation", None):
         return _plot_simulation(args.simulation, str(args.output) if args.output else None, args.dpi)
     plan, terrain = _plan_and_terrain(args.plan, args.terrain, "plot")
-    guide = None
-    if args.guide is not None:
-        from .guide import load_guide
-
-        guide = load_guide(args.guide)
+    guide = _plan_guide(args.guide, args.plan, plan, terrain, "plot")
     save_plot(plan, out, terrain, dpi=args.dpi, guide=guide)
     return _report_written(args.plan, plan, "figure", out)
+
+
+def _plan_guide(guide_arg: str | None, plan_path: str, plan: Any, terrain: Any, command: str) -> Any:
+    """The guide for ``plot`` / ``view --guide``: None, a guide file, or ``auto``.
+
+    ``auto`` recomputes the guide of a long-course plan (``stats.long_course``) with
+    :func:`planner.guide.find_guide` from the plan's terrain, robot, start and goal, as
+    :func:`planner.long_course.plan_long_course` made it. A broken guide file is a
+    :class:`GuideFileError` naming the file (exit 2).
+    """
+    if guide_arg is None:
+        return None
+    from .guide import find_guide, load_guide
+
+    if guide_arg != "auto":
+        return load_guide(guide_arg)
+    if plan.stats.get("long_course") is not True:
+        raise InvalidInputError(plan_path, "--guide auto",
+                                "not a long-course plan (its stats have no 'long_course': true), so it has no guide "
+                                f"to recompute; give the guide file: {PROG} {command} {plan_path} --guide GUIDE.json")
+    from .errors import GuideInfeasibleError
+    from .robot import load_robot
+
+    def pose(record: Any, name: str) -> tuple[float, float, float]:
+        try:
+            return float(record["xy"][0]), float(record["xy"][1]), float(record.get("yaw", 0.0))
+        except (KeyError, TypeError, ValueError, IndexError, AttributeError):
+            raise InvalidInputError(plan_path, name, "expected {\"xy\": [x, y], \"yaw\": yaw} "
+                                    "(needed by --guide auto)") from None
+
+    start, goal = pose(plan.start, "start"), pose(plan.goal, "goal")
+    robot = load_robot(plan.robot_name)
+    try:
+        guide = find_guide(terrain, robot, start, goal)
+    except GuideInfeasibleError as exc:
+        raise InvalidInputError(plan_path, "--guide auto", f"no guide from the plan's start to its goal on terrain "
+                                f"{terrain.name!r}: {exc.reason}") from None
+    planned = plan.stats.get("guide_length_m")
+    if isinstance(planned, int | float) and abs(float(planned) - guide.length_m) > 1e-3:
+        print(f"{PROG}: warning: {plan_path}: the recomputed guide is {guide.length_m:.3f} m long, the plan's was "
+              f"{float(planned):.3f} m: is {terrain.name!r} the terrain the plan was made on?", file=sys.stderr)
+    return guide
 
 
 def _plot_simulation(report_path: str, output: str | None, dpi: int) -> int:
@@ -579,7 +617,8 @@ def cmd_view(args: argparse.Namespace) -> int:
 
     out = Path(args.output) if args.output else _default_output(args.plan, ".html")
     plan, terrain = _plan_and_terrain(args.plan, args.terrain, "view")
-    write_html(plan, terrain, out)
+    guide = _plan_guide(args.guide, args.plan, plan, terrain, "view")
+    write_html(plan, terrain, out, guide=guide)
     return _report_written(args.plan, plan, "3D view", out, " (open it in a browser; it works offline)")
 
 
@@ -833,7 +872,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="draw planned against simulated CoM and contact forces from a `gaitplan simulate` report "
                    "instead (default output: the report's path with .png)")
     p.add_argument("--guide", metavar="GUIDE.json",
-                   help="also draw this guide path (from 'gaitplan guide') under the plan")
+                   help="also draw this guide path (from 'gaitplan guide') under the plan; 'auto': recompute the "
+                   "guide of a long-course plan from its terrain, robot, start and goal")
     p.set_defaults(func=cmd_plot)
 
     p = sub.add_parser(
@@ -847,6 +887,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="terrain JSON file or bundled name (default: the plan's terrain)")
     p.add_argument("-o", "--output", metavar="PLAN.html",
                    help="page file (default: the plan's path with .html)")
+    p.add_argument("--guide", metavar="GUIDE.json",
+                   help="also draw this guide path (from 'gaitplan guide'): CoM path, headings, footholds, under "
+                   "the plan; 'auto': recompute the guide of a long-course plan from its terrain, robot, start, goal")
     p.set_defaults(func=cmd_view)
 
     p = sub.add_parser(

@@ -22,6 +22,13 @@ shift-drag or right-drag to pan, wheel to zoom, double-click to reset the view.
 A plan without a trajectory (``infeasible``, ``timeout``) gives the page of its
 terrain, start and goal with the planner's reason in a banner, and no
 animation.
+
+With a root guide (:class:`planner.guide.Guide`, ``guide=``) the page also
+draws it under the plan: the guide's CoM path as a polyline in
+:data:`GUIDE_COLOR`, a heading tick every few centimetres of it and the
+guide's certified footholds (one per pose and leg) as small points, each with
+a legend entry and a "show" toggle; the guide is embedded as ``data.guide``.
+Without a guide the page has no guide layer, data or control.
 """
 
 from __future__ import annotations
@@ -34,14 +41,18 @@ from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 from .errors import InvalidInputError
 from .plan import LEGS, Plan
 from .plot import LEG_COLORS, LEG_NAMES, step_order
 
 if TYPE_CHECKING:
+    from .guide import Guide
     from .terrain import Terrain
 
 _ASSETS = "viewer_assets"
+GUIDE_COLOR = "#c51b8a"  # the guide layer (magenta: apart from the legs, the CoM, the forces and the goal)
 
 
 @cache
@@ -73,6 +84,29 @@ def _surfaces(terrain: Terrain | None) -> list[dict[str, Any]]:
     ]
 
 
+def _guide_data(guide: Guide) -> dict[str, Any]:
+    """The guide as the page draws it: CoM path (n,3), headings, times, footholds per leg (None: no foothold)."""
+    feet = {}
+    for k, leg in enumerate(LEGS):
+        pts = guide.footholds_m[:, k, :]
+        feet[leg] = [p.tolist() if bool(np.all(np.isfinite(p))) else None for p in pts]
+    return {"com": guide.com_m.tolist(), "yaw": guide.yaw_rad.tolist(), "time": guide.time_s.tolist(),
+            "footholds": feet, "length_m": float(guide.length_m), "terrain": guide.terrain, "robot": guide.robot,
+            "color": GUIDE_COLOR}
+
+
+def _guide_controls(guide: Guide | None) -> tuple[str, str]:
+    """The legend entries and the "show" toggles of the guide layer ('' without a guide)."""
+    if guide is None:
+        return "", ""
+    legend = (f"\n<span class='leg'><i style='background:{GUIDE_COLOR}'></i>guide path</span>"
+              f"<span class='leg'><i class='small' style='background:{GUIDE_COLOR}'></i>guide footholds</span>")
+    toggles = ("<label><input id=\"opt-guide\" type=\"checkbox\" checked> guide path</label>\n"
+               "<label><input id=\"opt-guide-heading\" type=\"checkbox\" checked> guide headings</label>\n"
+               "<label><input id=\"opt-guide-feet\" type=\"checkbox\" checked> guide footholds</label>\n")
+    return legend, toggles
+
+
 def _fmt(x: Any, spec: str, unit: str = "") -> str:
     try:
         v = float(x)
@@ -81,7 +115,7 @@ def _fmt(x: Any, spec: str, unit: str = "") -> str:
     return f"{v:{spec}}{unit}" if math.isfinite(v) else "-"
 
 
-def _summary_rows(plan: Plan, terrain: Terrain | None) -> list[tuple[str, str]]:
+def _summary_rows(plan: Plan, terrain: Terrain | None, guide: Guide | None = None) -> list[tuple[str, str]]:
     rows = [("status", plan.status), ("robot", f"{plan.robot_name} ({plan.robot_mass_kg:.1f} kg)"),
             ("gait", plan.gait), ("terrain", terrain.name if terrain is not None else plan.terrain)]
     if plan.trajectory is not None:
@@ -95,6 +129,8 @@ def _summary_rows(plan: Plan, terrain: Terrain | None) -> list[tuple[str, str]]:
                       (("MILP", "milp_s"), ("conic", "conic_s"), ("total", "total_s")) if key in stats)
     if times:
         rows.append(("solve time", times))
+    if guide is not None:
+        rows.append(("guide", f"{len(guide)} poses, {guide.length_m:.2f} m, {guide.duration_s:.2f} s"))
     ver = plan.verification
     if ver is not None:
         failed = [c.name for c in ver.failed()]
@@ -117,20 +153,23 @@ def _checks_table(plan: Plan) -> str:
             "<th>result</th><th>worst</th><th>tolerance</th><th>unit</th></tr>" + "".join(lines) + "</table></details>")
 
 
-def plan_html(plan: Plan, terrain: Terrain | None) -> str:
+def plan_html(plan: Plan, terrain: Terrain | None, guide: Guide | None = None) -> str:
     """The standalone HTML page of ``plan`` on ``terrain`` (see the module docstring).
 
     ``terrain`` is the terrain the plan was made on (its polygons are drawn);
-    ``None`` draws the plan alone. The page embeds the whole plan JSON (the
-    contract of :meth:`Plan.to_dict`) in ``<script id="gaitplan-data">`` and has
-    a button to download it.
+    ``None`` draws the plan alone. ``guide`` (a :class:`planner.guide.Guide`) is
+    drawn under the plan; ``None``: no guide layer. The page embeds the whole
+    plan JSON (the contract of :meth:`Plan.to_dict`) in
+    ``<script id="gaitplan-data">`` and has a button to download it.
     """
     order = {f"{f.leg}:{f.index}": n for n, f in enumerate(step_order(plan), start=1)}
     data = {"plan": plan.to_dict(), "surfaces": _surfaces(terrain), "leg_colors": LEG_COLORS, "step_number": order}
+    if guide is not None:
+        data["guide"] = _guide_data(guide)
     name = terrain.name if terrain is not None else plan.terrain
     title = f"{name}: {plan.robot_name} {plan.gait} plan ({plan.status})"
     rows = "".join(f"<tr><th>{html.escape(k)}</th><td>{html.escape(v)}</td></tr>"
-                   for k, v in _summary_rows(plan, terrain))
+                   for k, v in _summary_rows(plan, terrain, guide))
     legend = "".join(f"<span class='leg'><i style='background:{LEG_COLORS[leg]}'></i>{leg} {LEG_NAMES[leg]}</span>"
                      for leg in LEGS)
     banner = ""
@@ -138,6 +177,7 @@ def plan_html(plan: Plan, terrain: Terrain | None) -> str:
         reason = plan.message.strip() or "the planner gave no reason"
         banner = (f"<div class='banner' role='alert'><b>No motion to show: {html.escape(plan.status)}.</b> "
                   f"{html.escape(reason)}</div>")
+    guide_legend, guide_toggles = _guide_controls(guide)
     return _TEMPLATE.format(
         title=html.escape(title),
         css=_asset("viewer.css"),
@@ -145,15 +185,17 @@ def plan_html(plan: Plan, terrain: Terrain | None) -> str:
         rows=rows,
         checks=_checks_table(plan),
         legend=legend,
+        guide_legend=guide_legend,
+        guide_toggles=guide_toggles,
         data=_script_json(data),
         js=_asset("viewer.js"),
     )
 
 
-def write_html(plan: Plan, terrain: Terrain | None, path: str | Path) -> Path:
-    """Write :func:`plan_html` to ``path`` (temporary file, then rename); returns the path."""
+def write_html(plan: Plan, terrain: Terrain | None, path: str | Path, guide: Guide | None = None) -> Path:
+    """Write :func:`plan_html` (with ``guide``) to ``path`` (temporary file, then rename); returns the path."""
     path = Path(path)
-    text = plan_html(plan, terrain)
+    text = plan_html(plan, terrain, guide)
     tmp = path.with_name(path.name + ".tmp")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -199,13 +241,13 @@ _TEMPLATE = """<!DOCTYPE html>
 <table class="summary">{rows}</table>
 <div class="legend">{legend}<span class='leg'><i class='hollow'></i>initial stance</span>
 <span class='leg'><i style='background:#111'></i>CoM</span>
-<span class='leg'><i style='background:#8e44ad'></i>contact force</span></div>
+<span class='leg'><i style='background:#8e44ad'></i>contact force</span>{guide_legend}</div>
 <fieldset><legend>show</legend>
 <label><input id="opt-forces" type="checkbox" checked> contact forces</label>
 <label><input id="opt-paths" type="checkbox" checked> foot paths</label>
 <label><input id="opt-labels" type="checkbox"> surface names</label>
 <label><input id="opt-insets" type="checkbox" checked> inset polygons</label>
-<label><input id="opt-follow" type="checkbox"> follow the CoM</label>
+{guide_toggles}<label><input id="opt-follow" type="checkbox"> follow the CoM</label>
 <label><input id="opt-loop" type="checkbox"> loop</label>
 </fieldset>
 <p><button id="reset-view" type="button">Reset view</button>

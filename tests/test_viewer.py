@@ -28,6 +28,7 @@ import numpy as np
 import pytest
 
 from planner.cli import main
+from planner.guide import Guide, find_guide
 from planner.plan import Plan, load_plan
 from planner.problem import make_problem
 from planner.solve import plan as solve_plan
@@ -81,6 +82,13 @@ def infeasible_plan() -> Plan:
     result = solve_plan(make_problem("flat", "hyq", gait="trot", footsteps=4))  # refused by the pre-check
     assert result.trajectory is None
     return result
+
+
+@pytest.fixture(scope="module")
+def flat_guide(flat_plan: Plan) -> Guide:
+    """The root guide from the flat plan's start to its goal (what ``--guide auto`` recomputes)."""
+    start, goal = flat_plan.start, flat_plan.goal
+    return find_guide(load_terrain("flat"), "hyq", (*start["xy"], start["yaw"]), (*goal["xy"], goal["yaw"]))
 
 
 @pytest.fixture(scope="module")
@@ -159,6 +167,78 @@ def test_cli_view_unbundled_terrain_names_the_plan_file(flat_plan: Plan, tmp_pat
     assert code == 2 and out == ""
     assert err.count("\n") == 1 and "Traceback" not in err
     assert "backyard_plan.json" in err and "'backyard' is not a bundled terrain" in err and "gaitplan view" in err
+
+
+def test_page_with_a_guide_embeds_its_path_and_footholds(flat_plan: Plan, flat_guide: Guide) -> None:
+    page = plan_html(flat_plan, load_terrain("flat"), guide=flat_guide)
+    data = embedded(page)
+    g = data["guide"]
+    assert len(g["com"]) == len(flat_guide) == len(g["yaw"]) > 2
+    assert np.allclose(g["com"], flat_guide.com_m, atol=1e-6, rtol=0)
+    assert np.allclose(g["yaw"], flat_guide.yaw_rad, atol=1e-6, rtol=0)
+    for k, leg in enumerate(("LF", "RF", "LH", "RH")):
+        feet = g["footholds"][leg]
+        assert len(feet) == len(flat_guide)
+        for got, want in zip(feet, flat_guide.footholds_m[:, k], strict=True):
+            assert got is None if not np.all(np.isfinite(want)) else np.allclose(got, want, atol=1e-6, rtol=0)
+    assert data["plan"] == json.loads(flat_plan.to_json())  # the plan is embedded as without a guide
+    for control in ('id="opt-guide"', 'id="opt-guide-heading"', 'id="opt-guide-feet"', "guide path", "guide footholds"):
+        assert control in page
+    assert page.lower().count("</script") == 2
+
+
+def test_page_without_a_guide_has_no_guide_layer(flat_plan: Plan, flat_guide: Guide) -> None:
+    terrain = load_terrain("flat")
+    page = plan_html(flat_plan, terrain)
+    assert "guide" not in embedded(page)
+    assert 'id="opt-guide' not in page and "guide path" not in page
+    assert plan_html(flat_plan, terrain, guide=None) == page
+
+
+def test_cli_view_with_a_guide_file(flat_plan: Plan, flat_guide: Guide, tmp_path: Path) -> None:
+    plan_path = flat_plan.write(tmp_path / "walk.json")
+    guide_path = flat_guide.write(tmp_path / "walk_guide.json")
+    code, out, err = run(["view", str(plan_path), "--guide", str(guide_path), "-o", str(tmp_path / "v.html")])
+    assert code == 0, err
+    g = embedded((tmp_path / "v.html").read_text())["guide"]
+    assert len(g["com"]) == len(flat_guide)
+    assert np.allclose(g["com"], flat_guide.com_m, atol=1e-5, rtol=0)  # the file keeps 5 decimals
+
+
+@pytest.mark.parametrize("command", ["view", "plot"])
+def test_cli_broken_guide_file_is_exit_2_naming_the_file(flat_plan: Plan, tmp_path: Path, command: str) -> None:
+    plan_path = flat_plan.write(tmp_path / "walk.json")
+    broken = tmp_path / "broken_guide.json"
+    broken.write_text('{"schema": "gaitplan-guide", "poses": [')
+    not_a_guide = tmp_path / "not_a_guide.json"
+    not_a_guide.write_text(json.dumps({"schema": "something-else"}))
+    for bad in (broken, not_a_guide, tmp_path / "missing_guide.json"):
+        code, out, err = run([command, str(plan_path), "--guide", str(bad)])
+        assert code == 2 and out == "", err
+        assert err.count("\n") == 1 and "Traceback" not in err and err.startswith("gaitplan: error: ")
+        assert bad.name in err
+    assert not (tmp_path / "walk.html").exists() and not (tmp_path / "walk.png").exists()
+
+
+def test_cli_guide_auto(flat_plan: Plan, flat_guide: Guide, tmp_path: Path) -> None:
+    """``--guide auto`` recomputes a long-course plan's guide; other plans are refused, naming the plan file."""
+    plan_path = flat_plan.write(tmp_path / "short.json")
+    code, out, err = run(["view", str(plan_path), "--guide", "auto"])
+    assert code == 2 and out == "" and err.count("\n") == 1
+    assert "short.json" in err and "not a long-course plan" in err and "--guide GUIDE.json" in err
+    # a plan whose stats say long_course (the flat plan relabelled: its guide is the one find_guide gives)
+    data = json.loads(flat_plan.to_json())
+    data["stats"].update({"long_course": True, "guide_length_m": flat_guide.length_m})
+    long_path = tmp_path / "long.json"
+    long_path.write_text(json.dumps(data))
+    code, out, err = run(["view", str(long_path), "--guide", "auto"])
+    assert code == 0 and err == "", err
+    g = embedded((tmp_path / "long.html").read_text())["guide"]
+    assert np.allclose(g["com"], flat_guide.com_m, atol=1e-6, rtol=0)
+    data["stats"]["guide_length_m"] = flat_guide.length_m + 1.0  # not the guide it was planned along: a warning
+    long_path.write_text(json.dumps(data))
+    code, out, err = run(["view", str(long_path), "--guide", "auto"])
+    assert code == 0 and "warning" in err and "long.json" in err and err.count("\n") == 1
 
 
 def test_cli_view_of_an_infeasible_plan_exits_1(infeasible_plan: Plan, tmp_path: Path) -> None:
@@ -328,6 +408,29 @@ def test_infeasible_page_in_the_browser(browser: Any, pages: dict[str, Path]) ->
     assert not browser.find_element("id", "play").is_enabled()
     pixels = canvas_pixels(browser)
     assert np.any(np.abs(pixels.astype(int) - BACKGROUND) > 12, axis=-1).mean() > 0.05  # the terrain is drawn
+
+
+def test_a_page_with_a_guide_renders(browser: Any, flat_plan: Plan, flat_guide: Guide, tmp_path: Path) -> None:
+    page = write_html(flat_plan, load_terrain("flat"), tmp_path / "guided.html", guide=flat_guide)
+    open_page(browser, page)
+    assert errors(browser) == []
+    assert browser.execute_script("return window.gaitplanViewer.guide()") == {"poses": len(flat_guide),
+                                                                              "shown": True}
+    with_guide = canvas_pixels(browser)
+
+    def magenta(pixels: np.ndarray) -> int:  # the guide's hue, also blended over the terrain (not the forces' purple)
+        r, g, b = (pixels[..., i].astype(int) for i in range(3))
+        return int(np.sum((r > b) & (b > g + 40) & (r > g + 60)))
+
+    assert magenta(with_guide) > 30, "the guide's colour is not in the picture"
+    for box in ("opt-guide", "opt-guide-heading", "opt-guide-feet"):  # the toggles hide the layer
+        browser.find_element("id", box).click()
+    browser.execute_script("window.gaitplanViewer.setTime(0)")
+    assert browser.execute_script("return window.gaitplanViewer.guide().shown") is False
+    without = canvas_pixels(browser)
+    assert changed_fraction(with_guide, without) > 0.0002
+    assert magenta(without) < magenta(with_guide) / 4
+    assert errors(browser) == []
 
 
 def test_a_stored_plan_file_renders_the_same(browser: Any, flat_plan: Plan, tmp_path: Path) -> None:

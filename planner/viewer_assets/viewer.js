@@ -14,6 +14,7 @@
   const COLORS = DATA.leg_colors;
   const SURFACES = DATA.surfaces;
   const STEP_NUMBER = DATA.step_number; // "LEG:index" -> touchdown order (1, 2, ...)
+  const GUIDE = DATA.guide || null; // the root guide drawn under the plan (gaitplan view --guide), or none
   const G = 9.81;
 
   const $ = (id) => document.getElementById(id);
@@ -39,6 +40,7 @@
   SURFACES.forEach((s) => s.vertices.forEach((v) => points.push(v)));
   PLAN.footsteps.forEach((f) => points.push(f.position));
   if (TRAJ) TRAJ.com.forEach((c) => points.push(c));
+  if (GUIDE) GUIDE.com.forEach((c) => points.push(c));
   [PLAN.start, PLAN.goal].forEach((p) => {
     if (p && p.xy) points.push([p.xy[0], p.xy[1], 0]);
   });
@@ -296,6 +298,46 @@
     });
   }
 
+  // the guide under the plan: its CoM path, a heading tick every ~8 cm of it, its footholds as small points
+  function drawGuide(opts) {
+    if (!GUIDE) return;
+    const color = GUIDE.color;
+    if (opts.guideFeet) {
+      LEGS.forEach((leg) => {
+        let prev = null;
+        GUIDE.footholds[leg].forEach((f) => {
+          if (!f) return;
+          // consecutive poses often certify the same foothold: draw each distinct point once
+          if (prev && Math.abs(prev[0] - f[0]) + Math.abs(prev[1] - f[1]) + Math.abs(prev[2] - f[2]) < 1e-4) return;
+          prev = f;
+          const q = project([f[0], f[1], f[2] + 0.002]);
+          if (!q) return;
+          ctx.beginPath();
+          ctx.arc(q[0], q[1], 2, 0, 2 * Math.PI);
+          ctx.fillStyle = color;
+          ctx.globalAlpha = 0.55;
+          ctx.fill();
+          ctx.globalAlpha = 1;
+        });
+      });
+    }
+    if (opts.guide) {
+      ctx.globalAlpha = 0.75;
+      polyline(GUIDE.com, color, 3);
+      ctx.globalAlpha = 1;
+    }
+    if (opts.guideHeading) {
+      let since = Infinity;
+      GUIDE.com.forEach((c, i) => {
+        if (i > 0) since += norm(sub(c, GUIDE.com[i - 1]));
+        if (since < 0.08 && i !== GUIDE.com.length - 1) return;
+        since = 0;
+        const yaw = GUIDE.yaw[i];
+        polyline([c, add(c, [0.06 * Math.cos(yaw), 0.06 * Math.sin(yaw), 0])], color, 1.5);
+      });
+    }
+  }
+
   function drawStartGoal() {
     [["start", PLAN.start, "#333333"], ["goal", PLAN.goal, "#b8860b"]].forEach(([name, pose, color]) => {
       if (!pose || !pose.xy) return;
@@ -378,6 +420,9 @@
       labels: $("opt-labels").checked,
       insets: $("opt-insets").checked,
       follow: $("opt-follow").checked,
+      guide: !!GUIDE && $("opt-guide").checked,
+      guideHeading: !!GUIDE && $("opt-guide-heading").checked,
+      guideFeet: !!GUIDE && $("opt-guide-feet").checked,
     };
   }
 
@@ -401,6 +446,7 @@
     drawGrid();
     drawTerrain(opts);
     drawStartGoal();
+    drawGuide(opts);
     if (TRAJ && opts.paths) {
       LEGS.forEach((leg) => polyline(TRAJ.feet[leg], COLORS[leg], 1, [2, 3]));
     }
@@ -528,9 +574,9 @@
     strip.style.display = "none";
     $("speed").disabled = true;
   }
-  ["opt-forces", "opt-paths", "opt-labels", "opt-insets", "opt-follow"].forEach((id) =>
-    $(id).addEventListener("change", requestRender)
-  );
+  ["opt-forces", "opt-paths", "opt-labels", "opt-insets", "opt-follow"]
+    .concat(GUIDE ? ["opt-guide", "opt-guide-heading", "opt-guide-feet"] : [])
+    .forEach((id) => $(id).addEventListener("change", requestRender));
   $("reset-view").addEventListener("click", resetView);
 
   function resetView() {
@@ -620,6 +666,7 @@
     pause: () => setPlaying(false),
     state: () => ({ t, playing, duration, knots: K }),
     body: () => (TRAJ ? { ...stateAt(t), hips: hipsAt(stateAt(t)) } : null), // orientation (rad) and trunk corners
+    guide: () => (GUIDE ? { poses: GUIDE.com.length, shown: options().guide } : null),
   };
   render();
 })();
