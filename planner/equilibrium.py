@@ -162,6 +162,9 @@ DEFAULT_GRAVITY: tuple[float, float, float] = (0.0, 0.0, -9.81)
 """Gravity acceleration used when none is given (m/s²)."""
 
 MARGIN_TOLERANCE: float = 1e-6
+SPAN_TOLERANCE: float = 1e-6
+"""With one or two contacts the required wrench may miss the contact wrenches' span by this
+fraction of m·max(‖g‖, ‖g − c̈‖, 1) (forces) and of that times the lever arm (moments)."""
 """In equilibrium when margin > MARGIN_TOLERANCE · m · max(‖g‖, ‖g − c̈‖, 1 m/s²)."""
 
 _SOURCE = "equilibrium"
@@ -404,13 +407,17 @@ def _solve_lp(
     cost: np.ndarray,
     lower: np.ndarray,
     upper: np.ndarray,
+    slack: np.ndarray | None = None,
 ) -> tuple[str, float, np.ndarray | None]:
-    """Maximize cost·x s.t. cols.T x = rhs, lower ≤ x ≤ upper.
+    """Maximize cost·x s.t. cols.T x = rhs (within ± ``slack`` per row when given), lower ≤ x ≤ upper.
 
     ``cols`` is (n, m): one row per variable (column of the constraint
     matrix).  Returns ("optimal" | "infeasible" | "error: ...", objective, x).
     """
     h = _pass_lp(cols, rhs, cost, lower, upper)
+    if slack is not None:
+        m = len(rhs)
+        h.changeRowsBounds(m, np.arange(m, dtype=np.int32), rhs - slack, rhs + slack)
     h.run()
     return _lp_result(h)
 
@@ -484,6 +491,13 @@ def _robust_lp(
     cap_s = cap / mass
     upper[n] = cap_s
     status, obj, x = _solve_lp(cols, rhs, cost, lower, upper)
+    if status == "infeasible" and k <= 2:
+        # two or fewer contacts span no wrench about the line through them: a required wrench
+        # off that span by the rounding of a plan file (1e-9 m, 1e-9 N) is within the
+        # tolerance, not outside the cone (relative SPAN_TOLERANCE of the cap and lever arm)
+        arm = max(float(np.max(np.linalg.norm(rel, axis=1))), 1e-3)
+        slack = SPAN_TOLERANCE * cap_s * np.array([1.0, 1.0, 1.0, arm, arm, arm])
+        status, obj, x = _solve_lp(cols, rhs, cost, lower, upper, slack)
     if status == "infeasible":
         return EquilibriumResult(False, -math.inf, None, "infeasible")
     if x is None:

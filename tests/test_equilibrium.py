@@ -522,3 +522,20 @@ def test_bad_max_acceleration_input(field, value):
 def test_slightly_off_unit_normals_are_accepted():
     nrm = FLAT * (1 + 5e-7)
     assert eq.static_equilibrium(FEET, nrm, 0.7, MASS, [0, 0, 0.5]).in_equilibrium
+
+
+def test_two_contacts_tolerate_a_wrench_off_their_span_by_rounding_only():
+    # two feet on flat ground, the CoM above the line between them: the moment about that line
+    # must vanish exactly; a residue of the plan file's rounding (1e-4 N·m here, under 1 ppm of
+    # m·g times the lever arm) must not turn that into "not even in the span" (margin -inf),
+    # while a real moment about the line still does
+    feet = np.array([[0.3, 0.2, 0.0], [-0.3, -0.2, 0.0]])
+    normals = np.tile([0.0, 0.0, 1.0], (2, 1))
+    axis = (feet[0] - feet[1]) / np.linalg.norm(feet[0] - feet[1])
+    com = np.array([0.0, 0.0, 0.5])
+    ok = eq.dynamic_equilibrium(feet, normals, [0.7, 0.7], 80.0, com, np.zeros(3),
+                             angular_momentum_rate=1e-4 * axis)
+    assert ok.in_equilibrium and np.isfinite(ok.margin) and ok.margin > 0
+    off = eq.dynamic_equilibrium(feet, normals, [0.7, 0.7], 80.0, com, np.zeros(3),
+                              angular_momentum_rate=5.0 * axis)
+    assert not off.in_equilibrium and off.margin == -np.inf
