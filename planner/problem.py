@@ -67,10 +67,11 @@ class Options:
         milp_improve_s: once the MILP has a plan (the relax-and-round start), at most
             this many more seconds to improve it or prove ``mip_gap``, seconds; None:
             up to ``time_limit_s``. The two-stage plan re-optimizes every continuous
-            variable afterwards, so the MILP's job is mainly the integer choices. 1 s:
+            variable afterwards, so the MILP's job is mainly the integer choices. 2 s:
             measured, the 3 s used before never improved the start of a walk row that
             reached it (Exp. 4, gap_30cm, slope, Go1 stairs and stones), where HiGHS's
-            root bound stays weak (the margin reward).
+            root bound stays weak (the margin reward); 1 s cut Exp. 2 walk before it
+            closed (HiGHS needs 1.5 s there) and its plan's margin fell from 97 to 9 N.
         mip_gap: relative MIP gap at which HiGHS stops.
         mip_abs_gap: absolute MIP gap (objective units) at which HiGHS stops; the
             objective mixes rewards and costs and can be near zero, where a relative
@@ -110,7 +111,7 @@ class Options:
     final_duration_s: float | None = None
     milp_swing_knots: int = 1
     time_limit_s: float = 30.0
-    milp_improve_s: float | None = 1.0
+    milp_improve_s: float | None = 2.0
     mip_gap: float = 1e-2
     mip_abs_gap: float = 0.1
     goal_tolerance_m: float = 0.03
