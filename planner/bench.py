@@ -66,13 +66,14 @@ STAGE_KEYS: tuple[tuple[str, str], ...] = (
 SCALING_SURFACES: tuple[int, ...] = (3, 5, 10, 20, 40)
 SCALING_FOOTSTEPS: tuple[int, ...] = (8, 12, 16, 24)
 SCALING_SEED = 7
-SCALING_TARGET_CELL = (20, 16)  # (surfaces, footsteps) whose plan time should be below 2 s
-SCALING_TARGET_S = 2.0
+SCALING_TARGET_CELL = (20, 16)  # (surfaces, footsteps) whose plan time should be at or below 1 s
+SCALING_TARGET_S = 1.0
 REPLAN_TARGET_S = 0.1  # median replan time
 REPLAN_WORST_TARGET_S = 0.2  # slowest replan
 REPLAN_AT_S = 1.0  # the replans start from the first plan's state at this time
 REPLAN_GOAL_SHIFT_M = (0.05, 0.0)  # and move its goal by this much
 PAPER_SPEEDUP_TARGET = 3.0
+PAPER_MEDIAN_TARGET_S = 0.25  # the median paper row, verification included
 
 REPLAN_ROWS: tuple[tuple[str, str, str], ...] = (
     ("flat walk", "flat", "walk"),
@@ -578,6 +579,10 @@ def targets(report: dict[str, Any]) -> list[dict[str, Any]]:
         ok = [bool(r["meets_target"]) for r in paper]
         out.append({"target": "every paper row at or below the paper's mean (with a plan)",
                     "measured": f"{sum(ok)}/{len(paper)} rows", "met": all(ok)})
+        with_verify = [r["plan_s"]["median"] + _median_stat(r, "verify_s") for r in paper]
+        med_s = float(statistics.median(with_verify))
+        out.append({"target": f"median paper row at or below {PAPER_MEDIAN_TARGET_S:g} s, verification included",
+                    "measured": f"{med_s:.2f} s", "met": med_s <= PAPER_MEDIAN_TARGET_S})
         ratios = [x for r in paper if (x := speedup(r)) is not None]
         if ratios:
             med = float(statistics.median(ratios))
@@ -605,9 +610,15 @@ def targets(report: dict[str, Any]) -> list[dict[str, Any]]:
         if (ns, nf) == SCALING_TARGET_CELL and r["plan_s"]:
             med = r["plan_s"]["median"]
             feasible = r["status"] in ("optimal", "feasible")
-            out.append({"target": f"scaling {ns} surfaces x {nf} footsteps below {SCALING_TARGET_S:g} s",
-                        "measured": f"{med:.2f} s ({r['status']})", "met": feasible and med < SCALING_TARGET_S})
+            out.append({"target": f"scaling {ns} surfaces x {nf} footsteps at or below {SCALING_TARGET_S:g} s",
+                        "measured": f"{med:.2f} s ({r['status']})", "met": feasible and med <= SCALING_TARGET_S})
     return out
+
+
+def _median_stat(row: dict[str, Any], key: str) -> float:
+    """Median of ``stats[key]`` over a row's timed runs (0 where not reported), seconds."""
+    vals = [float(run["stats"].get(key) or 0.0) for run in row.get("runs", []) if run.get("stats")]
+    return float(statistics.median(vals)) if vals else 0.0
 
 
 # --------------------------------------------------------------------------- machine
