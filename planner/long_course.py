@@ -164,12 +164,14 @@ def plan_long_course(problem: Problem, plan_window: Any, t_start: float | None =
     total = float(guide.arc_length_m[-1])
     pieces: list[tuple[Plan, float]] = []  # (window plan, kept until this time s; inf: all)
     windows: list[dict[str, Any]] = []
-    def window_problem(state: Any, s_from: float, ahead_m: float) -> tuple[Problem, float, bool]:
+    def window_problem(state: Any, s_from: float, ahead_m: float, how: str = "") -> tuple[Problem, float, bool]:
         last = total - s_from <= max(LAST_WINDOW_M, ahead_m)
         s_to = total if last else s_from + ahead_m
         goal = (problem.goal.xy[0], problem.goal.xy[1], problem.goal.yaw) if last else _pose_at(guide, s_to)
         reference: Any = guide_between(guide, s_from, s_to)
-        if state is not None:  # keep the body's heading rate at the cut: the previous window's, then the guide's
+        if how == "straight reference":  # the reference a plan from the state to the sub-goal makes itself
+            reference = None
+        elif state is not None:  # keep the body's heading rate at the cut: the previous window's, then the guide's
             reference = BlendedReference(head=_rest_of(pieces[-1][0], pieces[-1][1]), tail=reference,
                                          blend_s=_slot_s(problem))
         window = replace(problem, goal=type(problem.goal)(xy=(goal[0], goal[1]), yaw=goal[2]),
@@ -194,9 +196,10 @@ def plan_long_course(problem: Problem, plan_window: Any, t_start: float | None =
             s_cur = _nearest_arc(guide, np.asarray(state.com_m[:2]), s_cur)
         # a window without a plan is tried again with a nearer sub-goal, then from an earlier
         # cut of the window before it (the overlap it planned is the way back out of a dead end)
-        tries = [("", WINDOW_AHEAD_M), ("nearer sub-goal", SHORT_AHEAD_FRACTION * WINDOW_AHEAD_M)]
+        tries = [("", WINDOW_AHEAD_M), ("straight reference", WINDOW_AHEAD_M),
+                 ("nearer sub-goal", SHORT_AHEAD_FRACTION * WINDOW_AHEAD_M)]
         if pieces and math.isfinite(pieces[-1][1]):
-            tries.append(("earlier cut", WINDOW_AHEAD_M))
+            tries += [("earlier cut", WINDOW_AHEAD_M), ("straight reference", WINDOW_AHEAD_M)]
         wp = None
         for how, ahead in tries:
             if how == "earlier cut":
@@ -205,7 +208,7 @@ def plan_long_course(problem: Problem, plan_window: Any, t_start: float | None =
                 pieces[-1] = (prev, cut)
                 windows[-1]["kept_s"] = cut
                 s_cur = _nearest_arc(guide, np.asarray(state.com_m[:2]), max(0.0, s_cur - WINDOW_AHEAD_M))
-            window, s_goal, last = window_problem(state, s_cur, ahead)
+            window, s_goal, last = window_problem(state, s_cur, ahead, how)
             tw = time.perf_counter()
             wp = plan_window(window)
             windows.append({"window": i, "from_m": round(s_cur, 3), "to_m": round(s_goal, 3), "status": wp.status,
