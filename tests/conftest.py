@@ -16,6 +16,7 @@ import pytest
 
 SLOW_MODULES = frozenset({
     "test_planner_terrains.py",  # every bundled terrain x robot x gait: minutes
+    "test_long_course.py",  # courses planned window by window along their guide
     "test_api_docker.py",  # the Dockerfile's install steps in a fresh virtual environment
     "test_api_schema.py",  # schemathesis against a served app
     "test_api_server.py",  # concurrency and SIGKILL durability of gaitplan serve
