@@ -258,24 +258,48 @@ def sample_reference(ref: BodyReference, times_s: np.ndarray) -> BodyReference:
                          roll_rad=at(ref.roll_rad), com_height_m=at(ref.com_height_m))
 
 
-def start_at_orientation(ref: BodyReference, rpy_rad: np.ndarray, blend_s: float) -> BodyReference:
+def euler_rates(rpy_rad: np.ndarray, omega_world_rad_s: np.ndarray) -> np.ndarray:
+    """(roll, pitch, yaw) rates (rad/s) of the ZYX angles ``rpy_rad`` turning at the world-frame ω."""
+    roll, pitch, yaw = (float(v) for v in rpy_rad)
+    wx, wy, wz = (float(v) for v in omega_world_rad_s)
+    a = math.cos(yaw) * wx + math.sin(yaw) * wy  # = cos θ · roll rate
+    pitch_rate = -math.sin(yaw) * wx + math.cos(yaw) * wy
+    roll_rate = a / max(math.cos(pitch), 1e-6)
+    return np.array([roll_rate, pitch_rate, wz + math.sin(pitch) * roll_rate])
+
+
+def start_at_orientation(ref: BodyReference, rpy_rad: np.ndarray, blend_s: float,
+                         omega_world_rad_s: np.ndarray | None = None) -> BodyReference:
     """``ref`` moved to start at the orientation ``rpy_rad`` (roll, pitch, yaw) at time 0.
 
-    The difference at time 0 fades out by a smoothstep over ``blend_s`` seconds (no rate at
-    time 0 from the blend itself); the yaw difference is taken the shortest way round and
-    the yaw stays continuous.
+    The difference at time 0 fades out over ``blend_s`` seconds: by a smoothstep (no rate at
+    time 0 from the blend itself) or, given the body's angular velocity ``omega_world_rad_s``
+    at time 0, by the cubic Hermite blend that also starts at that rate (a body that pitches or
+    turns at the start keeps doing so in the reference, so the plan's deviation need not make
+    up the rate). The yaw difference is taken the shortest way round and the yaw stays continuous.
     """
     t = np.asarray(ref.time_s, float)
     u = np.clip(t / max(blend_s, 1e-9), 0.0, 1.0)
-    fade = 1.0 - (3 * u**2 - 2 * u**3)
+    fade = 1.0 - (3 * u**2 - 2 * u**3)  # Hermite h00: 1 → 0, no slope at either end
+    slope = blend_s * (u**3 - 2 * u**2 + u)  # blend_s · h10: 0 → 0, slope 1 at the start, 0 at the end
     i0 = int(np.argmin(t))
     d_roll = float(rpy_rad[0] - ref.roll_rad[i0])
     d_pitch = float(rpy_rad[1] - ref.pitch_rad[i0])
     d_yaw = wrap_angle(float(rpy_rad[2] - ref.yaw_rad[i0]))
     shift = float(rpy_rad[2]) - float(ref.yaw_rad[i0]) - d_yaw  # a whole number of turns: the state's branch
-    return BodyReference(time_s=t, xy_m=ref.xy_m, yaw_rad=np.asarray(ref.yaw_rad) + d_yaw * fade + shift,
-                         pitch_rad=np.asarray(ref.pitch_rad) + d_pitch * fade,
-                         roll_rad=np.asarray(ref.roll_rad) + d_roll * fade, com_height_m=ref.com_height_m)
+    rate = np.zeros(3)
+    if omega_world_rad_s is not None and len(t) > 1:
+        order = np.argsort(t)
+        i1 = int(order[1])
+        h = float(t[i1] - t[i0])
+        ref_rate = np.array([ref.roll_rad[i1] - ref.roll_rad[i0], ref.pitch_rad[i1] - ref.pitch_rad[i0],
+                             ref.yaw_rad[i1] - ref.yaw_rad[i0]]) / max(h, 1e-9)
+        rate = euler_rates(np.asarray(rpy_rad, float), np.asarray(omega_world_rad_s, float)) - ref_rate
+    return BodyReference(time_s=t, xy_m=ref.xy_m,
+                         yaw_rad=np.asarray(ref.yaw_rad) + d_yaw * fade + rate[2] * slope + shift,
+                         pitch_rad=np.asarray(ref.pitch_rad) + d_pitch * fade + rate[1] * slope,
+                         roll_rad=np.asarray(ref.roll_rad) + d_roll * fade + rate[0] * slope,
+                         com_height_m=ref.com_height_m)
 
 
 def reference_from_trajectory(time_s: np.ndarray, com_m: np.ndarray, yaw_rad: np.ndarray, pitch_rad: np.ndarray,

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from .body_reference import angular_velocity, rotation_zyx
 from .errors import InvalidInputError
 from .plan import LEGS, Plan
 
@@ -41,6 +42,10 @@ class StartState:
         com_velocity_m_s: (3,) CoM velocity, m/s.
         rpy_rad: (3,) body roll, pitch, yaw (Z-Y-X), rad.
         angular_momentum_nms: (3,) centroidal angular momentum about the CoM, N·m·s.
+        angular_velocity_rad_s: (3,) body angular velocity, world frame, rad/s (None: not
+            measured). Given, the plan's body reference starts turning at that rate (and
+            fades into the terrain's or the guide's), so a body that pitches or turns at the
+            start is not asked to stop at once.
         swing_targets_m: (4, 3) where each foot in swing touches down, m (rows of stance
             feet are ignored); required when a foot is in swing.
         swing_remaining_s: flight time left for the feet in swing, s (0 when all stand).
@@ -56,6 +61,7 @@ class StartState:
     com_velocity_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
     rpy_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
     angular_momentum_nms: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    angular_velocity_rad_s: tuple[float, float, float] | None = None
     swing_targets_m: tuple[tuple[float, float, float], ...] | None = None
     swing_remaining_s: float = 0.0
     shift_remaining_s: float | None = None
@@ -81,6 +87,8 @@ class StartState:
             "com_velocity_m_s": list(map(float, self.com_velocity_m_s)),
             "rpy_rad": list(map(float, self.rpy_rad)),
             "angular_momentum_nms": list(map(float, self.angular_momentum_nms)),
+            "angular_velocity_rad_s": None if self.angular_velocity_rad_s is None
+            else list(map(float, self.angular_velocity_rad_s)),
             "swing_targets_m": None if self.swing_targets_m is None else [list(map(float, p))
                                                                             for p in self.swing_targets_m],
             "swing_remaining_s": float(self.swing_remaining_s),
@@ -180,6 +188,8 @@ def start_state_from(value: Any, gait: str, where: str = "<arguments>") -> Start
         rpy_rad=_vec(d.get("rpy_rad", (0, 0, 0)), 3, where, "start_state.rpy_rad"),  # type: ignore[arg-type]
         angular_momentum_nms=_vec(d.get("angular_momentum_nms", (0, 0, 0)), 3, where,  # type: ignore[arg-type]
                                   "start_state.angular_momentum_nms"),
+        angular_velocity_rad_s=None if d.get("angular_velocity_rad_s") is None  # type: ignore[arg-type]
+        else _vec(d["angular_velocity_rad_s"], 3, where, "start_state.angular_velocity_rad_s"),
         swing_targets_m=targets, swing_remaining_s=swing_left if swinging else 0.0,
         shift_remaining_s=None if swinging else shift_left, gait_phase=int(phase))
 
@@ -240,7 +250,12 @@ def state_at(plan: Plan, at_time_s: float) -> tuple[StartState, float]:
     if all(stance):
         lifts = [s.liftoff for s in plan.footsteps if s.liftoff is not None and s.liftoff > tk + eps]
         shift_left = float(min(lifts) - tk) if lifts else None
+    # the body's angular velocity at the knot, by central differences as the plan's own
+    # angular momentum is tied to it (one-sided at the ends)
+    rpy_all = tr.orientation_rpy()
+    omega = angular_velocity(rotation_zyx(rpy_all[:, 2], rpy_all[:, 1], rpy_all[:, 0]), t)[k]
     state = StartState(
+        angular_velocity_rad_s=tuple(map(float, omega)),  # type: ignore[arg-type]
         feet_m=tuple(tuple(map(float, p)) for p in feet),  # type: ignore[arg-type, misc]
         in_stance=tuple(stance),  # type: ignore[arg-type]
         com_m=tuple(map(float, np.asarray(tr.com)[k])),  # type: ignore[arg-type]

@@ -164,3 +164,36 @@ def test_replan_refuses_what_it_cannot_do(trot):
     with pytest.raises(InvalidInputError) as exc:
         replan(dataclasses.replace(trot, gait="free"), 1.0)
     assert exc.value.field == "gait" and "walk and trot" in str(exc.value)
+
+
+def test_the_reference_starts_turning_at_the_states_rate():
+    from planner.body_reference import BodyReference, euler_rates, rotation_zyx, start_at_orientation
+    from planner.body_reference import angular_velocity as omega_of
+
+    t = np.linspace(0.0, 1.0, 2001)  # fine: the blend's own curvature must not show in one step
+    flat = BodyReference(time_s=t, xy_m=np.zeros((len(t), 2)), yaw_rad=np.zeros(len(t)), pitch_rad=np.zeros(len(t)),
+                         roll_rad=np.zeros(len(t)), com_height_m=np.full(len(t), 0.5))
+    rpy = np.array([0.02, -0.03, 0.4])
+    omega = np.array([0.1, -0.3, 0.2])  # world frame, rad/s
+    ref = start_at_orientation(flat, rpy, 0.78, omega)
+    assert np.allclose([ref.roll_rad[0], ref.pitch_rad[0], ref.yaw_rad[0]], rpy, atol=1e-12)
+    rot = rotation_zyx(ref.yaw_rad[:3], ref.pitch_rad[:3], ref.roll_rad[:3])
+    assert np.allclose(omega_of(rot, t[:3])[0], omega, atol=5e-3)  # the reference turns at the state's rate
+    # and ends on the tail within the blend
+    k = int(np.searchsorted(t, 0.8))
+    assert np.allclose([ref.roll_rad[k], ref.pitch_rad[k]], 0.0, atol=1e-9)
+    still = start_at_orientation(flat, rpy, 0.78)
+    assert np.allclose(np.diff([still.pitch_rad[0], still.pitch_rad[1]]), 0.0, atol=1e-6)
+    assert np.allclose(euler_rates(np.zeros(3), omega), omega)  # level body: Euler rates are ω
+
+
+def test_state_at_carries_the_bodys_angular_velocity(trot):
+    state, t_cut = state_at(trot, 1.0)
+    tr = trot.trajectory
+    k = int(np.argmin(np.abs(tr.time - t_cut)))
+    from planner.body_reference import angular_velocity, rotation_zyx
+
+    rpy = tr.orientation_rpy()
+    omega = angular_velocity(rotation_zyx(rpy[:, 2], rpy[:, 1], rpy[:, 0]), tr.time)[k]
+    assert np.allclose(state.angular_velocity_rad_s, omega, atol=1e-12)
+    assert start_state_from(state.to_dict(), "trot").angular_velocity_rad_s == state.angular_velocity_rad_s

@@ -59,7 +59,9 @@ def stage_reference(problem: Problem, schedule: Schedule) -> tuple[BodyReference
         ref = reference_pose(problem.terrain, problem.robot, np.asarray(problem.start.xy), problem.start.yaw,
                              np.asarray(problem.goal.xy), problem.goal.yaw, times, motion_end, slot_s)
     if problem.start_state is not None:
-        ref = start_at_orientation(ref, np.asarray(problem.start_state.rpy_rad, float), slot_s)
+        omega = problem.start_state.angular_velocity_rad_s
+        ref = start_at_orientation(ref, np.asarray(problem.start_state.rpy_rad, float), slot_s,
+                                   None if omega is None else np.asarray(omega, float))
     k = schedule.n_knots
 
     def part(sl: slice) -> BodyReference:
