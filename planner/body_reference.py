@@ -288,9 +288,9 @@ def start_at_orientation(ref: BodyReference, rpy_rad: np.ndarray, blend_s: float
     d_yaw = wrap_angle(float(rpy_rad[2] - ref.yaw_rad[i0]))
     shift = float(rpy_rad[2]) - float(ref.yaw_rad[i0]) - d_yaw  # a whole number of turns: the state's branch
     rate = np.zeros(3)
-    if omega_world_rad_s is not None and len(t) > 1:
-        order = np.argsort(t)
-        i1 = int(order[1])
+    later = np.flatnonzero(t > t[i0] + 1e-9)  # (the times may repeat and need not be sorted)
+    if omega_world_rad_s is not None and len(later):
+        i1 = int(later[np.argmin(t[later])])
         h = float(t[i1] - t[i0])
         ref_rate = np.array([ref.roll_rad[i1] - ref.roll_rad[i0], ref.pitch_rad[i1] - ref.pitch_rad[i0],
                              ref.yaw_rad[i1] - ref.yaw_rad[i0]]) / max(h, 1e-9)

@@ -197,3 +197,15 @@ def test_state_at_carries_the_bodys_angular_velocity(trot):
     omega = angular_velocity(rotation_zyx(rpy[:, 2], rpy[:, 1], rpy[:, 0]), tr.time)[k]
     assert np.allclose(state.angular_velocity_rad_s, omega, atol=1e-12)
     assert start_state_from(state.to_dict(), "trot").angular_velocity_rad_s == state.angular_velocity_rad_s
+
+
+def test_the_start_rate_is_measured_against_the_next_time_even_with_repeated_times():
+    # a stage samples the reference at its knots and at its slot boundaries: times repeat
+    from planner.body_reference import BodyReference, start_at_orientation
+
+    t = np.concatenate([np.linspace(0.0, 1.0, 2001), [0.0, 0.5, 1.0]])
+    yaw = 0.3 * t  # the reference already turns at 0.3 rad/s
+    ref = BodyReference(time_s=t, xy_m=np.zeros((len(t), 2)), yaw_rad=yaw, pitch_rad=0 * t, roll_rad=0 * t,
+                        com_height_m=0 * t + 0.5)
+    out = start_at_orientation(ref, np.zeros(3), 0.78, np.array([0.0, 0.0, 0.3]))
+    assert np.allclose(out.yaw_rad, yaw, atol=1e-12)  # the state turns as the reference does: nothing to add
