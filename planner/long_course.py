@@ -22,10 +22,15 @@ to :func:`plan_long_course`:
    ending in a dead end (it is planned, to rest at its sub-goal, but not kept);
 4. the kept pieces are stitched into one plan in the plan contract (knot times
    ``k·dt`` from 0, footsteps numbered per leg, a foot standing across a cut
-   is one footstep) and the verifier checks the stitched plan as a whole.
+   is one footstep) and the verifier checks the stitched plan as a whole; a
+   stitched plan that fails it (at a seam, where the verifier's differences mix
+   two windows) is planned once more with :data:`SEAM_RETRY_COMMIT_FOOTSTEPS`
+   kept per window, so that the seams fall elsewhere.
 
 ``stats.windows`` lists each window's span along the guide (m), footsteps,
-seconds and status; ``stats.window_count`` how many were planned.
+seconds and status; ``stats.window_count`` how many were planned;
+``stats.attempts`` the stitching attempts (footsteps kept per window, status,
+failed checks).
 """
 
 from __future__ import annotations
@@ -47,6 +52,7 @@ from .state import state_at
 LONG_COURSE_M = 2.5  # a goal farther than this from the start is planned window by window, m
 MAX_SINGLE_FOOTSTEPS = 64  # ... and so is a plan estimated to need more footsteps than one MILP takes
 COMMIT_FOOTSTEPS = 8  # footsteps kept from each window but the last (two per leg in a walk)
+SEAM_RETRY_COMMIT_FOOTSTEPS = 12  # ... when the stitched plan failed the verifier: cut elsewhere
 WINDOW_AHEAD_M = 1.2  # a window's sub-goal lies this far along the guide from where it starts, m
 LAST_WINDOW_M = 1.6  # the window that starts this close to the goal (along the guide) plans to it, m
 CANDIDATE_MARGIN_M = 0.4  # surfaces a guide leg reaches within this arc length of a window count, m
@@ -149,7 +155,6 @@ def plan_long_course(problem: Problem, plan_window: Any, t_start: float | None =
 
     ``plan_window(problem) -> Plan`` plans one window (:func:`planner.solve.plan`).
     """
-    from .verify import verify
 
     t0 = time.perf_counter() if t_start is None else t_start
     stats: dict[str, Any] = {"long_course": True}
@@ -161,6 +166,25 @@ def plan_long_course(problem: Problem, plan_window: Any, t_start: float | None =
                         {**stats, "guide_s": time.perf_counter() - tg}, t0)
     stats["guide_s"] = time.perf_counter() - tg
     stats["guide_length_m"] = float(guide.length_m)
+    attempts = []
+    result = None
+    for commit in (COMMIT_FOOTSTEPS, SEAM_RETRY_COMMIT_FOOTSTEPS):
+        result = _plan_windows(problem, plan_window, guide, commit, dict(stats), t0)
+        failed = [c.name for c in result.verification.failed()] if result.verification else []
+        attempts.append({"commit_footsteps": commit, "status": result.status, "failed_checks": failed})
+        # a stitched plan that fails the verifier (a seam between two windows) is planned again
+        # with the windows cut elsewhere; a window without any plan is not (the same window fails)
+        if result.status in ("optimal", "feasible") or result.trajectory is None:
+            break
+    assert result is not None
+    return replace(result, stats={**result.stats, "attempts": attempts, "total_s": time.perf_counter() - t0})
+
+
+def _plan_windows(problem: Problem, plan_window: Any, guide: Guide, commit: int, stats: dict[str, Any],
+                  t0: float) -> Plan:
+    """The windows of :func:`plan_long_course`, each keeping ``commit`` footsteps, stitched and verified."""
+    from .verify import verify
+
     total = float(guide.arc_length_m[-1])
     pieces: list[tuple[Plan, float]] = []  # (window plan, kept until this time s; inf: all)
     windows: list[dict[str, Any]] = []
@@ -204,7 +228,7 @@ def plan_long_course(problem: Problem, plan_window: Any, t_start: float | None =
         for how, ahead in tries:
             if how == "earlier cut":
                 prev, _ = pieces[-1]
-                state, cut = state_at(prev, cut_of(prev, COMMIT_FOOTSTEPS // 2))
+                state, cut = state_at(prev, cut_of(prev, commit // 2))
                 pieces[-1] = (prev, cut)
                 windows[-1]["kept_s"] = cut
                 s_cur = _nearest_arc(guide, np.asarray(state.com_m[:2]), max(0.0, s_cur - WINDOW_AHEAD_M))
@@ -225,7 +249,7 @@ def plan_long_course(problem: Problem, plan_window: Any, t_start: float | None =
         if last:
             pieces.append((wp, math.inf))
             break
-        state, cut = state_at(wp, cut_of(wp, COMMIT_FOOTSTEPS))
+        state, cut = state_at(wp, cut_of(wp, commit))
         pieces.append((wp, cut))
         windows[-1]["kept_s"] = cut
     else:

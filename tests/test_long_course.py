@@ -89,3 +89,27 @@ def test_no_guide_is_infeasible_with_the_region_named_quickly():
     assert p.status == "infeasible" and p.trajectory is None
     assert p.message.startswith("no guide path from start to goal")
     assert p.stats["total_s"] < 5.0
+
+
+def test_a_stitched_plan_that_fails_the_verifier_is_planned_again_with_other_seams(monkeypatch):
+    from planner import long_course
+    from planner.plan import Check, Verification
+
+    terrain = _floor(3.0)
+    seen = []
+    real = long_course._plan_windows
+
+    def windows(problem, plan_window, guide, commit, stats, t0):
+        seen.append(commit)
+        out = real(problem, plan_window, guide, commit, stats, t0)
+        if len(seen) == 1:  # as if a seam had failed the body-rotation check
+            bad = Verification(passed=False, checks=(Check("body_rotation", False, 1.0, 0.5, "N·m·s"),))
+            return out.with_verification(bad, status="infeasible", message="the stitched plan failed verification")
+        return out
+
+    monkeypatch.setattr(long_course, "_plan_windows", windows)
+    p = plan(make_problem(terrain))
+    assert seen == [long_course.COMMIT_FOOTSTEPS, long_course.SEAM_RETRY_COMMIT_FOOTSTEPS]
+    assert [a["commit_footsteps"] for a in p.stats["attempts"]] == seen
+    assert p.stats["attempts"][0]["failed_checks"] == ["body_rotation"]
+    assert p.status in ("optimal", "feasible") and p.verification.passed
