@@ -282,11 +282,11 @@ def _rest_of(plan: Plan, cut_s: float) -> BodyReference:
 
 
 def _slot_s(problem: Problem) -> float:
-    from .model.gait import default_durations
+    """One gait slot (support phase and swing) of the plan, s."""
+    from .solve import _durations
 
-    swing, shift = default_durations(problem.robot.com_height_m, problem.gait)
-    o = problem.options
-    return float((o.swing_duration_s or swing) + (o.shift_duration_s or shift))
+    swing_s, shift_s, _ = _durations(problem)
+    return float(swing_s + shift_s)
 
 
 def _no_plan(problem: Problem, message: str, stats: dict[str, Any], t0: float) -> Plan:

@@ -210,19 +210,23 @@ def _plan_with(problem: Problem, footsteps: int, t_start: float) -> Plan:
     stats["extract_s"] = time.perf_counter() - t_extract
     stats["plan_s"] = time.perf_counter() - t_start
     if o.verify:
-        checked = verify_with_repair(problem, result, stage2, sched2, fixed, stats)
-        result = checked.plan
-        if checked.repairs:
-            stats["torque_repairs"] = checked.repairs
-        if not checked.report.passed:
-            bad = ", ".join(c.name for c in checked.report.failed())
-            result = result.with_verification(checked.report, status="infeasible",
-                                              message=f"the optimizer's plan failed verification ({bad}): "
-                                                      "not executable, so not marked feasible")
-        else:
-            result = result.with_verification(checked.report)
+        result = _verified(problem, result, stage2, sched2, fixed, stats)
     stats["total_s"] = time.perf_counter() - t_start
     return replace(result, stats=stats)
+
+
+def _verified(problem: Problem, result: Plan, stage2: conic.ConicStage, sched2: Any, fixed: Any,
+              stats: dict[str, Any]) -> Plan:
+    """``result`` with its verification (torque repair included); ``infeasible`` when a hard check fails."""
+    checked = verify_with_repair(problem, result, stage2, sched2, fixed, stats)
+    if checked.repairs:
+        stats["torque_repairs"] = checked.repairs
+    if not checked.report.passed:
+        bad = ", ".join(c.name for c in checked.report.failed())
+        return checked.plan.with_verification(checked.report, status="infeasible",
+                                              message=f"the optimizer's plan failed verification ({bad}): "
+                                                      "not executable, so not marked feasible")
+    return checked.plan.with_verification(checked.report)
 
 
 def _milp_message(problem: Problem, milp_status: str, gap: float) -> str:
@@ -379,9 +383,5 @@ def _replan_fixed(problem: Problem, previous: Plan, k_cut: int, remaining: list[
     result = extract_plan(problem, stage2.model.ctx, "feasible", "", stats, stage2.scp.polished)
     stats["plan_s"] = time.perf_counter() - t_start
     if o.verify:
-        checked = verify_with_repair(problem, result, stage2, sched2, fixed, stats)
-        if not checked.report.passed:
-            bad = ", ".join(c.name for c in checked.report.failed())
-            return _empty_plan(problem, "infeasible", f"failed verification ({bad})", footsteps, stats, t_start)
-        result = checked.plan.with_verification(checked.report)
+        result = _verified(problem, result, stage2, sched2, fixed, stats)
     return replace(result, stats={**stats, "total_s": time.perf_counter() - t_start})

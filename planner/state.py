@@ -220,7 +220,8 @@ def state_at(plan: Plan, at_time_s: float) -> tuple[StartState, float]:
     assert tr is not None
     t = np.asarray(tr.time, float)
     tk = float(t[k])
-    rpy = tr.orientation_rpy()[k]
+    rpy_all = tr.orientation_rpy()
+    rpy = rpy_all[k]
     feet = np.array([np.asarray(tr.feet[name])[k] for name in LEGS])
     stance = [bool(np.asarray(tr.contact[name])[k]) for name in LEGS]
     # the footsteps still to come (touch-down after the cut), in time order
@@ -252,7 +253,6 @@ def state_at(plan: Plan, at_time_s: float) -> tuple[StartState, float]:
         shift_left = float(min(lifts) - tk) if lifts else None
     # the body's angular velocity at the knot, by central differences as the plan's own
     # angular momentum is tied to it (one-sided at the ends)
-    rpy_all = tr.orientation_rpy()
     omega = angular_velocity(rotation_zyx(rpy_all[:, 2], rpy_all[:, 1], rpy_all[:, 0]), t)[k]
     state = StartState(
         angular_velocity_rad_s=tuple(map(float, omega)),  # type: ignore[arg-type]

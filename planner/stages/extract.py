@@ -181,13 +181,9 @@ def _path_height(problem: Problem, p0: np.ndarray, p1: np.ndarray) -> float:
 def _segment_ground(problem: Problem, a: np.ndarray, b: np.ndarray) -> float:
     """Highest terrain top under the horizontal span of the segment a→b (−inf over no surface), m."""
     n = max(2, int(math.ceil(float(np.linalg.norm(b[:2] - a[:2])) / 0.005)) + 1)
-    top = -math.inf
-    for s in np.linspace(0.0, 1.0, n):
-        x, y = (1 - s) * a[:2] + s * b[:2]
-        h = problem.terrain.height_at(float(x), float(y))
-        if h is not None:
-            top = max(top, h)
-    return top
+    s = np.linspace(0.0, 1.0, n)[:, None]
+    h = problem.terrain.heights_at((1 - s) * a[None, :2] + s * b[None, :2])
+    return float(np.nanmax(h)) if np.any(np.isfinite(h)) else -math.inf
 
 
 def _foothold_surfaces(ctx: ModelContext) -> np.ndarray:
