@@ -66,6 +66,7 @@ def add_swing(ctx: ModelContext) -> None:
         mids_a = np.array(mids)
         p0 = fh[np.array(prev)]
         p1 = fh[np.array(nxt)]
+        riser_lift, riser_touch = _risers(ctx, leg, prev, nxt)
         if not all(lifts):  # the foot in the air at the start: the ground below it, at the target's height
             assert state is not None and state.swing_targets_m is not None
             below = np.array([*state.feet[leg, :2], state.swing_targets_m[leg][2]])
@@ -80,18 +81,55 @@ def add_swing(ctx: ModelContext) -> None:
         # foothold plus a clearance: the swing clears a riser between them without cutting its edge
         # (on a grid with at least three knots per swing: with fewer, the first and last swing
         # knots are the same instant and these points would bound the whole step at once)
+        # Only where a riser stands next to the foothold: over a gap or level ground the foot may
+        # move on as it rises (the extractor draws such an arc), and a foot at the rear (front) of
+        # its reach at lift-off (touch-down) is not asked to reach a point above it as well.
         if sch.timing.swing_knots >= 3:
             first_a, last_a = np.array(first), np.array(last)
-            lift = np.nonzero(np.asarray(lifts, dtype=bool))[0]
+            lift = np.nonzero(np.asarray(lifts, dtype=bool) & riser_lift)[0]
             if len(lift):  # (a swing under way at the start has no lift-off points)
                 sets += [(cp.hstack([p0[:, :2], p1[:, 2:3]])[lift], first_a[lift]), (p0[lift], first_a[lift])]
-            sets += [(cp.hstack([p1[:, :2], p0[:, 2:3]]), last_a), (p1, last_a)]
+            touch = np.nonzero(riser_touch)[0]
+            if len(touch):
+                sets += [(cp.hstack([p1[:, :2], p0[:, 2:3]])[touch], last_a[touch]), (p1[touch], last_a[touch])]
         if ctx.stage == "conic":  # one block of rows per leg (one cvxpy operator, not one per point set)
             pts = cp.vstack([q for q, _ in sets]) if len(sets) > 1 else sets[0][0]
             cons += reach_constraints(ctx, leg, pts + up[None, :], np.concatenate([r for _, r in sets]))
         else:  # the MILP's rows in their order (HiGHS's search depends on it)
             for pts, rows in sets:
                 cons += reach_constraints(ctx, leg, pts + up[None, :], rows)
+
+
+RISER_TOLERANCE_M = 0.01  # terrain this much above a foothold between it and the other one is a riser to clear
+
+
+def _risers(ctx: ModelContext, leg: int, prev: list[int], nxt: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    """((S,) bool, (S,) bool): is there a riser next to the lift-off (touch-down) foothold of each swing?
+
+    A riser next to the lift-off foothold: the terrain on the straight line to the touch-down
+    foothold, or that foothold itself, is more than :data:`RISER_TOLERANCE_M` above it (and the
+    same the other way round). The footholds are the numbers the stage knows: the MILP's in the
+    conic stage (on the same surfaces as the stage's own; a foot in the air at a state's start
+    counts from where it is). In the MILP every swing counts as one (its grid has no lift-off
+    knots for these points anyway).
+    """
+    n = len(prev)
+    fixed = ctx.fixed
+    if ctx.stage != "conic" or fixed is None:
+        return np.ones(n, dtype=bool), np.ones(n, dtype=bool)
+    assert ctx.initial_feet is not None
+    numbers = np.vstack([np.asarray(ctx.initial_feet, float), np.asarray(fixed.footholds, float).reshape(-1, 3)])
+    p0 = numbers[np.asarray(prev, int)]
+    p1 = numbers[np.asarray(nxt, int)]
+    s = np.linspace(0.0, 1.0, 41)
+    lift, touch = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
+    for i in range(n):
+        xy = (1 - s)[:, None] * p0[i, None, :2] + s[:, None] * p1[i, None, :2]
+        h = ctx.problem.terrain.heights_at(xy)
+        top = float(np.nanmax(h)) if np.any(np.isfinite(h)) else -math.inf
+        lift[i] = max(top, p1[i, 2]) > p0[i, 2] + RISER_TOLERANCE_M
+        touch[i] = max(top, p0[i, 2]) > p1[i, 2] + RISER_TOLERANCE_M
+    return lift, touch
 
 
 def swing_positions(p0: np.ndarray, p1: np.ndarray, phase: np.ndarray, apex_z: float,
