@@ -114,12 +114,7 @@ def reach_checks(ctx: ModelContext, footsteps: int, step_reach_m: float, stance_
             if gap <= step_reach_m and dz <= z_reach + 1e-9:
                 adj[i].append(j)
                 adj[j].append(i)
-    start_ids = {i for i in range(n) for leg in range(4)
-                 if polys[i].distance(Point(*ctx.initial_feet[leg, :2])) <= 1e-6}
-    if not start_ids:
-        start_ids = {int(np.argmin([pl.distance(Point(*ctx.initial_feet[0, :2])) for pl in polys]))}
-    goal_ids = {i for i in range(n) if any(polys[i].distance(Point(*ctx.goal_feet[leg, :2])) <= box_r
-                                         for leg in range(4))}
+    start_ids, goal_ids = _route_ends(ctx, polys, box_r)
     seen = set(start_ids)
     queue = deque(start_ids)
     while queue:
@@ -138,13 +133,100 @@ def reach_checks(ctx: ModelContext, footsteps: int, step_reach_m: float, stance_
             gap = polys[last].distance(polys[nxt])
             dz = max(0.0, max(z_lo[last], z_lo[nxt]) - min(z_hi[last], z_hi[nxt]))
             why = (f"{gap:.2f} m away (one step reaches {step_reach_m:.2f} m)" if gap > step_reach_m
-                   else f"{dz:.2f} m higher or lower: a {dz * 100:.0f} cm riser is more than the "
-                   f"{z_reach * 100:.0f} cm {rob.name} climbs (its legs' vertical reach less the swing's "
+                   else f"{dz:.2f} m higher or lower: a {dz * 100:.1f} cm riser is more than the "
+                   f"{z_reach * 100:.1f} cm {rob.name} climbs (its legs' vertical reach less the swing's "
                    f"{EDGE_CLEARANCE_M * 100:.0f} cm clearance, with the body pitched or level)")
             return (f"no surface within reach after surface {usable[last].id!r}: the nearest next surface "
                     f"{usable[nxt].id!r} is {why}")
         return "the goal cannot be reached from the start over the terrain's surfaces"
     return None
+
+
+def _route_ends(ctx: ModelContext, polys: list[Polygon], box_r: float) -> tuple[set[int], set[int]]:
+    """(indices of the surfaces under the start feet, of those within reach of the goal feet)."""
+    assert ctx.initial_feet is not None and ctx.goal_feet is not None
+    start_ids = {i for i in range(len(polys)) for leg in range(4)
+                 if polys[i].distance(Point(*ctx.initial_feet[leg, :2])) <= 1e-6}
+    if not start_ids:
+        start_ids = {int(np.argmin([pl.distance(Point(*ctx.initial_feet[0, :2])) for pl in polys]))}
+    goal_ids = {i for i in range(len(polys)) if any(polys[i].distance(Point(*ctx.goal_feet[leg, :2])) <= box_r
+                                                  for leg in range(4))}
+    return start_ids, goal_ids
+
+
+def widest_step_m(ctx: ModelContext) -> tuple[float, str, str] | None:
+    """(m, from, to): the widest gap between surfaces that any route from the start to the goal crosses.
+
+    Over chains of usable surfaces (inset polygons) whose risers the robot climbs (as in
+    :func:`reach_checks`), the chain whose widest gap between consecutive surfaces is smallest
+    (a minimax path), and that gap with the ids of the surfaces on either side; None when the
+    start's surfaces reach the goal's without a gap (or no chain joins them).
+    """
+    from .model.swing import EDGE_CLEARANCE_M
+
+    usable = [s for s in ctx.surfaces if s.inset_vertices is not None]
+    if not usable:
+        return None
+    rob = ctx.problem.robot
+    lo, hi = np.asarray(rob.reach_lower_m), np.asarray(rob.reach_upper_m)
+    box_r = float(np.max(np.linalg.norm((hi - lo)[:, :2], axis=1)) / 2)
+    polys = [_poly(s) for s in usable]
+    z_lo = np.array([np.min(np.asarray(s.vertices)[:, 2]) for s in usable])
+    z_hi = np.array([np.max(np.asarray(s.vertices)[:, 2]) for s in usable])
+    z_reach = riser_reach_m(rob) - EDGE_CLEARANCE_M
+    start_ids, goal_ids = _route_ends(ctx, polys, box_r)
+    n = len(usable)
+    best = np.full(n, math.inf)  # smallest widest gap of a chain from the start to each surface
+    via: dict[int, tuple[int, float]] = {}
+    for i in start_ids:
+        best[i] = 0.0
+    todo = set(range(n))
+    while todo:
+        i = min(todo, key=lambda k: best[k])
+        if not math.isfinite(best[i]):
+            break
+        todo.discard(i)
+        for j in todo:
+            dz = max(0.0, max(z_lo[i], z_lo[j]) - min(z_hi[i], z_hi[j]))
+            if dz > z_reach + 1e-9:
+                continue
+            gap = float(polys[i].distance(polys[j]))
+            if max(best[i], gap) < best[j]:
+                best[j] = max(best[i], gap)
+                via[j] = (i, gap)
+    ends = [g for g in goal_ids if math.isfinite(best[g])]
+    if not ends:
+        return None
+    end = min(ends, key=lambda g: best[g])
+    if best[end] <= 1e-9:
+        return None
+    # walk back to the edge that sets the bottleneck
+    j = end
+    while j in via:
+        i, gap = via[j]
+        if gap >= best[end] - 1e-12:
+            return float(gap), usable[i].id, usable[j].id
+        j = i
+    return None
+
+
+def stride_m(ctx: ModelContext) -> float:
+    """Smallest x-extent (m) over the legs of the model's reach polytope through the nominal foot.
+
+    The span along the body's forward axis, at the nominal foot's height and lateral offset,
+    of the polytope the model constrains a stance foot to (:func:`planner.model.kinematics.
+    constraint_polytopes`: the fitted polytope less the shrink for the yaw and tilt deviation
+    bounds): how far a foot can move relative to the body between lift-off and touch-down.
+    """
+    from .model.kinematics import constraint_polytopes
+
+    spans = []
+    for a, b, _c in constraint_polytopes(ctx):
+        ax = a[:, 0]
+        fwd = float(np.min(b[ax > 1e-12] / ax[ax > 1e-12]))
+        back = float(np.min(b[ax < -1e-12] / -ax[ax < -1e-12]))
+        spans.append(fwd + back)
+    return float(min(spans))
 
 
 def _max_vertical_load_n(jac: np.ndarray, tau_max: np.ndarray, mu: float) -> tuple[float, int]:

@@ -118,8 +118,29 @@ def plan(problem: Problem) -> Plan:
 
     if needs_windows(problem, footsteps):
         return plan_long_course(problem, plan, t_start)
+    wide = _room_for_wide_steps(problem, footsteps)
+    if wide is not None and wide[1] == "route":
+        problem = wide[0]
+    result = _with_deviation_note(_plan_counts(problem, footsteps, t_start), problem, wide)
+    if (wide is not None and wide[1] == "fallback" and result.status == "infeasible"
+            and result.stats.get("milp_status") == "infeasible"):
+        # the default deviation bounds took the reach a step needs: once more with the small ones
+        retry = _with_deviation_note(_plan_counts(wide[0], footsteps, t_start), wide[0], wide)
+        if retry.status != "infeasible" or retry.stats.get("milp_status") != "infeasible":
+            return retry
+        result = replace(result, message=retry.message,
+                         stats={**result.stats, "deviation_retry": retry.stats.get("footstep_counts_tried",
+                                                                                   [footsteps]),
+                                "total_s": time.perf_counter() - t_start})
+    return result
+
+
+def _plan_counts(problem: Problem, footsteps: int, t_start: float) -> Plan:
+    """:func:`_plan_with` at ``footsteps``, then at more footsteps while the MILP proves there is no plan."""
     result = _plan_with(problem, footsteps, t_start)
     if problem.options.footsteps is not None:
+        if result.status == "infeasible" and result.stats.get("milp_status") == "infeasible":
+            result = replace(result, message=_infeasible_reason(problem, footsteps))
         return result
     tried = [footsteps]
     multiple = 4 if problem.gait in ("walk", "free") else 2
@@ -131,9 +152,69 @@ def plan(problem: Problem) -> Plan:
     if len(tried) > 1:
         result = replace(result, stats={**result.stats, "footstep_counts_tried": tried,
                                         "total_s": time.perf_counter() - t_start})
-        if result.status == "infeasible" and result.stats.get("milp_status") == "infeasible":
-            result = replace(result, message=_infeasible_reason(problem, tried[-1], tried))
+    if result.status == "infeasible" and result.stats.get("milp_status") == "infeasible":
+        result = replace(result, message=_infeasible_reason(problem, tried[-1], tried))
     return result
+
+
+# Deviation bounds for terrain whose steps need the whole reach (a wide gap): the yaw and tilt
+# deviations from the reference each shrink the reach polytopes (kinematics.deviation_shrink_m),
+# by about 7 cm a face for HyQ at the defaults, 2 cm at these
+WIDE_STEP_YAW_DEVIATION_RAD = 0.02
+WIDE_STEP_TILT_DEVIATION_RAD = 0.02
+
+
+def _room_for_wide_steps(problem: Problem, footsteps: int) -> tuple[Problem, str, dict[str, Any]] | None:
+    """(the problem with the small deviation bounds, "route" or "fallback", why), or None.
+
+    "route": the widest gap the route must cross (:func:`planner.diagnose.widest_step_m`) is
+    wider than a foot's stride relative to the body at the default bounds
+    (:func:`planner.diagnose.stride_m`): plan with the small bounds at once. "fallback": no such
+    gap, but should the MILP prove there is no plan, try the small bounds once more. None when
+    the problem sets its own deviation bounds (they are kept) or has a start state (a replan
+    keeps the bounds of the plan it continues).
+    """
+    from .problem import Options
+
+    o, d = problem.options, Options()
+    if problem.start_state is not None or (o.max_yaw_deviation_rad, o.max_tilt_deviation_rad) != (
+            d.max_yaw_deviation_rad, d.max_tilt_deviation_rad):
+        return None
+    tight = replace(problem, options=replace(o, max_yaw_deviation_rad=WIDE_STEP_YAW_DEVIATION_RAD,
+                                             max_tilt_deviation_rad=WIDE_STEP_TILT_DEVIATION_RAD))
+    probe = _probe(problem, footsteps)
+    widest = diagnose.widest_step_m(probe)
+    stride = diagnose.stride_m(probe)
+    why: dict[str, Any] = {"yaw_rad": WIDE_STEP_YAW_DEVIATION_RAD, "tilt_rad": WIDE_STEP_TILT_DEVIATION_RAD,
+                           "stride_default_m": round(stride, 4),
+                           "stride_m": round(diagnose.stride_m(_probe(tight, footsteps)), 4)}
+    if widest is not None and widest[0] > stride:
+        why.update(widest_step_m=round(widest[0], 4), between=[widest[1], widest[2]],
+                   reason=f"the route crosses a {widest[0]:.2f} m gap between {widest[1]!r} and {widest[2]!r}, "
+                          f"more than the {stride:.2f} m a foot moves relative to the body at the default "
+                          "deviation bounds")
+        return tight, "route", why
+    why["reason"] = "no plan with the default deviation bounds"
+    return tight, "fallback", why
+
+
+def _with_deviation_note(result: Plan, problem: Problem, wide: tuple[Problem, str, dict[str, Any]] | None) -> Plan:
+    """``result`` with ``stats.deviation_bounds`` when it was planned with the small deviation bounds."""
+    if wide is None or problem is not wide[0]:
+        return result
+    return replace(result, stats={**result.stats, "deviation_bounds": wide[2]})
+
+
+def _probe(problem: Problem, footsteps: int) -> ModelContext:
+    """A stage-1 model context with its setup (surfaces, stances, reference), no model built."""
+    o = problem.options
+    swing_s, shift_s, final_s = _durations(problem)
+    first, phase = first_slot(problem, swing_s, shift_s)
+    sched1 = build_schedule(problem.gait, footsteps,
+                            make_timing(swing_s, shift_s, final_s, o.dt, o.milp_swing_knots, first), phase=phase)
+    probe = ModelContext(problem=problem, schedule=sched1, stage="milp")
+    setup(probe)
+    return probe
 
 
 def _plan_with(problem: Problem, footsteps: int, t_start: float) -> Plan:
@@ -146,11 +227,9 @@ def _plan_with(problem: Problem, footsteps: int, t_start: float) -> Plan:
     swing_s, shift_s, final_s = _durations(problem)
     first, phase = first_slot(problem, swing_s, shift_s)
     fine = make_timing(swing_s, shift_s, final_s, o.dt, None, first)
-    sched1 = build_schedule(problem.gait, footsteps,
-                            make_timing(swing_s, shift_s, final_s, o.dt, o.milp_swing_knots, first), phase=phase)
     # pre-checks on a context without building the model
-    probe = ModelContext(problem=problem, schedule=sched1, stage="milp")
-    setup(probe)
+    probe = _probe(problem, footsteps)
+    sched1 = probe.schedule
     step, radius = reach_estimates(probe)
     msg = diagnose.reach_checks(probe, footsteps, step, radius)
     if msg:
@@ -240,7 +319,19 @@ def _milp_message(problem: Problem, milp_status: str, gap: float) -> str:
 
 
 def _infeasible_reason(problem: Problem, footsteps: int, tried: list[int] | None = None) -> str:
+    """Why the MILP has no plan: the limit a wide gap meets when there is one, else the families."""
     counts = f"{', '.join(str(n) for n in tried)} footsteps" if tried and len(tried) > 1 else f"{footsteps} footsteps"
+    probe = _probe(problem, footsteps)
+    widest = diagnose.widest_step_m(probe)
+    stride = diagnose.stride_m(probe)
+    o = problem.options
+    if widest is not None and widest[0] > stride:
+        return (f"no plan with {counts}: the route crosses a {100 * widest[0]:.0f} cm gap between {widest[1]!r} "
+                f"and {widest[2]!r} (between the surfaces' {100 * problem.terrain.surfaces[0].inset_m:.0f} cm "
+                f"insets), and a {problem.robot.name} foot moves at most {100 * stride:.0f} cm relative to the "
+                f"body between lift-off and touch-down (its reach polytope's span less the shrink for "
+                f"±{o.max_yaw_deviation_rad:g} rad of yaw and ±{o.max_tilt_deviation_rad:g} rad of tilt "
+                f"deviation); the body's travel during the {problem.gait} gait's swings does not make up the rest")
     return (f"no plan with {counts} satisfies the kinematic, friction and torque limits "
             f"on this terrain for {problem.robot.name} ({problem.gait} gait); try more footsteps, "
             "another gait, or check that consecutive surfaces are within one step")
@@ -260,7 +351,8 @@ def replan(previous: Plan, at_time_s: float, goal: Any = None, terrain: Any = No
         goal: new goal as (x, y) or (x, y, yaw) (default: the previous goal).
         terrain: a Terrain, file or bundled name (default: the terrain named in the plan).
         **options: :class:`planner.problem.Options` fields (``footsteps`` defaults to the
-            footsteps ``previous`` had left; ``dt`` and ``payload_kg`` to its own); ``robot``
+            footsteps ``previous`` had left; ``dt``, ``payload_kg`` and the deviation bounds of a
+            plan made with the small ones (``stats.deviation_bounds``) to its own); ``robot``
             overrides the robot named in the plan.
 
     The previous plan's remaining contact sequence and surfaces, shifted to the new start,
@@ -292,6 +384,10 @@ def replan(previous: Plan, at_time_s: float, goal: Any = None, terrain: Any = No
     options.setdefault("footsteps", default_steps)
     options.setdefault("dt", previous.dt)
     options.setdefault("payload_kg", previous.payload_kg)
+    bounds = previous.stats.get("deviation_bounds")
+    if isinstance(bounds, dict):  # a plan made with the small deviation bounds: its replans keep them
+        options.setdefault("max_yaw_deviation_rad", float(bounds["yaw_rad"]))
+        options.setdefault("max_tilt_deviation_rad", float(bounds["tilt_rad"]))
     goal_v = goal if goal is not None else previous.goal
     tr = previous.trajectory
     assert tr is not None
@@ -315,6 +411,9 @@ def replan(previous: Plan, at_time_s: float, goal: Any = None, terrain: Any = No
         problem = replace(base, reference=reference_from_trajectory(
             t, np.asarray(tr.com)[k_cut:], rpy[k_cut:, 2], terrain_ref.pitch_rad, terrain_ref.roll_rad))
     info: dict[str, Any] = {"replan_from_s": t_cut, "replan_previous_footsteps_left": len(remaining)}
+    if (isinstance(bounds, dict) and problem.options.max_yaw_deviation_rad == bounds["yaw_rad"]
+            and problem.options.max_tilt_deviation_rad == bounds["tilt_rad"]):
+        info["deviation_bounds"] = bounds  # kept by the replans of this replan too
     reason = _fixed_integer_replan_blocker(problem, previous, remaining)
     if reason is None:
         result = _replan_fixed(problem, previous, k_cut, remaining, t_start)

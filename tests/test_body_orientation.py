@@ -125,7 +125,7 @@ def test_riser_reach_is_the_polytope_chord_and_names_the_limit() -> None:
     too_high = round(riser_reach_m(go1) + 0.01, 2)
     p = plan(make_problem(terrain_from_dict(courses.stairs(too_high, 0.6, 2, robot="go1")), "go1"))
     assert p.status == "infeasible"
-    assert f"a {too_high * 100:.0f} cm riser is more than the {limit_cm:.0f} cm go1 climbs" in p.message
+    assert f"a {too_high * 100:.1f} cm riser is more than the {limit_cm:.1f} cm go1 climbs" in p.message
     assert p.stats["total_s"] < 2.0
 
 

@@ -8,6 +8,8 @@ everything else must plan.
 
 from __future__ import annotations
 
+import re
+
 import pytest
 from plan_checks import check_plan
 
@@ -17,29 +19,34 @@ from planner.robot import load_robot
 from planner.solve import plan
 from planner.terrain import bundled_terrains, load_terrain
 
-# (terrain, robot) -> why no plan exists. Reach from the URDF (the reach polytopes: vertical
-# chord through the nominal foot HyQ 0.33 m, Go1 0.22 m; step 0.50 m, 0.28 m). HyQ's 30 cm
-# risers are within that chord, but a front foot lifting off behind its hip has 0.04–0.07 m of
-# vertical room in the polytope: it cannot rise the riser's height plus a clearance straight
-# above its foothold, which the swing needs to clear the step's edge.
-# (terrain, robot, gait) -> the same, for one gait only
-OUT_OF_REACH_GAIT = {
-    ("stairs_20cm", "hyq", "trot"): "the MILP finds contacts, but stage 2 no motion with exact angular dynamics "
-                                    "for them (measured, not explained)",
-}
+# (terrain, robot) -> (why no plan exists, a pattern the answer's message must match: the limit, named
+# with its numbers). Reach from the URDF (the reach polytopes: vertical chord through the nominal foot
+# HyQ 0.33 m, Go1 0.22 m, less the swing's 3 cm clearance over the higher foothold).
 OUT_OF_REACH = {
-    ("stairs_30cm", "hyq"): "a foot cannot lift 0.33 m above its foothold behind the hip (lift-off reach)",
-    ("stairs_20cm", "go1"): "0.20 m risers plus the swing's 0.03 m clearance against 0.22 m of vertical reach",
-    ("stairs_30cm", "go1"): "0.30 m risers against 0.22 m of vertical reach",
-    ("gap_30cm", "go1"): "0.36 m between the insets, more than one Go1 step (0.28 m plus the body's travel)",
-    ("exp2_gap_and_step", "go1"): "0.26 m between the insets of the gap and a step up right after it",
+    ("stairs_30cm", "hyq"): ("0.30 m risers against 0.30 m of vertical reach less the clearance (29.6 cm)",
+                             r"a 30\.0 cm riser is more than the 29\.6 cm hyq climbs"),
+    ("stairs_20cm", "go1"): ("0.20 m risers against 0.22 m of vertical reach less the clearance (19.3 cm)",
+                             r"a 20\.0 cm riser is more than the 19\.3 cm go1 climbs"),
+    ("stairs_30cm", "go1"): ("0.30 m risers against 0.22 m of vertical reach",
+                             r"a 30\.0 cm riser is more than the 19\.3 cm go1 climbs"),
+    # walk: the MILP proves it (the 0.36 m between the insets against the 0.27 m a foot moves relative
+    # to the body at the small deviation bounds); trot: the pre-check (one step reaches 0.32 m)
+    ("gap_30cm", "go1"): ("0.36 m between the insets, more than one Go1 step",
+                          r"36 cm gap between 'near_floor' and 'far_floor'.*go1 foot moves at most \d+ cm"
+                          r"|'far_floor' is 0\.36 m away \(one step reaches 0\.\d+ m\)"),
 }
 
-# Long courses and routes that are not a straight line: today's single MILP cannot plan them; they are
-# planned in windows along the guide (issue 14 item 3), not yet. Their guide is checked instead.
+# (terrain, robot, gait) -> options: Go1's walk over exp2_gap_and_step (small deviation bounds for its
+# 26 cm gap) has no MIP start at the 40 footsteps the distance suggests, and HiGHS takes about 22 s of
+# its own search (30.2 s in all, the default 30 s limit, on the development machine): a slower
+# machine gets the time it needs
+SLOW_MILP = {("exp2_gap_and_step", "go1", "walk"): {"time_limit_s": 120.0}}
+
+# Long courses and routes that are not a straight line are planned in windows along the guide
+# (tests/test_long_course.py plans them); here their guide is checked.
 LONG_COURSES = {
-    "long_course": "long course: planned in windows along the guide, issue 14 item 3, not yet",
-    "detour": "long course: planned in windows along the guide, issue 14 item 3, not yet",
+    "long_course": "long course: planned in windows along the guide (tests/test_long_course.py)",
+    "detour": "a hole on the straight line: planned in windows along the guide (tests/test_long_course.py)",
 }
 
 CASES = [(t, r, g) for t in bundled_terrains() if t not in LONG_COURSES for r in ("hyq", "go1")
@@ -48,11 +55,11 @@ CASES = [(t, r, g) for t in bundled_terrains() if t not in LONG_COURSES for r in
 
 @pytest.mark.parametrize(("terrain", "robot", "gait"), CASES, ids=["-".join(c) for c in CASES])
 def test_bundled_terrain_plans(terrain: str, robot: str, gait: str) -> None:
-    p = plan(make_problem(terrain, robot, gait=gait))
-    why = OUT_OF_REACH.get((terrain, robot)) or OUT_OF_REACH_GAIT.get((terrain, robot, gait))
-    if why:
+    p = plan(make_problem(terrain, robot, gait=gait, **SLOW_MILP.get((terrain, robot, gait), {})))
+    if (terrain, robot) in OUT_OF_REACH:
+        why, pattern = OUT_OF_REACH[(terrain, robot)]
         assert p.status == "infeasible", f"expected no plan ({why}), got {p.status}"
-        assert len(p.message) > 20
+        assert re.search(pattern, p.message), p.message
         # no motion, or the stage-1 motion for inspection, which fails verification
         assert p.trajectory is None or (p.stats.get("stage") == "milp" and not p.verification.passed)
         return
@@ -67,7 +74,7 @@ def test_bundled_terrain_plans(terrain: str, robot: str, gait: str) -> None:
 
 @pytest.mark.parametrize("terrain", sorted(LONG_COURSES))
 def test_long_course_has_a_guide(terrain: str) -> None:
-    """Until windows along the guide plan them (issue 14 item 3), the guide must find a route on each."""
+    """The guide the windows follow finds a route on each."""
     t = load_terrain(terrain)
     assert t.task is not None and t.task.start is not None and t.task.goal is not None
     g = find_guide(t, t.task.robot or "hyq", t.task.start, t.task.goal)
