@@ -115,14 +115,16 @@ def test_swing_points_above_the_footholds_only_next_to_a_riser() -> None:
         m1 = build_model(pr, "milp", s1)
         milp = solve.solve_milp_stage(m1, pr)
         assert milp.fixed is not None, milp.status
-        s2 = build_schedule("walk", n, make_timing(sw, sh, fi, pr.options.dt, None, None), swing_matrix=milp.fixed.swing)
+        fine = make_timing(sw, sh, fi, pr.options.dt, None, None)
+        s2 = build_schedule("walk", n, fine, swing_matrix=milp.fixed.swing)
         m2 = build_model(pr, "conic", s2, milp.fixed)
         fh = np.vstack([m2.ctx.initial_feet, milp.fixed.footholds])
         for leg in range(4):
             sch = m2.ctx.schedule
             rows = np.nonzero(sch.target_foothold[leg] >= 0)[0]
-            prev = [int(sch.foothold_at[leg, k]) for k in rows if k == rows[0] or sch.target_foothold[leg, k - 1] < 0]
-            nxt = [int(sch.target_foothold[leg, k]) for k in rows if k == rows[0] or sch.target_foothold[leg, k - 1] < 0]
+            starts = [k for k in rows if k == rows[0] or sch.target_foothold[leg, k - 1] < 0]
+            prev = [int(sch.foothold_at[leg, k]) for k in starts]
+            nxt = [int(sch.target_foothold[leg, k]) for k in starts]
             lift, touch = _risers(m2.ctx, leg, prev, nxt)
             dz = fh[nxt, 2] - fh[prev, 2]
             if not riser:
