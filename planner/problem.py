@@ -80,7 +80,10 @@ class Options:
         max_yaw_step_rad: largest change of the yaw deviation per slot, rad.
         max_yaw_deviation_rad: largest deviation of the body yaw from the reference yaw
             (:mod:`planner.body_reference`), rad; the kinematic polytopes shrink by the
-            rotation it allows.
+            rotation it allows. With both deviation bounds at their defaults, a route whose
+            widest gap is more than a foot's stride at them is planned with 0.02 rad each
+            (:data:`planner.solve.WIDE_STEP_YAW_DEVIATION_RAD`, ``stats.deviation_bounds``),
+            and so is a problem the MILP proves has no plan at the defaults.
         max_tilt_deviation_rad: largest deviation of the body roll and pitch from the
             reference (conic stage), rad: the body may sway about the reference so that
             its angular momentum is that of its own rotation; the polytopes shrink by

@@ -180,6 +180,8 @@ def _room_for_wide_steps(problem: Problem, footsteps: int) -> tuple[Problem, str
     if problem.start_state is not None or (o.max_yaw_deviation_rad, o.max_tilt_deviation_rad) != (
             d.max_yaw_deviation_rad, d.max_tilt_deviation_rad):
         return None
+    if diagnose.start_stance(problem):  # (the plan says why at once)
+        return None
     tight = replace(problem, options=replace(o, max_yaw_deviation_rad=WIDE_STEP_YAW_DEVIATION_RAD,
                                              max_tilt_deviation_rad=WIDE_STEP_TILT_DEVIATION_RAD))
     probe = _probe(problem, footsteps)

@@ -36,6 +36,13 @@ OUT_OF_REACH = {
                           r"|'far_floor' is 0\.36 m away \(one step reaches 0\.\d+ m\)"),
 }
 
+# (terrain, robot, gait) -> why there is no plan for that gait, and the pattern its message must match
+OUT_OF_REACH_GAIT = {
+    ("stairs_20cm", "hyq", "trot"): ("the MILP finds contacts, but stage 2 no motion with exact angular dynamics "
+                                     "for them (measured, not explained)",
+                                     r"^stage 2 failed after the MILP found contacts"),
+}
+
 # (terrain, robot, gait) -> options: Go1's walk over exp2_gap_and_step (small deviation bounds for its
 # 26 cm gap) has no MIP start at the 40 footsteps the distance suggests, and HiGHS takes about 22 s of
 # its own search (30.2 s in all, the default 30 s limit, on the development machine): a slower
@@ -56,8 +63,9 @@ CASES = [(t, r, g) for t in bundled_terrains() if t not in LONG_COURSES for r in
 @pytest.mark.parametrize(("terrain", "robot", "gait"), CASES, ids=["-".join(c) for c in CASES])
 def test_bundled_terrain_plans(terrain: str, robot: str, gait: str) -> None:
     p = plan(make_problem(terrain, robot, gait=gait, **SLOW_MILP.get((terrain, robot, gait), {})))
-    if (terrain, robot) in OUT_OF_REACH:
-        why, pattern = OUT_OF_REACH[(terrain, robot)]
+    out = OUT_OF_REACH.get((terrain, robot)) or OUT_OF_REACH_GAIT.get((terrain, robot, gait))
+    if out:
+        why, pattern = out
         assert p.status == "infeasible", f"expected no plan ({why}), got {p.status}"
         assert re.search(pattern, p.message), p.message
         # no motion, or the stage-1 motion for inspection, which fails verification

@@ -48,7 +48,8 @@ def test_no_widest_step_on_one_floor_and_the_smallest_on_stairs() -> None:
 
 def test_stride_grows_with_smaller_deviation_bounds() -> None:
     t = courses.gap(0.3, "hyq", "walk")
-    wide = diagnose.stride_m(solve._probe(_problem(t, "hyq", "walk"), 24))
+    wide = diagnose.stride_m(solve._probe(_problem(t, "hyq", "walk", max_yaw_deviation_rad=0.1,
+                                                   max_tilt_deviation_rad=0.05), 24))
     tight = diagnose.stride_m(solve._probe(_problem(t, "hyq", "walk", max_yaw_deviation_rad=0.02,
                                                     max_tilt_deviation_rad=0.02), 24))
     assert 0.25 < wide < tight < 0.6
@@ -106,7 +107,7 @@ def test_own_deviation_bounds_are_kept_and_the_gap_named() -> None:
 
 
 def test_swing_points_above_the_footholds_only_next_to_a_riser() -> None:
-    """The conic stage asks for the straight lift-off / touch-down points only where a riser is."""
+    """The conic stage leaves out the straight lift-off / touch-down points only for steps across a hole."""
     for terrain, riser in ((courses.gap(0.2, "hyq", "walk"), False), (courses.stairs(0.1, 0.4, 2), True)):
         pr = _problem(terrain, "hyq", "walk")
         n = solve.choose_footsteps(pr)
@@ -119,6 +120,7 @@ def test_swing_points_above_the_footholds_only_next_to_a_riser() -> None:
         s2 = build_schedule("walk", n, fine, swing_matrix=milp.fixed.swing)
         m2 = build_model(pr, "conic", s2, milp.fixed)
         fh = np.vstack([m2.ctx.initial_feet, milp.fixed.footholds])
+        crossed = False
         for leg in range(4):
             sch = m2.ctx.schedule
             rows = np.nonzero(sch.target_foothold[leg] >= 0)[0]
@@ -127,11 +129,12 @@ def test_swing_points_above_the_footholds_only_next_to_a_riser() -> None:
             nxt = [int(sch.target_foothold[leg, k]) for k in starts]
             lift, touch = _risers(m2.ctx, leg, prev, nxt)
             dz = fh[nxt, 2] - fh[prev, 2]
+            xy0, xy1 = fh[prev, 0], fh[nxt, 0]
+            across = (np.minimum(xy0, xy1) < 0.70) & (np.maximum(xy0, xy1) > 0.90)  # over the gap
             if not riser:
-                assert not lift.any() and not touch.any()
-            else:
-                # a step up has its riser next to the lift-off foothold, none next to the touch-down
-                # one (the line to it never rises above it); a step along one tread has none
-                assert np.array_equal(lift, dz > 0.01)
-                assert not touch.any()
-        assert riser is False or lift.any()
+                # a step across the gap needs neither; a step on one floor keeps both
+                assert np.array_equal(lift, ~across) and np.array_equal(touch, ~across)
+            else:  # solid ground all the way: every step keeps them
+                assert lift.all() and touch.all() and (dz > 0.01).any()
+            crossed = crossed or bool(across.any())
+        assert riser or crossed  # the gap case did step across it

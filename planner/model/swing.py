@@ -81,7 +81,7 @@ def add_swing(ctx: ModelContext) -> None:
         # foothold plus a clearance: the swing clears a riser between them without cutting its edge
         # (on a grid with at least three knots per swing: with fewer, the first and last swing
         # knots are the same instant and these points would bound the whole step at once)
-        # Only where a riser stands next to the foothold: over a gap or level ground the foot may
+        # Not for a step across a hole with no riser next to the foothold: over a gap the foot may
         # move on as it rises (the extractor draws such an arc), and a foot at the rear (front) of
         # its reach at lift-off (touch-down) is not asked to reach a point above it as well.
         if sch.timing.swing_knots >= 3:
@@ -104,14 +104,16 @@ RISER_TOLERANCE_M = 0.01  # terrain this much above a foothold between it and th
 
 
 def _risers(ctx: ModelContext, leg: int, prev: list[int], nxt: list[int]) -> tuple[np.ndarray, np.ndarray]:
-    """((S,) bool, (S,) bool): is there a riser next to the lift-off (touch-down) foothold of each swing?
+    """((S,) bool, (S,) bool): does each swing need its straight lift-off (touch-down) points?
 
-    A riser next to the lift-off foothold: the terrain on the straight line to the touch-down
-    foothold, or that foothold itself, is more than :data:`RISER_TOLERANCE_M` above it (and the
-    same the other way round). The footholds are the numbers the stage knows: the MILP's in the
-    conic stage (on the same surfaces as the stage's own; a foot in the air at a state's start
-    counts from where it is). In the MILP every swing counts as one (its grid has no lift-off
-    knots for these points anyway).
+    Only a step across a hole (the straight line between the footholds passes over no surface)
+    without a riser next to the lift-off foothold (the terrain on that line, or the touch-down
+    foothold, more than :data:`RISER_TOLERANCE_M` above it; the same the other way round) goes
+    without them: over a gap there is no edge to clear. Steps over solid ground keep them
+    (measured: without them a level walk's first step settles back a few centimetres). The
+    footholds are the numbers the stage knows: the MILP's in the conic stage (on the same
+    surfaces as the stage's own; a foot in the air at a state's start counts from where it is).
+    In the MILP every swing keeps them (its grid has no lift-off knots for these points anyway).
     """
     n = len(prev)
     fixed = ctx.fixed
@@ -127,8 +129,9 @@ def _risers(ctx: ModelContext, leg: int, prev: list[int], nxt: list[int]) -> tup
         xy = (1 - s)[:, None] * p0[i, None, :2] + s[:, None] * p1[i, None, :2]
         h = ctx.problem.terrain.heights_at(xy)
         top = float(np.nanmax(h)) if np.any(np.isfinite(h)) else -math.inf
-        lift[i] = max(top, p1[i, 2]) > p0[i, 2] + RISER_TOLERANCE_M
-        touch[i] = max(top, p0[i, 2]) > p1[i, 2] + RISER_TOLERANCE_M
+        hole = bool(np.any(~np.isfinite(h)))
+        lift[i] = not hole or max(top, p1[i, 2]) > p0[i, 2] + RISER_TOLERANCE_M
+        touch[i] = not hole or max(top, p0[i, 2]) > p1[i, 2] + RISER_TOLERANCE_M
     return lift, touch
 
 
