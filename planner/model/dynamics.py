@@ -32,13 +32,14 @@ sqrt(g·h) of the nominal CoM height h.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import cvxpy as cp
 import numpy as np
 
 from ..body_reference import angular_velocity, difference_matrix
+from . import costs, torque
 from . import friction as friction_module
-from . import torque
 from .context import GRAVITY, ModelContext, abs_le, block_map, flat, in_frames
 
 HYQ_COM_HEIGHT_M = 0.527  # the authors' CoM height, the reference for scaling
@@ -269,14 +270,15 @@ CLARABEL_SETTINGS: dict[str, object] = {"iterative_refinement_enable": False, "t
 
 def polish_forces(ctx: ModelContext, feet: list[np.ndarray], com: np.ndarray, acc: np.ndarray,
                   normals: np.ndarray, friction: np.ndarray,
-                  orientation: dict[str, np.ndarray], sway: bool = True) -> dict[str, np.ndarray] | None:
+                  orientation: dict[str, np.ndarray], sway: bool = True) -> dict[str, Any] | None:
     """Forces and angular momentum for a fixed motion, with exact angular dynamics.
 
     With the feet p_l and the CoM r fixed (the last SCP iterate), k̇ = Σ (p_l − r) × λ_l is
     linear in the forces, so one conic solve gives forces whose angular dynamics hold to the
     solver's precision: Σ λ = m (r̈ − g), λ in the exact friction cones with the margin α,
     the approximate torque limits, k(0) = k(T) = 0 and |k| bounded. Costs as in the conic
-    stage restricted to these variables (force magnitude, angular momentum, −α).
+    stage restricted to these variables (force magnitude, angular momentum, −α; the same
+    :func:`planner.model.costs.conic_cost_terms` as the model).
 
     Args:
         feet: per leg (K,3) foot positions (m); com, acc: (K,3) CoM position (m) and acceleration (m/s²).
@@ -290,7 +292,9 @@ def polish_forces(ctx: ModelContext, feet: list[np.ndarray], com: np.ndarray, ac
         sway: re-solve the body sway (False: keep the iterate's; cheaper, enough with three
             or more feet down).
 
-    Returns None when the fixed motion admits no such forces (the SCP iterate is kept then).
+    Returns forces (4,K,3), margin (K,), ang and rate (K,3), tilt (K,2) when re-solved, and
+    ``cost``: the polish's cost terms (:meth:`planner.model.costs.ConicCost.values`); None
+    when the fixed motion admits no such forces (the SCP iterate is kept then).
     """
     sch = ctx.schedule
     k = sch.n_knots
@@ -347,11 +351,11 @@ def polish_forces(ctx: ModelContext, feet: list[np.ndarray], com: np.ndarray, ac
                        & np.isclose(friction[leg, rows], mu)]
             fr = f[use]
             cons.append(friction_module.tangential_norm(fr, n) <= mu * (fr @ n - margin[use]))
-    mg = m * 9.81
-    objective = (w.force / mg * sum(cp.sum_squares(f) for f in forces)
-                 + w.angular_momentum * cp.sum_squares(ang - body_momentum)
-                 - w.margin * cp.sum(margin) - w.min_margin * cp.min(margin))
-    prob = cp.Problem(cp.Minimize(objective), cons)
+    # the conic stage's cost (planner.model.costs.conic_cost_terms) restricted to the polish's
+    # variables: the acceleration and goal terms depend on the fixed motion only (constants here,
+    # left out) and the exact angular dynamics need no slack
+    cost = costs.conic_cost_terms(w, m, forces=forces, angular_error=ang - body_momentum, margin=margin)
+    prob = cp.Problem(cp.Minimize(cost.total()), cons)
     try:
         prob.solve(solver="CLARABEL", ignore_dpp=True, **CLARABEL_SETTINGS)  # no parameters: skip the DPP analysis
     except cp.error.SolverError:
@@ -359,8 +363,9 @@ def polish_forces(ctx: ModelContext, feet: list[np.ndarray], com: np.ndarray, ac
     if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
         return None
     rate_v = exact_rate(feet, com, [np.asarray(f.value) for f in forces])
-    out = {"forces": np.stack([np.asarray(f.value) for f in forces]), "margin": np.asarray(margin.value),
-           "ang": np.asarray(ang.value), "rate": rate_v}
+    out: dict[str, Any] = {"forces": np.stack([np.asarray(f.value) for f in forces]),
+                           "margin": np.asarray(margin.value), "ang": np.asarray(ang.value), "rate": rate_v,
+                           "cost": cost.values()}
     if tilt is not None:
         out["tilt"] = np.asarray(tilt.value)
     return out
