@@ -219,8 +219,12 @@ def _probe(problem: Problem, footsteps: int) -> ModelContext:
     return probe
 
 
-def _plan_with(problem: Problem, footsteps: int, t_start: float) -> Plan:
-    """:func:`plan` with a given number of footsteps (``t_start``: perf_counter of the call)."""
+def _plan_with(problem: Problem, footsteps: int, t_start: float,
+               seed_surfaces: dict[int, list[str]] | None = None) -> Plan:
+    """:func:`plan` with a given number of footsteps (``t_start``: perf_counter of the call).
+
+    ``seed_surfaces``: leg -> surface ids of its coming footsteps, the MILP's MIP start (a replan).
+    """
     o = problem.options
     stats: dict[str, Any] = {"footsteps": footsteps}
     msg = diagnose.start_stance(problem) or diagnose.torque_capacity(problem)
@@ -249,7 +253,7 @@ def _plan_with(problem: Problem, footsteps: int, t_start: float) -> Plan:
             return _empty_plan(problem, "infeasible", "some footstep has no surface within reach: the terrain "
                                "has a gap or height change the robot cannot step across", footsteps, stats, t_start)
         nb, nc, ncons = count(m1.problem)
-        milp = solve_milp_stage(m1, problem)
+        milp = solve_milp_stage(m1, problem, seed_surfaces)
         stats["build_s"] = stats.get("build_s", 0.0) + m1.build_s  # summed over the attempts
         stats["milp_s"] = stats.get("milp_s", 0.0) + milp.seconds
         stats.update(milp.profile)
@@ -423,7 +427,9 @@ def replan(previous: Plan, at_time_s: float, goal: Any = None, terrain: Any = No
             return replace(result, stats={**result.stats, **info, "replan_path": "fixed_integers",
                                           "total_s": time.perf_counter() - t_start})
         reason = f"the previous contacts, shifted, give no verified plan: {result.message}"
-    result = _plan_with(problem, int(problem.options.footsteps or default_steps), t_start)
+    # the MILP's start from the previous contacts, each leg's surfaces in order
+    seed: dict[int, list[str]] = {leg: [s.surface for s in remaining if s.leg == name] for leg, name in enumerate(LEGS)}
+    result = _plan_with(problem, int(problem.options.footsteps or default_steps), t_start, seed)
     return replace(result, stats={**result.stats, **info, "replan_path": "milp", "replan_reason": reason,
                                   "total_s": time.perf_counter() - t_start})
 

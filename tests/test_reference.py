@@ -4,7 +4,8 @@ The MISOCP relaxes the angular dynamics (McCormick) and keeps everything else
 of the model, so the two-stage plan is feasible for it and SCIP's optimum can
 never be above the plan's objective (up to SCIP's relative gap). A planner bug
 that produced an infeasible plan, or a cost evaluated differently in the two
-places, breaks this inequality.
+places, breaks this inequality (both are written by one definition,
+``planner.model.costs.conic_cost_terms``; ``tests/test_conic_cost.py`` checks that).
 """
 
 from __future__ import annotations

@@ -92,6 +92,43 @@ def test_replan_runs_the_milp_when_the_contacts_cannot_be_reused(trot):
     assert new.status in ("optimal", "feasible") and new.verification.passed, new.message
     _assert_starts_at(new, state_at(trot, 1.0)[0])
     assert len([s for s in new.footsteps if s.touchdown > 1e-9]) == left + 2
+    # the MILP started from the previous contacts: every one still to come seeded a foothold
+    assert new.stats["milp_seeded_footsteps"] == left
+
+
+def test_the_replan_milp_start_rounds_to_the_previous_surfaces():
+    """The MIP start takes a seeded foothold's surface whatever the relaxation says (if a candidate)."""
+    from planner.model.assemble import build_model
+    from planner.model.gait import build_schedule, make_timing
+    from planner.model.rounding import mip_start, seed_from_steps
+    from planner.solve import _durations
+
+    pr = make_problem("exp3_stones", "hyq", gait="walk", footsteps=8)
+    sw, sh, fi = _durations(pr)
+    m = build_model(pr, "milp", build_schedule("walk", 8, make_timing(sw, sh, fi, pr.options.dt, 1, None)))
+    ctx = m.ctx
+    cand = ctx.extra["candidates"]
+    # each leg's second footstep (foothold variables in schedule order: walk LF, RH, RF, LH)
+    # seeded with a candidate other than the one the relaxation's point is nearest to
+    ids = [s.id for s in ctx.surfaces]
+    per_leg = {}
+    for leg in range(4):
+        var = [int(ctx.schedule.after[j + 1, leg]) - 4 for j in range(ctx.schedule.n_slots)
+               if ctx.schedule.swing_const[j, leg] > 0.5]
+        first, second = var[0], var[1]
+        per_leg[leg] = [ids[cand[first][0]], ids[cand[second][-1]] if leg else "no_such_surface"]
+    seed = seed_from_steps(ctx, per_leg)
+    assert len(seed) == 7  # two per leg; the unknown id seeds nothing
+    far = np.full(ctx.foothold_var.shape, 1e3)  # a relaxation far from every surface
+
+    def value(var):
+        return far if var is ctx.foothold_var else np.zeros(var.shape)
+
+    h = mip_start(ctx, seed)(value)[ctx.region_choice]
+    for i, r in seed.items():
+        assert h[i, r] == 1.0 and h[i].sum() == 1.0
+    unseeded = mip_start(ctx)(value)[ctx.region_choice]
+    assert any(unseeded[i, r] == 0.0 for i, r in seed.items())  # the seed changed the rounding
 
 
 def test_a_walk_replanned_in_the_middle_of_a_swing():

@@ -22,14 +22,25 @@ from .gait import fixed_gait_matrix
 from .regions import _xy_distance
 
 
-def mip_start(ctx: ModelContext) -> Callable[[Callable[[cp.Variable], np.ndarray]], dict[cp.Variable, np.ndarray]]:
-    """The rounding callback for ``planner.highs_milp.solve_milp`` of this model."""
+def mip_start(ctx: ModelContext, seed: dict[int, int] | None = None,
+              ) -> Callable[[Callable[[cp.Variable], np.ndarray]], dict[cp.Variable, np.ndarray]]:
+    """The rounding callback for ``planner.highs_milp.solve_milp`` of this model.
+
+    ``seed``: variable foothold index -> surface index (into ``ctx.surfaces``) to round that
+    foothold to whatever the relaxation says, when the surface is among its candidates (a
+    replan's previous contacts, :func:`seed_from_steps`).
+    """
+    seeded = {i: r for i, r in (seed or {}).items() if r in ctx.extra["candidates"][i]}
+
     def rounding(value: Callable[[cp.Variable], np.ndarray]) -> dict[cp.Variable, np.ndarray]:
         out: dict[cp.Variable, np.ndarray] = {}
         if ctx.region_choice is not None:
             f = value(ctx.foothold_var)
             h = np.zeros(ctx.region_choice.shape)
             for i, cand in enumerate(ctx.extra["candidates"]):
+                if i in seeded:
+                    h[i, seeded[i]] = 1.0
+                    continue
                 def dist(r: int, p: np.ndarray = f[i]) -> float:
                     s = ctx.surfaces[r]  # candidates always have an inset polygon
                     return _xy_distance(s, p[:2]) + abs(float(s.normal @ p) - s.offset)
@@ -63,3 +74,24 @@ def mip_start(ctx: ModelContext) -> Callable[[Callable[[cp.Variable], np.ndarray
     rounding.fixed_before = (  # type: ignore[attr-defined]
         {ctx.swing: fixed_gait_matrix("walk", ctx.schedule.n_slots)} if ctx.is_free() else {})
     return rounding
+
+
+def seed_from_steps(ctx: ModelContext, surfaces_per_leg: dict[int, list[str]]) -> dict[int, int]:
+    """{variable foothold index: surface index} for a fixed gait from each leg's next surfaces, in order.
+
+    ``surfaces_per_leg``: leg -> the surface ids of its coming footsteps (a previous plan's,
+    shifted to this plan's start); a leg's footholds take them in turn, slot by slot, until
+    its list runs out. Ids not in ``ctx.surfaces`` are skipped (no seed for that foothold).
+    """
+    sch = ctx.schedule
+    index = {s.id: i for i, s in enumerate(ctx.surfaces)}
+    queue = {leg: list(ids) for leg, ids in surfaces_per_leg.items()}
+    out: dict[int, int] = {}
+    swing = np.asarray(sch.swing_const, float)
+    for j in range(sch.n_slots):
+        for leg in range(4):
+            if swing[j, leg] > 0.5 and queue.get(leg):
+                sid = queue[leg].pop(0)
+                if sid in index:
+                    out[int(sch.after[j + 1, leg]) - 4] = index[sid]
+    return out

@@ -17,7 +17,7 @@ import numpy as np
 from ..highs_milp import solve_milp
 from ..model.assemble import Model
 from ..model.context import Fixed, ModelContext
-from ..model.rounding import mip_start
+from ..model.rounding import mip_start, seed_from_steps
 from ..problem import Problem
 
 
@@ -47,14 +47,22 @@ class MilpStage:
         return self.fixed is not None
 
 
-def solve_milp_stage(model: Model, problem: Problem) -> MilpStage:
-    """Solve the stage-1 model ``model`` with the options of ``problem``."""
+def solve_milp_stage(model: Model, problem: Problem, seed_surfaces: dict[int, list[str]] | None = None) -> MilpStage:
+    """Solve the stage-1 model ``model`` with the options of ``problem``.
+
+    ``seed_surfaces``: leg -> surface ids of its coming footsteps (a replan's previous contacts,
+    shifted): the MIP start rounds those footholds to them (:func:`planner.model.rounding.
+    seed_from_steps`); ``profile["milp_seeded_footsteps"]`` counts them.
+    """
     o = problem.options
+    seed = seed_from_steps(model.ctx, seed_surfaces) if seed_surfaces and not model.ctx.is_free() else None
     res = solve_milp(model.problem, time_limit_s=float(o.time_limit_s), mip_rel_gap=float(o.mip_gap),
-                     mip_abs_gap=float(o.mip_abs_gap), rounding=mip_start(model.ctx),
+                     mip_abs_gap=float(o.mip_abs_gap), rounding=mip_start(model.ctx, seed),
                      improve_limit_s=o.milp_improve_s)
     profile = {"milp_compile_s": res.compile_s, "milp_start_s": res.start_s, "milp_solve_s": res.solve_s,
                "milp_nodes": res.nodes, "objective_mip_start": res.start_objective}
+    if seed is not None:
+        profile["milp_seeded_footsteps"] = len(seed)
     has_plan = res.status in ("optimal", "improve_limit", "timeout_with_plan")
     return MilpStage(status=res.status, objective=res.objective, mip_gap=res.mip_gap,
                      seconds=res.compile_s + res.start_s + res.solve_s, profile=profile,
