@@ -63,18 +63,23 @@ centres and random points).
 Reach polytope (``reach_polytopes``, one :class:`ReachPolytope` per leg). A
 tighter inner model of the same set, in the same frame (foot relative to the
 nominal CoM, base axes): ``{p : A p <= b}`` with the 26 face normals of the
-axes, the edge diagonals and the corner diagonals (unit rows), as SL1M uses
-reachable-set polytopes. Built as follows:
+axes, the edge diagonals and the corner diagonals, and the 4 steep x-z
+directions ``(+-1, 0, +-2)/sqrt(5)`` (unit rows), as SL1M uses reachable-set
+polytopes. Built as follows:
 
 1. the same joint-limit margin (2 %) and FK grid as the box;
-2. a larger working region around the nominal foot: x within +-0.6 h, y within
+2. a larger working region around the nominal foot: x within +-0.9 h, y within
    +-0.35 h, z from nominal - 0.35 h to nominal + 0.6 h, intersected with the
    box's separation rules (own side of the sagittal plane, front/hind split
    gap); each offset ``b_i`` starts at the smaller of the support functions of
    the FK grid and of that region along ``A_i``;
 3. each face is pulled in to where the ray from the nominal foot along its
    normal leaves the IK-reachable set (7 bisections), but not inside the reach
-   box (``b_i >=`` the box's support);
+   box (``b_i >=`` the box's support) nor inside the stride: the segment along
+   base x through the nominal foot out to 95 % of where the rays along -x and
+   +x leave the IK-reachable set (so the reach along x at the nominal height,
+   what a long step or a gap needs, is not cut by the diagonal faces; the
+   steep x-z faces taper the polytope around the segment's ends);
 4. shrunk toward the nominal foot until every vertex, and then also every edge
    mid-point, face centroid, the mid-points between the nominal foot and each
    vertex and face centroid, and the vertex mean, pass IK within the margin
@@ -83,9 +88,10 @@ reachable-set polytopes. Built as follows:
    factor that brings the point to the farthest passing point on its way to
    the nominal foot (at most halfway). Faces already at the box's support stay
    there while the point lies on another face that can move; only then may
-   they go inside the box, first down to the box's axis chords through the
-   nominal foot (so the polytope is at least as large as the box along each
-   axis through the nominal foot), then to ``0.01 h`` from the nominal foot;
+   they go inside the box and the stride, first down to the box's axis chords
+   through the nominal foot and the stride (so the polytope is at least as
+   large as the box along each axis through the nominal foot), then to
+   ``0.01 h`` from the nominal foot;
 5. faces that are not facets (fewer than three vertices) are dropped; vertices
    come from ``scipy.spatial.HalfspaceIntersection`` around the nominal foot.
 
@@ -175,7 +181,7 @@ _SHRINK_FACTOR = 0.9
 _REACH_IK_TOL_M = 1e-4
 _MIN_BOX_WIDTH_FRAC = 0.01
 # Reach-polytope construction (fractions of h): a larger working region than the box's.
-_POLY_WORK_HALF_X_FRAC = 0.60
+_POLY_WORK_HALF_X_FRAC = 0.90
 _POLY_WORK_HALF_Y_FRAC = 0.35
 _POLY_WORK_DOWN_FRAC = 0.35
 _POLY_WORK_UP_FRAC = 0.60
@@ -183,6 +189,7 @@ _POLY_MIN_SHRINK = 0.5  # a failing point moves its faces at most halfway to the
 _POLY_MAX_ITER = 200
 _POLY_RAY_BISECTIONS = 7
 _POLY_SHRINK_STEPS = (0.97, 0.93, 0.87, 0.8, 0.7, 0.6)
+_POLY_STRIDE_FRAC = 0.95  # of the IK ray along +-x through the nominal foot: kept by every face
 
 _REVOLUTE_SHORTNAMES = {
     "JointModelRX",
@@ -648,8 +655,13 @@ def _batch_ik(
 
 
 def _polytope_normals() -> np.ndarray:
-    """The 26 unit directions of the axes, the edge diagonals and the corner diagonals."""
-    dirs = np.array([d for d in product((-1, 0, 1), repeat=3) if any(d)], dtype=float)
+    """The 26 unit directions of the axes, the edge diagonals and the corner diagonals, and
+    the 4 steep x-z directions ``(+-1, 0, +-2)/sqrt(5)`` (the stride's tapered ends)."""
+    dirs = np.array(
+        [d for d in product((-1, 0, 1), repeat=3) if any(d)]
+        + [(sx, 0, 2 * sz) for sx in (-1, 1) for sz in (-1, 1)],
+        dtype=float,
+    )
     return dirs / np.linalg.norm(dirs, axis=1)[:, None]
 
 
@@ -1308,6 +1320,13 @@ def _reach_polytope(
             last_floor,
         ]
     )  # (level, face)
+    # The stride: the faces along +-x keep a fraction of the ray's IK extent through the
+    # nominal foot as their first floor (the other faces taper around it).
+    stride = [int(np.argmax(sign * A[:, 0])) for sign in (1.0, -1.0)]
+    stride_pts = np.array(
+        [p0 + sign * _POLY_STRIDE_FRAC * (b[k] - centre[k]) * A[k] for sign, k in zip((1, 1), stride)]
+    )
+    floors[:2] = np.maximum(floors[:2], (stride_pts @ A.T).max(axis=0))
     level = np.zeros(len(b), dtype=int)
     b = np.maximum(b, floors[0])
 
