@@ -11,17 +11,19 @@ nominal foot, the linear constraint is
 
     A_l (R_ref,kᵀ (p_l − r_k) − Rz~(δψ_k) c_l) ≤ b_l − A_l c_l − s_l,
 
-where Rz~ uses the chords. The true base-frame foot is
-``c_l + Rz(−δψ)(y)`` for the constrained ``y``; the shrink
-``s_l = ‖A_xy‖·(2ρ_l sin(D/2) + √2·ε·‖c_l,xy‖)`` (ρ_l the polytope's largest
-horizontal distance from ``c_l``, D the deviation bound, ε the chord error
-bound) keeps that point inside ``P_l`` for every deviation in range. The
-constraint holds at every stance knot (not only at the transition), because
-the verifier runs IK at every knot. In the conic stage the body may also roll
-and pitch by a small deviation d = (δφ, δθ) about the reference
+where Rz~ uses the chords. In the conic stage the body may also roll and
+pitch by a small deviation d = (δφ, δθ) about the reference
 (``max_tilt_deviation_rad``), linearized about the nominal foot: the term
-``− d × c_l`` joins the left-hand side, and the shrink grows by the
-linearization error ``D_t·ρ3_l + D_ψ·D_t·‖c_l‖``.
+``− d × c_l`` joins the left-hand side. The true base-frame foot is
+``c_l + Tᵀ Rz(δψ)ᵀ y`` plus the chord and linearization errors for the
+constrained ``y``; the shrink ``s_l`` (one value per face,
+:func:`polytope_shrinks_m`) keeps that point inside ``P_l`` for every yaw
+deviation up to D and roll and pitch deviations up to D_t: a face feels a
+rotation through the polytope's extent across it (a face along x feels the yaw
+through the y extent and the pitch through the z extent), bounded over the
+vertices of the shrunk polytope, plus the second-order and chord-error terms.
+The constraint holds at every stance knot (not only at the transition),
+because the verifier runs IK at every knot.
 
 Eq. 15, generalized to the current support: the CoM's horizontal position stays
 in a small box around the centroid of the stance feet (all four in the shift
@@ -61,7 +63,10 @@ def heading_xy(rows, yaw: np.ndarray):  # type: ignore[no-untyped-def]
 
 def deviation_shrink_m(ctx: ModelContext, radius_m: np.ndarray | float, centre_xy_m: np.ndarray | float,
                        radius3_m: np.ndarray | float = 0.0, centre_m: np.ndarray | float = 0.0) -> np.ndarray:
-    """How far (m) the constrained point can be from where the model puts it.
+    """How far (m) the constrained point can be from where the model puts it: one radius for every face.
+
+    The uniform bound (the per-face :func:`polytope_shrinks_m` replaced it in
+    :func:`constraint_polytopes`; :func:`early_relief_m` still reads ``rho``/``rho3`` in this form).
 
     A point at horizontal ``radius_m`` from the pivot moves under any yaw deviation; the chord
     error acts on a lever ``centre_xy_m`` (the nominal foot from the CoM); the roll/pitch
@@ -76,6 +81,90 @@ def deviation_shrink_m(ctx: ModelContext, radius_m: np.ndarray | float, centre_x
             + dt * np.asarray(radius3_m) + d * dt * np.asarray(centre_m))
 
 
+def face_shrinks_m(a: np.ndarray, vertices: np.ndarray, c: np.ndarray, yaw_rad: float, tilt_rad: float,
+                   chord_error: float) -> np.ndarray:
+    """(m,) per-face shrink (m) that keeps eq. 12 exact for every deviation in range.
+
+    The constraint ``A y ≤ b − A c − s`` holds on ``y = R_refᵀ(p − r) − Rz~(δψ) c − d × c``;
+    the true base-frame foot is ``q = Tᵀ Rzᵀ (y + Rz c + e + d × c)`` with ``T = Ry(δθ) Rx(δφ)``,
+    ``|δψ| ≤ yaw_rad``, ``|δφ|, |δθ| ≤ tilt_rad`` and ``e`` the chords' error (horizontal,
+    ``|e| ≤ √2·chord_error·‖c_xy‖``). Then ``a_i·(q − c) − a_i·y`` is at most ``s_i``:
+
+    * ``((Rz T − I) a_i)·y`` to first order ``δ·((e_x, e_y, e_z) × a_i)·y``: the largest over
+      the vertices of ``P − c`` (y lies in it) of ``D_t|(e_x × a_i)·w| + D_t|(e_y × a_i)·w| +
+      D_ψ|(e_z × a_i)·w|``; the rest of the product of the three rotations is at most
+      ``(eˢ − 1 − s)·|w|`` with ``s = D_ψ + 2 D_t`` (the scalar series bounds the matrix one);
+    * ``(Tᵀ − I + [d]×) c + (Tᵀ Rzᵀ − I)(d × c)``: at most ``(e^{2D_t} − 1 − 2D_t)·|c| +
+      (eˢ − 1)·√2 D_t·|c|``;
+    * ``a_i·Tᵀ Rzᵀ e``: at most ``min(1, ‖a_i,xy‖ + e^{2D_t} − 1)·|e|``.
+
+    Per face rather than one radius for all: a face along x only feels the yaw through the
+    polytope's y extent and the pitch through its z extent (not through its x extent).
+    """
+    a = np.asarray(a, float)
+    w = np.asarray(vertices, float) - np.asarray(c, float)
+    eye = np.eye(3)
+    lever = [np.cross(eye[j], a) for j in range(3)]  # (m,3): e_j × a_i
+    first = np.max(tilt_rad * np.abs(w @ lever[0].T) + tilt_rad * np.abs(w @ lever[1].T)
+                   + yaw_rad * np.abs(w @ lever[2].T), axis=0)
+    s = yaw_rad + 2 * tilt_rad
+    c_norm = float(np.linalg.norm(c))
+    rest = ((math.expm1(s) - s) * float(np.max(np.linalg.norm(w, axis=1)))
+            + (math.expm1(2 * tilt_rad) - 2 * tilt_rad) * c_norm
+            + math.expm1(s) * math.sqrt(2) * tilt_rad * c_norm)
+    chord = (np.minimum(1.0, np.linalg.norm(a[:, :2], axis=1) + math.expm1(2 * tilt_rad))
+             * math.sqrt(2) * chord_error * float(np.linalg.norm(np.asarray(c, float)[:2])))
+    return first + rest + chord  # type: ignore[no-any-return]
+
+
+def polytope_shrinks_m(a: np.ndarray, b: np.ndarray, vertices: np.ndarray, c: np.ndarray, yaw_rad: float,
+                       tilt_rad: float, chord_error: float, rounds: int = 4) -> np.ndarray:
+    """(m,) per-face shrink of ``{p : a p ≤ b}`` (``vertices`` its vertices) about the nominal foot ``c``.
+
+    See :func:`face_shrinks_m`.
+
+    :func:`face_shrinks_m` needs the vertices of a set holding every constrained ``y``: the
+    raw polytope's (less c) always do, but y only ranges over the shrunk polytope
+    ``{a y ≤ b − a c − s}``. Any ``s`` with ``s ≥ face_shrinks_m(vertices of the shrunk
+    polytope)`` is therefore exact; starting from the raw polytope's bound, a few rounds
+    try smaller shrinks and keep one only when it passes that check.
+    """
+    from scipy.spatial import HalfspaceIntersection
+
+    a = np.asarray(a, float)
+    c = np.asarray(c, float)
+    base = np.asarray(b, float) - a @ c
+
+    def bound(s: np.ndarray) -> np.ndarray | None:
+        try:
+            verts = HalfspaceIntersection(np.column_stack([a, -(base - s)]), np.zeros(3)).intersections
+        except Exception:  # qhull failed (degenerate or empty): no check
+            return None
+        if not np.all(np.isfinite(verts)):
+            return None
+        return face_shrinks_m(a, verts + c, c, yaw_rad, tilt_rad, chord_error)
+
+    valid = face_shrinks_m(a, vertices, c, yaw_rad, tilt_rad, chord_error)
+    if np.any(valid >= base):  # no room: the caller reports it
+        return valid  # type: ignore[no-any-return]
+    for _ in range(rounds):
+        cand = bound(valid)
+        if cand is None:
+            break
+        for blend in (0.0, 0.25, 0.5, 0.75):
+            s = cand + blend * (valid - cand)
+            check = bound(s)
+            if check is not None and np.all(check <= s):
+                break
+        else:
+            break
+        if np.allclose(s, valid, rtol=0.0, atol=1e-6):
+            valid = s
+            break
+        valid = s
+    return valid  # type: ignore[no-any-return]
+
+
 def constraint_polytopes(ctx: ModelContext) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """Per leg (A (m,3), b' (m,), c (3,)): eq. 12 as ``A y ≤ b'`` on ``y = R_refᵀ(p − r) − Rz~(δψ) c``."""
     cached = ctx.extra.get("constraint_polytopes")
@@ -88,8 +177,9 @@ def constraint_polytopes(ctx: ModelContext) -> list[tuple[np.ndarray, np.ndarray
         a = np.asarray(poly.A, float)
         rho = float(np.max(np.linalg.norm(np.asarray(poly.vertices)[:, :2] - c[:2], axis=1)))
         rho3 = float(np.max(np.linalg.norm(np.asarray(poly.vertices) - c, axis=1)))
-        shrink = (np.linalg.norm(a[:, :2], axis=1) * deviation_shrink_m(ctx, rho, float(np.linalg.norm(c[:2])))
-                  + deviation_shrink_m(ctx, 0.0, 0.0, rho3, float(np.linalg.norm(c))))
+        lo, hi = deviation_range(ctx)
+        shrink = polytope_shrinks_m(a, np.asarray(poly.b, float), np.asarray(poly.vertices), c, max(abs(lo), abs(hi)),
+                                    float(ctx.problem.options.max_tilt_deviation_rad), max_chord_error(ctx))
         b = np.asarray(poly.b, float) - a @ c - shrink
         ctx.extra.setdefault("polytope_shrink", {})[leg] = (shrink, rho, rho3)
         if np.any(b <= 0.002):

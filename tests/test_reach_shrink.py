@@ -1,0 +1,99 @@
+"""The per-face deviation shrink of eq. 12 (kinematics.face_shrinks_m) holds for sampled deviations.
+
+For every point y of the shrunk constraint polytope ``{A y ≤ b − A c − s}`` and every yaw
+deviation |δψ| ≤ D, roll and pitch deviations |δφ|, |δθ| ≤ D_t and chord error e (horizontal,
+|e| ≤ √2 ε |c_xy|), the true base-frame foot ``q = Tᵀ Rzᵀ (y + Rz c + e + d × c)`` (the model's
+``y = R_refᵀ(p − r) − Rz~ c − d × c`` solved for the foot) lies in the raw reach polytope.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+from scipy.spatial import HalfspaceIntersection
+
+from planner.body_reference import rotation_zyx
+from planner.model.kinematics import face_shrinks_m, polytope_shrinks_m
+from planner.robot import LEGS, load_robot
+
+CHORD_ERROR = 0.002
+BOUNDS = [(0.02, 0.02), (0.1, 0.05), (0.2, 0.0), (0.0, 0.1)]
+
+
+def _samples(d: float, dt: float, rng: np.random.Generator) -> np.ndarray:
+    """(n,3) (δψ, δθ, δφ): every corner, edge and face centre of the box, and random ones."""
+    grid = np.array(list(itertools.product((-1, 0, 1), repeat=3)), float)
+    rand = rng.uniform(-1, 1, (60, 3))
+    return np.vstack([grid, rand]) * np.array([d, dt, dt])
+
+
+def _worst_violation(robot, i: int, d: float, dt: float, factor: float = 1.0) -> float:  # type: ignore[no-untyped-def]
+    poly, c = robot.reach_polytopes[i], np.asarray(robot.nominal_feet_m[i], float)
+    a, b = np.asarray(poly.A), np.asarray(poly.b)
+    s = factor * polytope_shrinks_m(a, b, poly.vertices, c, d, dt, CHORD_ERROR)
+    b_rel = b - a @ c - s
+    assert np.all(b_rel > 0)
+    verts = HalfspaceIntersection(np.column_stack([a, -b_rel]), np.zeros(3)).intersections
+    rng = np.random.default_rng(7 + i)
+    ys = np.vstack([verts, rng.dirichlet(np.full(len(verts), 0.3), 40) @ verts])
+    e_len = math.sqrt(2) * CHORD_ERROR * float(np.linalg.norm(c[:2]))
+    angles = np.linspace(0, 2 * math.pi, 8, endpoint=False)
+    errs = np.vstack([np.zeros(2), e_len * np.column_stack([np.cos(angles), np.sin(angles)])])
+    worst = -math.inf
+    for psi, theta, phi in _samples(d, dt, rng):
+        rz = rotation_zyx(np.array([psi]), np.zeros(1), np.zeros(1))[0]
+        t = rotation_zyx(np.zeros(1), np.array([theta]), np.array([phi]))[0]
+        dxc = np.cross(np.array([phi, theta, 0.0]), c)
+        for e in errs:
+            w = ys + rz @ c + np.array([e[0], e[1], 0.0]) + dxc  # (n,3) R_refᵀ(p − r)
+            q = w @ rz @ t  # rows: Tᵀ Rzᵀ w
+            worst = max(worst, float(np.max(q @ a.T - b)))
+    return worst
+
+
+@pytest.mark.parametrize("name", ["hyq", "go1"])
+@pytest.mark.parametrize(("d", "dt"), BOUNDS)
+def test_shrunk_polytope_stays_inside_under_deviations(name: str, d: float, dt: float) -> None:
+    robot = load_robot(name)
+    for i, leg in enumerate(LEGS):
+        assert _worst_violation(robot, i, d, dt) <= 1e-12, (name, leg, d, dt)
+
+
+@pytest.mark.parametrize("name", ["hyq", "go1"])
+def test_sampling_discriminates(name: str) -> None:
+    """Without the shrink, or with 40 % of it, some sampled deviation takes a foot outside."""
+    robot = load_robot(name)
+    for d, dt in [(0.1, 0.05), (0.02, 0.02)]:
+        assert _worst_violation(robot, 0, d, dt, factor=0.0) > 1e-3
+        assert _worst_violation(robot, 0, d, dt, factor=0.4) > 0.0
+
+
+@pytest.mark.parametrize("name", ["hyq", "go1"])
+def test_tightened_shrink_is_its_own_certificate(name: str) -> None:
+    """The tightened shrink s is at least the bound over the shrunk polytope's own vertices,
+    and no larger than the bound over the raw polytope's (the always-valid start)."""
+    robot = load_robot(name)
+    for i in range(4):
+        poly, c = robot.reach_polytopes[i], np.asarray(robot.nominal_feet_m[i], float)
+        a, b = np.asarray(poly.A), np.asarray(poly.b)
+        for d, dt in BOUNDS:
+            s = polytope_shrinks_m(a, b, poly.vertices, c, d, dt, CHORD_ERROR)
+            raw = face_shrinks_m(a, poly.vertices, c, d, dt, CHORD_ERROR)
+            assert np.all(s <= raw + 1e-15)
+            verts = HalfspaceIntersection(np.column_stack([a, -(b - a @ c - s)]), np.zeros(3)).intersections
+            assert np.all(face_shrinks_m(a, verts + c, c, d, dt, CHORD_ERROR) <= s + 1e-12)
+
+
+def test_x_faces_shrink_less_than_the_uniform_radius() -> None:
+    """The faces along x feel the yaw through the y extent only: less than 2ρ sin(D/2) + D_t ρ3."""
+    robot = load_robot("hyq")
+    poly, c = robot.reach_polytopes[0], np.asarray(robot.nominal_feet_m[0], float)
+    d, dt = 0.02, 0.02
+    s = face_shrinks_m(poly.A, poly.vertices, c, d, dt, 0.0)
+    rho = float(np.max(np.linalg.norm(poly.vertices[:, :2] - c[:2], axis=1)))
+    rho3 = float(np.max(np.linalg.norm(poly.vertices - c, axis=1)))
+    for k in (int(np.argmax(poly.A[:, 0])), int(np.argmin(poly.A[:, 0]))):
+        assert s[k] < 0.75 * (2 * rho * math.sin(d / 2) + dt * rho3)
