@@ -95,10 +95,10 @@ polytopes. Built as follows:
 5. faces that are not facets (fewer than three vertices) are dropped; vertices
    come from ``scipy.spatial.HalfspaceIntersection`` around the nominal foot.
 
-Go1's polytopes hold the whole box; HyQ's cut two box corners by about 11 mm
-(the upper ones nearest the body centre, where the box touches the edge of the
-reachable set: keeping them pins two diagonal faces there and costs about 7 cm
-of the level riser).
+Both robots' polytopes hold the whole box (HyQ's pass within 1 mm of two of its corners).
+The stride along x at the nominal height: HyQ 0.72 m (0.50 m without the
+stride floor and the steep faces), Go1 0.38 m (0.28 m; its front and hind
+polytopes meet the front/hind split gap).
 
 A leg whose nominal foot and FK grid are the mirror image (about the base's
 x = 0 and/or y = 0 plane) of a leg already built gets that leg's polytope

@@ -16,7 +16,7 @@ import pytest
 from scipy.spatial import HalfspaceIntersection
 
 from planner.body_reference import rotation_zyx
-from planner.model.kinematics import face_shrinks_m, polytope_shrinks_m
+from planner.model.kinematics import face_shrinks_m, polytope_shrinks_m, shrink_excess_m
 from planner.robot import LEGS, load_robot
 
 CHORD_ERROR = 0.002
@@ -64,17 +64,17 @@ def test_shrunk_polytope_stays_inside_under_deviations(name: str, d: float, dt: 
 
 @pytest.mark.parametrize("name", ["hyq", "go1"])
 def test_sampling_discriminates(name: str) -> None:
-    """Without the shrink, or with 40 % of it, some sampled deviation takes a foot outside."""
+    """Without the shrink, or with 60 % of it, some sampled deviation takes a foot outside."""
     robot = load_robot(name)
     for d, dt in [(0.1, 0.05), (0.02, 0.02)]:
         assert _worst_violation(robot, 0, d, dt, factor=0.0) > 1e-3
-        assert _worst_violation(robot, 0, d, dt, factor=0.4) > 0.0
+        assert _worst_violation(robot, 0, d, dt, factor=0.6) > 0.0
 
 
 @pytest.mark.parametrize("name", ["hyq", "go1"])
 def test_tightened_shrink_is_its_own_certificate(name: str) -> None:
-    """The tightened shrink s is at least the bound over the shrunk polytope's own vertices,
-    and no larger than the bound over the raw polytope's (the always-valid start)."""
+    """The tightened shrink passes its own check (no face's excess above 0) and is no larger
+    than the bound over the raw polytope's vertices (the always-exact start)."""
     robot = load_robot(name)
     for i in range(4):
         poly, c = robot.reach_polytopes[i], np.asarray(robot.nominal_feet_m[i], float)
@@ -83,8 +83,9 @@ def test_tightened_shrink_is_its_own_certificate(name: str) -> None:
             s = polytope_shrinks_m(a, b, poly.vertices, c, d, dt, CHORD_ERROR)
             raw = face_shrinks_m(a, poly.vertices, c, d, dt, CHORD_ERROR)
             assert np.all(s <= raw + 1e-15)
-            verts = HalfspaceIntersection(np.column_stack([a, -(b - a @ c - s)]), np.zeros(3)).intersections
-            assert np.all(face_shrinks_m(a, verts + c, c, d, dt, CHORD_ERROR) <= s + 1e-12)
+            excess = shrink_excess_m(a, b, c, s, d, dt, CHORD_ERROR)
+            assert excess is not None and np.all(excess <= 0.0)
+            assert np.all(shrink_excess_m(a, b, c, raw, d, dt, CHORD_ERROR) <= 0.0)
 
 
 def test_x_faces_shrink_less_than_the_uniform_radius() -> None:

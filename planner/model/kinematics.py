@@ -81,87 +81,107 @@ def deviation_shrink_m(ctx: ModelContext, radius_m: np.ndarray | float, centre_x
             + dt * np.asarray(radius3_m) + d * dt * np.asarray(centre_m))
 
 
-def face_shrinks_m(a: np.ndarray, vertices: np.ndarray, c: np.ndarray, yaw_rad: float, tilt_rad: float,
-                   chord_error: float) -> np.ndarray:
-    """(m,) per-face shrink (m) that keeps eq. 12 exact for every deviation in range.
+def displacement_bounds_m(a: np.ndarray, points: np.ndarray, c: np.ndarray, yaw_rad: float, tilt_rad: float,
+                          chord_error: float) -> np.ndarray:
+    """(n, m) bound on how far past face ``a_i`` the true foot lies beyond the model's, for y = points[v].
 
     The constraint ``A y ≤ b − A c − s`` holds on ``y = R_refᵀ(p − r) − Rz~(δψ) c − d × c``;
     the true base-frame foot is ``q = Tᵀ Rzᵀ (y + Rz c + e + d × c)`` with ``T = Ry(δθ) Rx(δφ)``,
     ``|δψ| ≤ yaw_rad``, ``|δφ|, |δθ| ≤ tilt_rad`` and ``e`` the chords' error (horizontal,
-    ``|e| ≤ √2·chord_error·‖c_xy‖``). Then ``a_i·(q − c) − a_i·y`` is at most ``s_i``:
+    ``|e| ≤ √2·chord_error·‖c_xy‖``). Entry (v, i) bounds ``a_i·(q − c) − a_i·y`` over every
+    such deviation, for ``y = points[v]`` (relative to the nominal foot ``c``):
 
-    * ``((Rz T − I) a_i)·y`` to first order ``δ·((e_x, e_y, e_z) × a_i)·y``: the largest over
-      the vertices of ``P − c`` (y lies in it) of ``D_t|(e_x × a_i)·w| + D_t|(e_y × a_i)·w| +
-      D_ψ|(e_z × a_i)·w|``; the rest of the product of the three rotations is at most
-      ``(eˢ − 1 − s)·|w|`` with ``s = D_ψ + 2 D_t`` (the scalar series bounds the matrix one);
+    * ``((Rz T − I) a_i)·y``: to first order ``D_t|(e_x × a_i)·y| + D_t|(e_y × a_i)·y| +
+      D_ψ|(e_z × a_i)·y|`` (linear in the deviation: its largest at a corner of the box); the
+      rest of the product of the three rotations is at most ``(eˢ − 1 − s)·|y|`` with
+      ``s = D_ψ + 2 D_t`` (the scalar exponential series bounds the matrix one);
     * ``(Tᵀ − I + [d]×) c + (Tᵀ Rzᵀ − I)(d × c)``: at most ``(e^{2D_t} − 1 − 2D_t)·|c| +
       (eˢ − 1)·√2 D_t·|c|``;
     * ``a_i·Tᵀ Rzᵀ e``: at most ``min(1, ‖a_i,xy‖ + e^{2D_t} − 1)·|e|``.
 
-    Per face rather than one radius for all: a face along x only feels the yaw through the
-    polytope's y extent and the pitch through its z extent (not through its x extent).
+    The bound is convex in y, so over a polytope it is largest at a vertex.
     """
     a = np.asarray(a, float)
-    w = np.asarray(vertices, float) - np.asarray(c, float)
+    w = np.asarray(points, float)
+    c = np.asarray(c, float)
     eye = np.eye(3)
     lever = [np.cross(eye[j], a) for j in range(3)]  # (m,3): e_j × a_i
-    first = np.max(tilt_rad * np.abs(w @ lever[0].T) + tilt_rad * np.abs(w @ lever[1].T)
-                   + yaw_rad * np.abs(w @ lever[2].T), axis=0)
+    first = (tilt_rad * np.abs(w @ lever[0].T) + tilt_rad * np.abs(w @ lever[1].T)
+             + yaw_rad * np.abs(w @ lever[2].T))
     s = yaw_rad + 2 * tilt_rad
     c_norm = float(np.linalg.norm(c))
-    rest = ((math.expm1(s) - s) * float(np.max(np.linalg.norm(w, axis=1)))
-            + (math.expm1(2 * tilt_rad) - 2 * tilt_rad) * c_norm
-            + math.expm1(s) * math.sqrt(2) * tilt_rad * c_norm)
-    chord = (np.minimum(1.0, np.linalg.norm(a[:, :2], axis=1) + math.expm1(2 * tilt_rad))
-             * math.sqrt(2) * chord_error * float(np.linalg.norm(np.asarray(c, float)[:2])))
-    return first + rest + chord  # type: ignore[no-any-return]
+    rest = (math.expm1(s) - s) * np.linalg.norm(w, axis=1)
+    const = ((math.expm1(2 * tilt_rad) - 2 * tilt_rad) * c_norm + math.expm1(s) * math.sqrt(2) * tilt_rad * c_norm
+             + np.minimum(1.0, np.linalg.norm(a[:, :2], axis=1) + math.expm1(2 * tilt_rad))
+             * math.sqrt(2) * chord_error * float(np.linalg.norm(c[:2])))
+    return first + rest[:, None] + const[None, :]  # type: ignore[no-any-return]
 
 
-def polytope_shrinks_m(a: np.ndarray, b: np.ndarray, vertices: np.ndarray, c: np.ndarray, yaw_rad: float,
-                       tilt_rad: float, chord_error: float, rounds: int = 4) -> np.ndarray:
-    """(m,) per-face shrink of ``{p : a p ≤ b}`` (``vertices`` its vertices) about the nominal foot ``c``.
+def face_shrinks_m(a: np.ndarray, vertices: np.ndarray, c: np.ndarray, yaw_rad: float, tilt_rad: float,
+                   chord_error: float) -> np.ndarray:
+    """(m,) per-face shrink (m) that keeps eq. 12 exact for every deviation in range.
 
-    See :func:`face_shrinks_m`.
+    The largest :func:`displacement_bounds_m` over the raw polytope's ``vertices`` (every
+    constrained y lies in the raw polytope less c). Per face rather than one radius for all: a
+    face along x only feels the yaw through the polytope's y extent and the pitch through its
+    z extent (not through its x extent).
+    """
+    w = np.asarray(vertices, float) - np.asarray(c, float)
+    return displacement_bounds_m(a, w, c, yaw_rad, tilt_rad, chord_error).max(axis=0)  # type: ignore[no-any-return]
 
-    :func:`face_shrinks_m` needs the vertices of a set holding every constrained ``y``: the
-    raw polytope's (less c) always do, but y only ranges over the shrunk polytope
-    ``{a y ≤ b − a c − s}``. Any ``s`` with ``s ≥ face_shrinks_m(vertices of the shrunk
-    polytope)`` is therefore exact; starting from the raw polytope's bound, a few rounds
-    try smaller shrinks and keep one only when it passes that check.
+
+def shrink_excess_m(a: np.ndarray, b: np.ndarray, c: np.ndarray, shrink: np.ndarray, yaw_rad: float,
+                    tilt_rad: float, chord_error: float) -> np.ndarray | None:
+    """(m,) how far past each face of ``{p : a p ≤ b}`` the true foot can get, shrink ``s`` applied.
+
+    Face i's largest ``a_i·y + displacement_bounds_m(y)_i`` over the vertices of the shrunk
+    polytope ``{a y ≤ b − a c − s}``, minus ``b_i − a_i c``: the shrink is exact when every
+    entry is ≤ 0 (the bound is convex in y, so its largest over the polytope is at a vertex).
+    None when the shrunk polytope's vertices cannot be computed.
     """
     from scipy.spatial import HalfspaceIntersection
 
     a = np.asarray(a, float)
-    c = np.asarray(c, float)
-    base = np.asarray(b, float) - a @ c
+    base = np.asarray(b, float) - a @ np.asarray(c, float)
+    rel = base - np.asarray(shrink, float)
+    if np.any(rel <= 0):
+        return None
+    try:
+        verts = HalfspaceIntersection(np.column_stack([a, -rel]), np.zeros(3)).intersections
+    except Exception:  # qhull failed (degenerate input)
+        return None
+    if not np.all(np.isfinite(verts)):
+        return None
+    reach = verts @ a.T + displacement_bounds_m(a, verts, c, yaw_rad, tilt_rad, chord_error)
+    return reach.max(axis=0) - base  # type: ignore[no-any-return]
 
-    def bound(s: np.ndarray) -> np.ndarray | None:
-        try:
-            verts = HalfspaceIntersection(np.column_stack([a, -(base - s)]), np.zeros(3)).intersections
-        except Exception:  # qhull failed (degenerate or empty): no check
-            return None
-        if not np.all(np.isfinite(verts)):
-            return None
-        return face_shrinks_m(a, verts + c, c, yaw_rad, tilt_rad, chord_error)
 
+def polytope_shrinks_m(a: np.ndarray, b: np.ndarray, vertices: np.ndarray, c: np.ndarray, yaw_rad: float,
+                       tilt_rad: float, chord_error: float, rounds: int = 10) -> np.ndarray:
+    """(m,) per-face shrink of ``{p : a p ≤ b}`` (``vertices`` its vertices) about the nominal foot ``c``.
+
+    Starts from :func:`face_shrinks_m` (exact: a point of the shrunk polytope clears face i by
+    ``s_i``, and moves by at most ``s_i``), then relaxes each face by what
+    :func:`shrink_excess_m` says it has to spare (a point that moves a lot toward face i may
+    be far from it), keeping a smaller shrink only when its own excess is ≤ 0 everywhere.
+    """
     valid = face_shrinks_m(a, vertices, c, yaw_rad, tilt_rad, chord_error)
-    if np.any(valid >= base):  # no room: the caller reports it
-        return valid  # type: ignore[no-any-return]
     for _ in range(rounds):
-        cand = bound(valid)
-        if cand is None:
+        excess = shrink_excess_m(a, b, c, valid, yaw_rad, tilt_rad, chord_error)
+        if excess is None:
             break
+        cand = np.maximum(valid + excess, 0.0)
         for blend in (0.0, 0.25, 0.5, 0.75):
             s = cand + blend * (valid - cand)
-            check = bound(s)
-            if check is not None and np.all(check <= s):
+            check = shrink_excess_m(a, b, c, s, yaw_rad, tilt_rad, chord_error)
+            if check is not None and np.all(check <= 0.0):
                 break
         else:
             break
-        if np.allclose(s, valid, rtol=0.0, atol=1e-6):
-            valid = s
-            break
+        done = bool(np.allclose(s, valid, rtol=0.0, atol=1e-6))
         valid = s
+        if done:
+            break
     return valid  # type: ignore[no-any-return]
 
 
