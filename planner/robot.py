@@ -1294,19 +1294,26 @@ def _reach_polytope(
     # face is pulled in to where the ray from the nominal foot along its normal
     # leaves the IK-reachable set (bisection).
     outer = np.minimum((kin.seed_p[leg] @ A.T).max(axis=0), box_support(work_lo, work_hi))
-    b = outer.copy()
-    for i, n in enumerate(A):
-        t_ok, t_bad = 0.0, float(outer[i] - centre[i])
+
+    def ray_extent(n: np.ndarray, t_bad: float) -> float | None:
+        """How far the ray p0 + t n stays IK-reachable (bisection), None if to t_bad."""
+        t_ok = 0.0
         last_q[0] = kin.q_leg_nominal[leg]
         if t_bad <= 0 or passes(p0 + t_bad * n):
-            continue
+            return None
         for _ in range(_POLY_RAY_BISECTIONS):
             t = 0.5 * (t_ok + t_bad)
             if passes(p0 + t * n, warm=True):
                 t_ok = t
             else:
                 t_bad = t
-        b[i] = centre[i] + t_ok
+        return t_ok
+
+    b = outer.copy()
+    for i, n in enumerate(A):
+        t_ray = ray_extent(n, float(outer[i] - centre[i]))
+        if t_ray is not None:
+            b[i] = centre[i] + t_ray
     # Floors: first the whole reach box, then (if a face must go further in) only
     # the box's axis chords through the nominal foot, then near the nominal foot.
     axis_pts = np.array(
@@ -1320,12 +1327,16 @@ def _reach_polytope(
             last_floor,
         ]
     )  # (level, face)
-    # The stride: the faces along +-x keep a fraction of the ray's IK extent through the
-    # nominal foot as their first floor (the other faces taper around it).
-    stride = [int(np.argmax(sign * A[:, 0])) for sign in (1.0, -1.0)]
-    stride_pts = np.array(
-        [p0 + sign * _POLY_STRIDE_FRAC * (b[k] - centre[k]) * A[k] for sign, k in zip((1, 1), stride)]
-    )
+    # The stride: every face keeps the segment along base x through the nominal foot out to
+    # a fraction of the rays' IK extent (the faces taper around its ends).
+    ex = np.array([1.0, 0.0, 0.0])
+    ends = []
+    for sign in (1.0, -1.0):
+        t_out = min(float((sign * kin.seed_p[leg][:, 0]).max() - sign * p0[0]),
+                    float(sign * ((work_hi if sign > 0 else work_lo)[0] - p0[0])))
+        t_ray = ray_extent(sign * ex, t_out)
+        ends.append(p0 + sign * _POLY_STRIDE_FRAC * (t_out if t_ray is None else t_ray) * ex)
+    stride_pts = np.array(ends)
     floors[:2] = np.maximum(floors[:2], (stride_pts @ A.T).max(axis=0))
     level = np.zeros(len(b), dtype=int)
     b = np.maximum(b, floors[0])

@@ -88,13 +88,28 @@ def test_tightened_shrink_is_its_own_certificate(name: str) -> None:
             assert np.all(shrink_excess_m(a, b, c, raw, d, dt, CHORD_ERROR) <= 0.0)
 
 
-def test_x_faces_shrink_less_than_the_uniform_radius() -> None:
-    """The faces along x feel the yaw through the y extent only: less than 2ρ sin(D/2) + D_t ρ3."""
-    robot = load_robot("hyq")
-    poly, c = robot.reach_polytopes[0], np.asarray(robot.nominal_feet_m[0], float)
+def _x_chord(a: np.ndarray, rel: np.ndarray) -> float:
+    """Length of the chord along x through y = 0 of {a y <= rel}."""
+    r = a[:, 0]
+    return float(np.min(rel[r > 1e-9] / r[r > 1e-9]) + np.min(rel[r < -1e-9] / -r[r < -1e-9]))
+
+
+@pytest.mark.parametrize(("name", "need"), [("hyq", 0.60), ("go1", 0.36)])
+def test_model_stride_covers_the_gap(name: str, need: float) -> None:
+    """With 0.02 rad deviation bounds the constraint polytope (what the MILP sees) still spans
+    a 50 cm (HyQ) / 30 cm (Go1) gap plus the 3 cm insets along x through the nominal foot, and
+    the per-face shrink keeps at least as much of it as the uniform radius 2ρ sin(D/2) + D_t ρ3
+    (ρ, ρ3 the polytope's largest horizontal and 3-D distances from the nominal foot)."""
+    robot = load_robot(name)
     d, dt = 0.02, 0.02
-    s = face_shrinks_m(poly.A, poly.vertices, c, d, dt, 0.0)
-    rho = float(np.max(np.linalg.norm(poly.vertices[:, :2] - c[:2], axis=1)))
-    rho3 = float(np.max(np.linalg.norm(poly.vertices - c, axis=1)))
-    for k in (int(np.argmax(poly.A[:, 0])), int(np.argmin(poly.A[:, 0]))):
-        assert s[k] < 0.75 * (2 * rho * math.sin(d / 2) + dt * rho3)
+    for i, leg in enumerate(LEGS):
+        poly, c = robot.reach_polytopes[i], np.asarray(robot.nominal_feet_m[i], float)
+        a, b = np.asarray(poly.A), np.asarray(poly.b)
+        base = b - a @ c
+        s = polytope_shrinks_m(a, b, poly.vertices, c, d, dt, CHORD_ERROR)
+        rho = float(np.max(np.linalg.norm(poly.vertices[:, :2] - c[:2], axis=1)))
+        rho3 = float(np.max(np.linalg.norm(poly.vertices - c, axis=1)))
+        uniform = (np.linalg.norm(a[:, :2], axis=1) * (2 * rho * math.sin(d / 2)
+                   + math.sqrt(2) * CHORD_ERROR * float(np.linalg.norm(c[:2]))) + dt * rho3)
+        assert _x_chord(a, base - s) >= need, (name, leg, _x_chord(a, base - s))
+        assert _x_chord(a, base - s) >= _x_chord(a, base - uniform), (name, leg)
