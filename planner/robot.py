@@ -63,18 +63,23 @@ centres and random points).
 Reach polytope (``reach_polytopes``, one :class:`ReachPolytope` per leg). A
 tighter inner model of the same set, in the same frame (foot relative to the
 nominal CoM, base axes): ``{p : A p <= b}`` with the 26 face normals of the
-axes, the edge diagonals and the corner diagonals (unit rows), as SL1M uses
-reachable-set polytopes. Built as follows:
+axes, the edge diagonals and the corner diagonals, and the 4 steep x-z
+directions ``(+-1, 0, +-2)/sqrt(5)`` (unit rows), as SL1M uses reachable-set
+polytopes. Built as follows:
 
 1. the same joint-limit margin (2 %) and FK grid as the box;
-2. a larger working region around the nominal foot: x within +-0.6 h, y within
+2. a larger working region around the nominal foot: x within +-0.9 h, y within
    +-0.35 h, z from nominal - 0.35 h to nominal + 0.6 h, intersected with the
    box's separation rules (own side of the sagittal plane, front/hind split
    gap); each offset ``b_i`` starts at the smaller of the support functions of
    the FK grid and of that region along ``A_i``;
 3. each face is pulled in to where the ray from the nominal foot along its
    normal leaves the IK-reachable set (7 bisections), but not inside the reach
-   box (``b_i >=`` the box's support);
+   box (``b_i >=`` the box's support) nor inside the stride: the segment along
+   base x through the nominal foot out to 95 % of where the rays along -x and
+   +x leave the IK-reachable set (so the reach along x at the nominal height,
+   what a long step or a gap needs, is not cut by the diagonal faces; the
+   steep x-z faces taper the polytope around the segment's ends);
 4. shrunk toward the nominal foot until every vertex, and then also every edge
    mid-point, face centroid, the mid-points between the nominal foot and each
    vertex and face centroid, and the vertex mean, pass IK within the margin
@@ -83,16 +88,17 @@ reachable-set polytopes. Built as follows:
    factor that brings the point to the farthest passing point on its way to
    the nominal foot (at most halfway). Faces already at the box's support stay
    there while the point lies on another face that can move; only then may
-   they go inside the box, first down to the box's axis chords through the
-   nominal foot (so the polytope is at least as large as the box along each
-   axis through the nominal foot), then to ``0.01 h`` from the nominal foot;
+   they go inside the box and the stride, first down to the box's axis chords
+   through the nominal foot and the stride (so the polytope is at least as
+   large as the box along each axis through the nominal foot), then to
+   ``0.01 h`` from the nominal foot;
 5. faces that are not facets (fewer than three vertices) are dropped; vertices
    come from ``scipy.spatial.HalfspaceIntersection`` around the nominal foot.
 
-Go1's polytopes hold the whole box; HyQ's cut two box corners by about 11 mm
-(the upper ones nearest the body centre, where the box touches the edge of the
-reachable set: keeping them pins two diagonal faces there and costs about 7 cm
-of the level riser).
+Both robots' polytopes hold the whole box (HyQ's pass within 1 mm of two of its corners).
+The stride along x at the nominal height: HyQ 0.72 m (0.50 m without the
+stride floor and the steep faces), Go1 0.38 m (0.28 m; its front and hind
+polytopes meet the front/hind split gap).
 
 A leg whose nominal foot and FK grid are the mirror image (about the base's
 x = 0 and/or y = 0 plane) of a leg already built gets that leg's polytope
@@ -175,7 +181,7 @@ _SHRINK_FACTOR = 0.9
 _REACH_IK_TOL_M = 1e-4
 _MIN_BOX_WIDTH_FRAC = 0.01
 # Reach-polytope construction (fractions of h): a larger working region than the box's.
-_POLY_WORK_HALF_X_FRAC = 0.60
+_POLY_WORK_HALF_X_FRAC = 0.90
 _POLY_WORK_HALF_Y_FRAC = 0.35
 _POLY_WORK_DOWN_FRAC = 0.35
 _POLY_WORK_UP_FRAC = 0.60
@@ -183,6 +189,7 @@ _POLY_MIN_SHRINK = 0.5  # a failing point moves its faces at most halfway to the
 _POLY_MAX_ITER = 200
 _POLY_RAY_BISECTIONS = 7
 _POLY_SHRINK_STEPS = (0.97, 0.93, 0.87, 0.8, 0.7, 0.6)
+_POLY_STRIDE_FRAC = 0.95  # of the IK ray along +-x through the nominal foot: kept by every face
 
 _REVOLUTE_SHORTNAMES = {
     "JointModelRX",
@@ -648,8 +655,13 @@ def _batch_ik(
 
 
 def _polytope_normals() -> np.ndarray:
-    """The 26 unit directions of the axes, the edge diagonals and the corner diagonals."""
-    dirs = np.array([d for d in product((-1, 0, 1), repeat=3) if any(d)], dtype=float)
+    """The 26 unit directions of the axes, the edge diagonals and the corner diagonals, and
+    the 4 steep x-z directions ``(+-1, 0, +-2)/sqrt(5)`` (the stride's tapered ends)."""
+    dirs = np.array(
+        [d for d in product((-1, 0, 1), repeat=3) if any(d)]
+        + [(sx, 0, 2 * sz) for sx in (-1, 1) for sz in (-1, 1)],
+        dtype=float,
+    )
     return dirs / np.linalg.norm(dirs, axis=1)[:, None]
 
 
@@ -1282,19 +1294,26 @@ def _reach_polytope(
     # face is pulled in to where the ray from the nominal foot along its normal
     # leaves the IK-reachable set (bisection).
     outer = np.minimum((kin.seed_p[leg] @ A.T).max(axis=0), box_support(work_lo, work_hi))
-    b = outer.copy()
-    for i, n in enumerate(A):
-        t_ok, t_bad = 0.0, float(outer[i] - centre[i])
+
+    def ray_extent(n: np.ndarray, t_bad: float) -> float | None:
+        """How far the ray p0 + t n stays IK-reachable (bisection), None if to t_bad."""
+        t_ok = 0.0
         last_q[0] = kin.q_leg_nominal[leg]
         if t_bad <= 0 or passes(p0 + t_bad * n):
-            continue
+            return None
         for _ in range(_POLY_RAY_BISECTIONS):
             t = 0.5 * (t_ok + t_bad)
             if passes(p0 + t * n, warm=True):
                 t_ok = t
             else:
                 t_bad = t
-        b[i] = centre[i] + t_ok
+        return t_ok
+
+    b = outer.copy()
+    for i, n in enumerate(A):
+        t_ray = ray_extent(n, float(outer[i] - centre[i]))
+        if t_ray is not None:
+            b[i] = centre[i] + t_ray
     # Floors: first the whole reach box, then (if a face must go further in) only
     # the box's axis chords through the nominal foot, then near the nominal foot.
     axis_pts = np.array(
@@ -1308,6 +1327,17 @@ def _reach_polytope(
             last_floor,
         ]
     )  # (level, face)
+    # The stride: every face keeps the segment along base x through the nominal foot out to
+    # a fraction of the rays' IK extent (the faces taper around its ends).
+    ex = np.array([1.0, 0.0, 0.0])
+    ends = []
+    for sign in (1.0, -1.0):
+        t_out = min(float((sign * kin.seed_p[leg][:, 0]).max() - sign * p0[0]),
+                    float(sign * ((work_hi if sign > 0 else work_lo)[0] - p0[0])))
+        t_ray = ray_extent(sign * ex, t_out)
+        ends.append(p0 + sign * _POLY_STRIDE_FRAC * (t_out if t_ray is None else t_ray) * ex)
+    stride_pts = np.array(ends)
+    floors[:2] = np.maximum(floors[:2], (stride_pts @ A.T).max(axis=0))
     level = np.zeros(len(b), dtype=int)
     b = np.maximum(b, floors[0])
 
