@@ -183,7 +183,7 @@ def cmd_robots(args: argparse.Namespace) -> int:
 
     pitch_deg = math.degrees(MAX_BODY_PITCH_RAD)
     rows = [["name", "mass kg", "CoM height m", "reach box XxYxZ m", "polytope faces", "step m",
-             "riser m", f"riser {pitch_deg:.0f}deg m", "description"]]  # fmt: skip
+             "riser m", f"riser {pitch_deg:.0f}deg m", "long-stride step m", "description"]]  # fmt: skip
     for name in bundled_robots():
         robot = load_robot(name)
         sizes = [
@@ -198,14 +198,25 @@ def cmd_robots(args: argparse.Namespace) -> int:
         rows.append(
             [name, f"{robot.mass_kg:.1f}", f"{robot.com_height_m:.3f}", boxes,
              "-".join(str(f) for f in sorted(faces)), f"{level.step_length_m:.2f}",
-             f"{level.riser_m:.2f}", f"{pitched.riser_m:.2f}", robot.description]
+             f"{level.riser_m:.2f}", f"{pitched.riser_m:.2f}", f"{_long_step_m(robot):.2f}", robot.description]
         )  # fmt: skip
     _print_table(rows)
     print(
         f"\nstep: x-extent of the reach polytope through the nominal foot (smallest leg); riser: "
-        f"front feet above hind feet, body level or pitched {pitch_deg:.0f} deg nose-up"
+        f"front feet above hind feet, body level or pitched {pitch_deg:.0f} deg nose-up; long-stride step: "
+        "the same x-extent of the long-stride polytopes, used for routes across a wide gap"
     )
     return EXIT_OK
+
+
+def _long_step_m(robot) -> float:  # type: ignore[no-untyped-def]
+    """Smallest x-extent (m) over the legs of the long-stride polytope through the nominal foot."""
+    import numpy as np
+
+    ex = np.array([1.0, 0.0, 0.0])
+    spans = [hi - lo for lo, hi in (p.chord(np.asarray(robot.nominal_feet_m[i], float), ex)
+                                    for i, p in enumerate(robot.stride_polytopes))]
+    return float(min(spans))
 
 
 def cmd_check(args: argparse.Namespace) -> int:

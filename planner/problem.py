@@ -81,13 +81,19 @@ class Options:
         max_yaw_deviation_rad: largest deviation of the body yaw from the reference yaw
             (:mod:`planner.body_reference`), rad; the kinematic polytopes shrink by the
             rotation it allows. With both deviation bounds at their defaults, a route whose
-            widest gap is more than a foot's stride at them is planned with 0.02 rad each
-            (:data:`planner.solve.WIDE_STEP_YAW_DEVIATION_RAD`, ``stats.deviation_bounds``),
-            and so is a problem the MILP proves has no plan at the defaults.
+            widest gap is more than a foot's stride at them is planned with 0.02 rad each and
+            the long-stride polytopes (:data:`planner.solve.WIDE_STEP_YAW_DEVIATION_RAD`,
+            ``stats.deviation_bounds``), and so is a problem the MILP proves has no plan at
+            the defaults.
         max_tilt_deviation_rad: largest deviation of the body roll and pitch from the
             reference (conic stage), rad: the body may sway about the reference so that
             its angular momentum is that of its own rotation; the polytopes shrink by
             the linearization error it allows.
+        long_stride: constrain the feet to the long-stride reach polytopes
+            (:attr:`planner.robot.Robot.stride_polytopes`: HyQ 0.72 m along x at the nominal
+            height, against 0.50 m; little vertical room at their ends, so worse on stairs)
+            instead of the standard ones. Set with the small deviation bounds for a route
+            across a wide gap (see ``max_yaw_deviation_rad``).
         tilt_acceleration_rad_s2: bound on the angular acceleration of that sway, rad/s² (None:
             none). Long courses set it (:data:`planner.long_course.WINDOW_TILT_ACCELERATION_RAD_S2`)
             so that the sway's rate does not reverse between two knots where windows are joined.
@@ -121,6 +127,7 @@ class Options:
     max_yaw_step_rad: float = math.pi / 8
     max_yaw_deviation_rad: float = 0.1
     max_tilt_deviation_rad: float = 0.05
+    long_stride: bool = False
     tilt_acceleration_rad_s2: float | None = None
     swing_height_m: float | None = None
     torque_limit_fraction: float = 0.9
@@ -287,6 +294,8 @@ def _check_options(o: Options, gait: str) -> None:
         bad("max_tilt_deviation_rad", f"must be in [0, 0.2] rad, got {o.max_tilt_deviation_rad}")
     if o.max_yaw_deviation_rad > 0.5:
         bad("max_yaw_deviation_rad", f"{o.max_yaw_deviation_rad} rad is more than the supported 0.5 rad")
+    if not isinstance(o.long_stride, bool):
+        bad("long_stride", f"must be true or false, got {o.long_stride!r}")
     if not 0 <= o.mip_gap < 1:
         bad("mip_gap", f"must be in [0, 1), got {o.mip_gap}")
     if o.milp_swing_knots < 1:

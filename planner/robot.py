@@ -63,23 +63,18 @@ centres and random points).
 Reach polytope (``reach_polytopes``, one :class:`ReachPolytope` per leg). A
 tighter inner model of the same set, in the same frame (foot relative to the
 nominal CoM, base axes): ``{p : A p <= b}`` with the 26 face normals of the
-axes, the edge diagonals and the corner diagonals, and the 4 steep x-z
-directions ``(+-1, 0, +-2)/sqrt(5)`` (unit rows), as SL1M uses reachable-set
-polytopes. Built as follows:
+axes, the edge diagonals and the corner diagonals (unit rows), as SL1M uses
+reachable-set polytopes. Built as follows:
 
 1. the same joint-limit margin (2 %) and FK grid as the box;
-2. a larger working region around the nominal foot: x within +-0.9 h, y within
+2. a larger working region around the nominal foot: x within +-0.6 h, y within
    +-0.35 h, z from nominal - 0.35 h to nominal + 0.6 h, intersected with the
    box's separation rules (own side of the sagittal plane, front/hind split
    gap); each offset ``b_i`` starts at the smaller of the support functions of
    the FK grid and of that region along ``A_i``;
 3. each face is pulled in to where the ray from the nominal foot along its
    normal leaves the IK-reachable set (7 bisections), but not inside the reach
-   box (``b_i >=`` the box's support) nor inside the stride: the segment along
-   base x through the nominal foot out to 95 % of where the rays along -x and
-   +x leave the IK-reachable set (so the reach along x at the nominal height,
-   what a long step or a gap needs, is not cut by the diagonal faces; the
-   steep x-z faces taper the polytope around the segment's ends);
+   box (``b_i >=`` the box's support);
 4. shrunk toward the nominal foot until every vertex, and then also every edge
    mid-point, face centroid, the mid-points between the nominal foot and each
    vertex and face centroid, and the vertex mean, pass IK within the margin
@@ -88,17 +83,23 @@ polytopes. Built as follows:
    factor that brings the point to the farthest passing point on its way to
    the nominal foot (at most halfway). Faces already at the box's support stay
    there while the point lies on another face that can move; only then may
-   they go inside the box and the stride, first down to the box's axis chords
-   through the nominal foot and the stride (so the polytope is at least as
-   large as the box along each axis through the nominal foot), then to
-   ``0.01 h`` from the nominal foot;
+   they go inside the box, first down to the box's axis chords through the
+   nominal foot (so the polytope is at least as large as the box along each
+   axis through the nominal foot), then to ``0.01 h`` from the nominal foot;
 5. faces that are not facets (fewer than three vertices) are dropped; vertices
    come from ``scipy.spatial.HalfspaceIntersection`` around the nominal foot.
 
-Both robots' polytopes hold the whole box (HyQ's pass within 1 mm of two of its corners).
-The stride along x at the nominal height: HyQ 0.72 m (0.50 m without the
-stride floor and the steep faces), Go1 0.38 m (0.28 m; its front and hind
-polytopes meet the front/hind split gap).
+Long-stride polytope (``stride_polytopes``): the same construction with the 4
+steep x-z directions ``(+-1, 0, +-2)/sqrt(5)`` added to the normals, x within
++-0.9 h in step 2, and a second floor in steps 3 and 4: every face keeps the
+segment along base x through the nominal foot out to 95 % of where the rays
+along -x and +x leave the IK-reachable set (the reach along x at the nominal
+height, what a step across a gap needs, is not cut by the diagonal faces; the
+steep faces taper the polytope around the segment's ends). Along x at the
+nominal height HyQ's reaches 0.72 m (the standard one 0.50 m), Go1's 0.38 m
+(0.28 m). It has little vertical room at the stride's ends, so a foot there
+cannot lift straight up over a riser: the planner uses it only for routes
+with a gap wider than a standard stride (``Options.long_stride``).
 
 A leg whose nominal foot and FK grid are the mirror image (about the base's
 x = 0 and/or y = 0 plane) of a leg already built gets that leg's polytope
@@ -181,7 +182,8 @@ _SHRINK_FACTOR = 0.9
 _REACH_IK_TOL_M = 1e-4
 _MIN_BOX_WIDTH_FRAC = 0.01
 # Reach-polytope construction (fractions of h): a larger working region than the box's.
-_POLY_WORK_HALF_X_FRAC = 0.90
+_POLY_WORK_HALF_X_FRAC = 0.60
+_STRIDE_WORK_HALF_X_FRAC = 0.90  # the long-stride polytopes' working region along x
 _POLY_WORK_HALF_Y_FRAC = 0.35
 _POLY_WORK_DOWN_FRAC = 0.35
 _POLY_WORK_UP_FRAC = 0.60
@@ -801,8 +803,10 @@ class Robot:
 
     Arrays with a leg axis have their rows in :data:`LEGS` order. All arrays are
     read-only (robots are cached and shared); do not modify ``model``.
-    ``reach_lower_m``/``reach_upper_m`` (4, 3) are the reach boxes and
-    ``reach_polytopes`` (one per leg, :data:`LEGS` order) the reach polytopes.
+    ``reach_lower_m``/``reach_upper_m`` (4, 3) are the reach boxes,
+    ``reach_polytopes`` (one per leg, :data:`LEGS` order) the reach polytopes and
+    ``stride_polytopes`` the long-stride ones (for steps across a wide gap, see the
+    module docstring).
     """
 
     name: str
@@ -823,6 +827,7 @@ class Robot:
     reach_lower_m: np.ndarray
     reach_upper_m: np.ndarray
     reach_polytopes: tuple[ReachPolytope, ...]
+    stride_polytopes: tuple[ReachPolytope, ...]
     foot_jacobians: np.ndarray
     torque_limits_nm: np.ndarray
     joint_lower_rad: np.ndarray
@@ -1230,25 +1235,29 @@ def _reach_polytope(
     box_hi: np.ndarray,
     source: str,
     candidates: Iterable[tuple[np.ndarray, np.ndarray]] = (),
+    stride: bool = False,
 ) -> ReachPolytope:
     """Inner polytope of the leg's reachable set (see the module docstring).
 
     ``candidates`` are ``(A, b)`` of the mirror images of other legs' polytopes,
     for a leg whose kinematics mirror theirs: the first one that lies within the
-    working region and whose vertices pass IK is used as is.
+    working region and whose vertices pass IK is used as is. ``stride``: the long-stride
+    polytope (the steep x-z faces, a working region of ±0.9 h along x, every face holding
+    the stride along x through the nominal foot) instead of the standard one.
     """
     lower_q, upper_q = kin.lower_rad[leg], kin.upper_rad[leg]
     margin = _LIMIT_MARGIN_FRAC * (upper_q - lower_q)
     lo_q, hi_q = lower_q + margin, upper_q - margin
-    A = _POLY_NORMALS
+    A = _POLY_NORMALS if stride else _POLY_NORMALS[:26]
+    half_x = _STRIDE_WORK_HALF_X_FRAC if stride else _POLY_WORK_HALF_X_FRAC
     p0 = nominal_foot
     centre = A @ p0
     # Working region and separation rules, as a box.
     work_lo = p0 - height * np.array(
-        [_POLY_WORK_HALF_X_FRAC, _POLY_WORK_HALF_Y_FRAC, _POLY_WORK_DOWN_FRAC]
+        [half_x, _POLY_WORK_HALF_Y_FRAC, _POLY_WORK_DOWN_FRAC]
     )
     work_hi = p0 + height * np.array(
-        [_POLY_WORK_HALF_X_FRAC, _POLY_WORK_HALF_Y_FRAC, _POLY_WORK_UP_FRAC]
+        [half_x, _POLY_WORK_HALF_Y_FRAC, _POLY_WORK_UP_FRAC]
     )
     _separate(work_lo, work_hi, leg, p0, com_offset, x_split, height)
 
@@ -1337,7 +1346,8 @@ def _reach_polytope(
         t_ray = ray_extent(sign * ex, t_out)
         ends.append(p0 + sign * _POLY_STRIDE_FRAC * (t_out if t_ray is None else t_ray) * ex)
     stride_pts = np.array(ends)
-    floors[:2] = np.maximum(floors[:2], (stride_pts @ A.T).max(axis=0))
+    if stride:
+        floors[:2] = np.maximum(floors[:2], (stride_pts @ A.T).max(axis=0))
     level = np.zeros(len(b), dtype=int)
     b = np.maximum(b, floors[0])
 
@@ -1582,13 +1592,15 @@ def _load(toml_path: Path) -> Robot:
         for i, leg in enumerate(LEGS)
     ]
     polytopes: list[ReachPolytope] = []
-    for i, leg in enumerate(LEGS):
-        polytopes.append(
-            _reach_polytope(
-                kin, leg, feet[i], com_offset, x_split, com_height, boxes[i][0], boxes[i][1],
-                source, _mirror_candidates(kin, polytopes, feet, com_offset, i, com_height),
-            )
-        )  # fmt: skip
+    stride_polytopes: list[ReachPolytope] = []
+    for built, stride in ((polytopes, False), (stride_polytopes, True)):
+        for i, leg in enumerate(LEGS):
+            built.append(
+                _reach_polytope(
+                    kin, leg, feet[i], com_offset, x_split, com_height, boxes[i][0], boxes[i][1],
+                    source, _mirror_candidates(kin, built, feet, com_offset, i, com_height), stride,
+                )
+            )  # fmt: skip
     return Robot(
         name=name,
         description=description,
@@ -1608,6 +1620,7 @@ def _load(toml_path: Path) -> Robot:
         reach_lower_m=_readonly(np.array([b[0] for b in boxes])),
         reach_upper_m=_readonly(np.array([b[1] for b in boxes])),
         reach_polytopes=tuple(polytopes),
+        stride_polytopes=tuple(stride_polytopes),
         foot_jacobians=_readonly(jacobians),
         torque_limits_nm=_readonly(np.array([effort[leg] for leg in LEGS])),
         joint_lower_rad=_readonly(np.array([lower[leg] for leg in LEGS])),

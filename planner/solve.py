@@ -27,7 +27,7 @@ import numpy as np
 
 from . import diagnose
 from .body_reference import total_turn_rad
-from .model.assemble import build_model, count, reach_estimates, setup
+from .model.assemble import build_model, count, polytope_step_m, reach_estimates, setup
 from .model.context import ModelContext
 from .model.gait import build_schedule, default_durations, make_timing, slot_count
 from .plan import LEGS, Plan
@@ -165,14 +165,15 @@ WIDE_STEP_TILT_DEVIATION_RAD = 0.02
 
 
 def _room_for_wide_steps(problem: Problem, footsteps: int) -> tuple[Problem, str, dict[str, Any]] | None:
-    """(the problem with the small deviation bounds, "route" or "fallback", why), or None.
+    """(the problem with the small deviation bounds and the long-stride polytopes, "route" or
+    "fallback", why), or None.
 
     "route": the widest gap the route must cross (:func:`planner.diagnose.widest_step_m`) is
     wider than a foot's stride relative to the body at the default bounds
     (:func:`planner.diagnose.stride_m`): plan with the small bounds at once. "fallback": no such
     gap, but should the MILP prove there is no plan, try the small bounds once more. None when
-    the problem sets its own deviation bounds (they are kept) or has a start state (a replan
-    keeps the bounds of the plan it continues).
+    the problem sets its own deviation bounds or the long stride (they are kept) or has a start
+    state (a replan keeps the bounds of the plan it continues).
     """
     from .problem import Options
 
@@ -182,12 +183,15 @@ def _room_for_wide_steps(problem: Problem, footsteps: int) -> tuple[Problem, str
         return None
     if diagnose.start_stance(problem):  # (the plan says why at once)
         return None
+    if o.long_stride:
+        return None
     tight = replace(problem, options=replace(o, max_yaw_deviation_rad=WIDE_STEP_YAW_DEVIATION_RAD,
-                                             max_tilt_deviation_rad=WIDE_STEP_TILT_DEVIATION_RAD))
+                                             max_tilt_deviation_rad=WIDE_STEP_TILT_DEVIATION_RAD, long_stride=True))
     probe = _probe(problem, footsteps)
     widest = diagnose.widest_step_m(probe)
     stride = diagnose.stride_m(probe)
     why: dict[str, Any] = {"yaw_rad": WIDE_STEP_YAW_DEVIATION_RAD, "tilt_rad": WIDE_STEP_TILT_DEVIATION_RAD,
+                           "long_stride": True,
                            "stride_default_m": round(stride, 4),
                            "stride_m": round(diagnose.stride_m(_probe(tight, footsteps)), 4)}
     if widest is not None and widest[0] > stride:
@@ -237,18 +241,24 @@ def _plan_with(problem: Problem, footsteps: int, t_start: float,
     probe = _probe(problem, footsteps)
     sched1 = probe.schedule
     step, radius = reach_estimates(probe)
-    msg = diagnose.reach_checks(probe, footsteps, step, radius)
+    msg = diagnose.reach_checks(probe, footsteps, max(step, polytope_step_m(probe)), radius)
     if msg:
         return _empty_plan(problem, "infeasible", msg, footsteps, stats, t_start)
 
-    # stage 1 on the coarse grid, then stage 2 on the fine grid; when the fine grid cannot
-    # follow the coarse plan, stage 1 runs once more with one more knot per swing phase
-    attempts = (o.milp_swing_knots, o.milp_swing_knots + 1)
-    for attempt, knots in enumerate(attempts):
+    # stage 1 on the coarse grid, then stage 2 on the fine grid; when the fine grid cannot follow
+    # the coarse plan, stage 1 runs again with one more knot per swing phase, then (on terrain with
+    # risers) also with the swing's lift-off and touch-down points
+    attempts = [(o.milp_swing_knots, False), (o.milp_swing_knots + 1, False)]
+    if _has_risers(probe):
+        attempts.append((o.milp_swing_knots + 1, True))
+    failed: tuple[Any, ...] | None = None  # (MILP model, stage 2, integers) of the last stage-2 failure
+    for attempt, (knots, lift_points) in enumerate(attempts):
         if attempt:
             sched1 = build_schedule(problem.gait, footsteps,
                                     make_timing(swing_s, shift_s, final_s, o.dt, knots, first), phase=phase)
-        m1 = build_model(problem, "milp", sched1)
+        m1 = build_model(problem, "milp", sched1, milp_lift_points=lift_points)
+        if lift_points:
+            stats["milp_lift_points"] = True
         if "no_candidate" in m1.ctx.extra:
             return _empty_plan(problem, "infeasible", "some footstep has no surface within reach: the terrain "
                                "has a gap or height change the robot cannot step across", footsteps, stats, t_start)
@@ -260,6 +270,10 @@ def _plan_with(problem: Problem, footsteps: int, t_start: float,
         stats.update(mip_gap=milp.mip_gap, binaries=nb, continuous=nc, constraints=ncons,
                      objective_milp=milp.objective, slots=slot_count(problem.gait, footsteps),
                      milp_swing_knots=knots, milp_status=milp.status)
+        if lift_points and milp.fixed is None and failed is not None:
+            # the retry with the lift-off points found no contacts: report the failure before it
+            stats["stage2_retry_lift_points"] = f"MILP {milp.status}"
+            return _stage2_failure(problem, failed, attempts[:attempt], stats, t_start)
         if milp.status == "infeasible":
             return _empty_plan(problem, "infeasible", _infeasible_reason(problem, footsteps), footsteps, stats, t_start)
         if milp.status == "timeout":
@@ -273,21 +287,11 @@ def _plan_with(problem: Problem, footsteps: int, t_start: float,
         conic.add_stats(stats, stage2)
         if stage2.ok:
             break
+        failed = (m1, stage2, fixed)
         if attempt + 1 < len(attempts):
             stats["stage2_retry"] = f"with {knots} MILP knot(s) per swing: {stage2.scp.message}"
             continue
-        why = (f"stage 2 failed after the MILP found contacts: {stage2.scp.message} (tried "
-               f"{', '.join(str(k) for k in attempts)} MILP knots per swing); the trajectory is the stage-1 "
-               "(MILP) motion for inspection only: linear dynamics, no angular dynamics, not executable")
-        stats["stage"] = "milp"
-        result = stage1_motion_plan(problem, m1.ctx, stage2.model.ctx, fixed, why, stats)
-        if o.verify:
-            from .verify import verify
-
-            result = result.with_verification(verify(result, problem.terrain, problem.robot),
-                                              status="infeasible", message=why)
-        stats["total_s"] = time.perf_counter() - t_start
-        return replace(result, stats=stats)
+        return _stage2_failure(problem, failed, attempts, stats, t_start)
     status = "optimal" if milp.status == "optimal" else "feasible"
     message = _milp_message(problem, milp.status, milp.mip_gap)
     t_extract = time.perf_counter()
@@ -298,6 +302,34 @@ def _plan_with(problem: Problem, footsteps: int, t_start: float,
         result = _verified(problem, result, stage2, sched2, fixed, stats)
     stats["total_s"] = time.perf_counter() - t_start
     return replace(result, stats=stats)
+
+
+def _stage2_failure(problem: Problem, failed: tuple[Any, ...], attempts: list[tuple[int, bool]],
+                    stats: dict[str, Any], t_start: float) -> Plan:
+    """``infeasible`` with the stage-1 motion for inspection, after stage 2 found no motion."""
+    m1, stage2, fixed = failed
+    tried = ", ".join(f"{k} MILP knot(s) per swing" + (" with the lift-off points" if lift else "")
+                      for k, lift in attempts)
+    why = (f"stage 2 failed after the MILP found contacts: {stage2.scp.message} (tried {tried}); the "
+           "trajectory is the stage-1 (MILP) motion for inspection only: linear dynamics, no angular "
+           "dynamics, not executable")
+    stats["stage"] = "milp"
+    result = stage1_motion_plan(problem, m1.ctx, stage2.model.ctx, fixed, why, stats)
+    if problem.options.verify:
+        from .verify import verify
+
+        result = result.with_verification(verify(result, problem.terrain, problem.robot),
+                                          status="infeasible", message=why)
+    stats["total_s"] = time.perf_counter() - t_start
+    return replace(result, stats=stats)
+
+
+def _has_risers(probe: ModelContext) -> bool:
+    """Do the usable surfaces differ in height (a step may climb a riser)?"""
+    from .model.swing import RISER_TOLERANCE_M
+
+    z = [np.asarray(s.vertices)[:, 2] for s in probe.surfaces if s.inset_vertices is not None]
+    return bool(z) and float(max(np.max(v) for v in z) - min(np.min(v) for v in z)) > RISER_TOLERANCE_M
 
 
 def _verified(problem: Problem, result: Plan, stage2: conic.ConicStage, sched2: Any, fixed: Any,
@@ -335,7 +367,8 @@ def _infeasible_reason(problem: Problem, footsteps: int, tried: list[int] | None
         return (f"no plan with {counts}: the route crosses a {100 * widest[0]:.0f} cm gap between {widest[1]!r} "
                 f"and {widest[2]!r} (between the surfaces' {100 * problem.terrain.surfaces[0].inset_m:.0f} cm "
                 f"insets), and a {problem.robot.name} foot moves at most {100 * stride:.0f} cm relative to the "
-                f"body between lift-off and touch-down (its reach polytope's span less the shrink for "
+                f"body between lift-off and touch-down (its {'long-stride ' if o.long_stride else ''}reach "
+                f"polytope's span less the shrink for "
                 f"±{o.max_yaw_deviation_rad:g} rad of yaw and ±{o.max_tilt_deviation_rad:g} rad of tilt "
                 f"deviation); the body's travel during the {problem.gait} gait's swings does not make up the rest")
     return (f"no plan with {counts} satisfies the kinematic, friction and torque limits "
@@ -394,6 +427,7 @@ def replan(previous: Plan, at_time_s: float, goal: Any = None, terrain: Any = No
     if isinstance(bounds, dict):  # a plan made with the small deviation bounds: its replans keep them
         options.setdefault("max_yaw_deviation_rad", float(bounds["yaw_rad"]))
         options.setdefault("max_tilt_deviation_rad", float(bounds["tilt_rad"]))
+        options.setdefault("long_stride", bool(bounds.get("long_stride", False)))
     goal_v = goal if goal is not None else previous.goal
     tr = previous.trajectory
     assert tr is not None
@@ -418,7 +452,8 @@ def replan(previous: Plan, at_time_s: float, goal: Any = None, terrain: Any = No
             t, np.asarray(tr.com)[k_cut:], rpy[k_cut:, 2], terrain_ref.pitch_rad, terrain_ref.roll_rad))
     info: dict[str, Any] = {"replan_from_s": t_cut, "replan_previous_footsteps_left": len(remaining)}
     if (isinstance(bounds, dict) and problem.options.max_yaw_deviation_rad == bounds["yaw_rad"]
-            and problem.options.max_tilt_deviation_rad == bounds["tilt_rad"]):
+            and problem.options.max_tilt_deviation_rad == bounds["tilt_rad"]
+            and problem.options.long_stride == bool(bounds.get("long_stride", False))):
         info["deviation_bounds"] = bounds  # kept by the replans of this replan too
     reason = _fixed_integer_replan_blocker(problem, previous, remaining)
     if reason is None:

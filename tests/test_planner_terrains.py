@@ -29,18 +29,6 @@ OUT_OF_REACH = {
                              r"a 20\.0 cm riser is more than the 19\.3 cm go1 climbs"),
     ("stairs_30cm", "go1"): ("0.30 m risers against 0.22 m of vertical reach",
                              r"a 30\.0 cm riser is more than the 19\.3 cm go1 climbs"),
-    # walk: the MILP proves it (the 0.36 m between the insets against the 0.27 m a foot moves relative
-    # to the body at the small deviation bounds); trot: the pre-check (one step reaches 0.32 m)
-    ("gap_30cm", "go1"): ("0.36 m between the insets, more than one Go1 step",
-                          r"36 cm gap between 'near_floor' and 'far_floor'.*go1 foot moves at most \d+ cm"
-                          r"|'far_floor' is 0\.36 m away \(one step reaches 0\.\d+ m\)"),
-}
-
-# (terrain, robot, gait) -> why there is no plan for that gait, and the pattern its message must match
-OUT_OF_REACH_GAIT = {
-    ("stairs_20cm", "hyq", "trot"): ("the MILP finds contacts, but stage 2 no motion with exact angular dynamics "
-                                     "for them (measured, not explained)",
-                                     r"^stage 2 failed after the MILP found contacts"),
 }
 
 # (terrain, robot, gait) -> options: Go1's walk over exp2_gap_and_step (small deviation bounds for its
@@ -63,9 +51,8 @@ CASES = [(t, r, g) for t in bundled_terrains() if t not in LONG_COURSES for r in
 @pytest.mark.parametrize(("terrain", "robot", "gait"), CASES, ids=["-".join(c) for c in CASES])
 def test_bundled_terrain_plans(terrain: str, robot: str, gait: str) -> None:
     p = plan(make_problem(terrain, robot, gait=gait, **SLOW_MILP.get((terrain, robot, gait), {})))
-    out = OUT_OF_REACH.get((terrain, robot)) or OUT_OF_REACH_GAIT.get((terrain, robot, gait))
-    if out:
-        why, pattern = out
+    if (terrain, robot) in OUT_OF_REACH:
+        why, pattern = OUT_OF_REACH[(terrain, robot)]
         assert p.status == "infeasible", f"expected no plan ({why}), got {p.status}"
         assert re.search(pattern, p.message), p.message
         # no motion, or the stage-1 motion for inspection, which fails verification

@@ -30,8 +30,12 @@ def _samples(d: float, dt: float, rng: np.random.Generator) -> np.ndarray:
     return np.vstack([grid, rand]) * np.array([d, dt, dt])
 
 
-def _worst_violation(robot, i: int, d: float, dt: float, factor: float = 1.0) -> float:  # type: ignore[no-untyped-def]
-    poly, c = robot.reach_polytopes[i], np.asarray(robot.nominal_feet_m[i], float)
+SETS = ["reach_polytopes", "stride_polytopes"]  # the standard and the long-stride polytopes
+
+
+def _worst_violation(robot, i: int, d: float, dt: float, factor: float = 1.0,  # type: ignore[no-untyped-def]
+                     which: str = "reach_polytopes") -> float:
+    poly, c = getattr(robot, which)[i], np.asarray(robot.nominal_feet_m[i], float)
     a, b = np.asarray(poly.A), np.asarray(poly.b)
     s = factor * polytope_shrinks_m(a, b, poly.vertices, c, d, dt, CHORD_ERROR)
     b_rel = b - a @ c - s
@@ -56,10 +60,11 @@ def _worst_violation(robot, i: int, d: float, dt: float, factor: float = 1.0) ->
 
 @pytest.mark.parametrize("name", ["hyq", "go1"])
 @pytest.mark.parametrize(("d", "dt"), BOUNDS)
-def test_shrunk_polytope_stays_inside_under_deviations(name: str, d: float, dt: float) -> None:
+@pytest.mark.parametrize("which", SETS)
+def test_shrunk_polytope_stays_inside_under_deviations(name: str, d: float, dt: float, which: str) -> None:
     robot = load_robot(name)
     for i, leg in enumerate(LEGS):
-        assert _worst_violation(robot, i, d, dt) <= 1e-12, (name, leg, d, dt)
+        assert _worst_violation(robot, i, d, dt, which=which) <= 1e-12, (name, leg, d, dt, which)
 
 
 @pytest.mark.parametrize("name", ["hyq", "go1"])
@@ -72,12 +77,13 @@ def test_sampling_discriminates(name: str) -> None:
 
 
 @pytest.mark.parametrize("name", ["hyq", "go1"])
-def test_tightened_shrink_is_its_own_certificate(name: str) -> None:
+@pytest.mark.parametrize("which", SETS)
+def test_tightened_shrink_is_its_own_certificate(name: str, which: str) -> None:
     """The tightened shrink passes its own check (no face's excess above 0) and is no larger
     than the bound over the raw polytope's vertices (the always-exact start)."""
     robot = load_robot(name)
     for i in range(4):
-        poly, c = robot.reach_polytopes[i], np.asarray(robot.nominal_feet_m[i], float)
+        poly, c = getattr(robot, which)[i], np.asarray(robot.nominal_feet_m[i], float)
         a, b = np.asarray(poly.A), np.asarray(poly.b)
         for d, dt in BOUNDS:
             s = polytope_shrinks_m(a, b, poly.vertices, c, d, dt, CHORD_ERROR)
@@ -96,14 +102,14 @@ def _x_chord(a: np.ndarray, rel: np.ndarray) -> float:
 
 @pytest.mark.parametrize(("name", "need"), [("hyq", 0.60), ("go1", 0.36)])
 def test_model_stride_covers_the_gap(name: str, need: float) -> None:
-    """With 0.02 rad deviation bounds the constraint polytope (what the MILP sees) still spans
+    """With 0.02 rad deviation bounds the long-stride constraint polytope (what the MILP sees) spans
     a 50 cm (HyQ) / 30 cm (Go1) gap plus the 3 cm insets along x through the nominal foot, and
     the per-face shrink keeps at least as much of it as the uniform radius 2ρ sin(D/2) + D_t ρ3
     (ρ, ρ3 the polytope's largest horizontal and 3-D distances from the nominal foot)."""
     robot = load_robot(name)
     d, dt = 0.02, 0.02
     for i, leg in enumerate(LEGS):
-        poly, c = robot.reach_polytopes[i], np.asarray(robot.nominal_feet_m[i], float)
+        poly, c = robot.stride_polytopes[i], np.asarray(robot.nominal_feet_m[i], float)
         a, b = np.asarray(poly.A), np.asarray(poly.b)
         base = b - a @ c
         s = polytope_shrinks_m(a, b, poly.vertices, c, d, dt, CHORD_ERROR)

@@ -1,4 +1,4 @@
-"""The reach polytopes reach far enough along x at the nominal foot height for a gap.
+"""The long-stride reach polytopes reach far enough along x at the nominal foot height for a gap.
 
 A walk over a gap of width g with footholds inset 3 cm from both edges moves a
 foot by at least g + 0.06 m between lift-off and touch-down while the body moves
@@ -26,7 +26,7 @@ def test_stride_chord_covers_the_gap(name: str) -> None:
     robot = load_robot(name)
     need = GAPS[name] + 2 * INSET_M + SHRINK_ALLOWANCE_M[name]
     for i, leg in enumerate(LEGS):
-        poly, p0 = robot.reach_polytopes[i], robot.nominal_feet_m[i]
+        poly, p0 = robot.stride_polytopes[i], robot.nominal_feet_m[i]
         t_min, t_max = poly.chord(p0, np.array([1.0, 0.0, 0.0]))
         assert t_max - t_min >= need, (name, leg, t_max - t_min, need)
         # the whole chord (ends included) is reachable within the joint limits
@@ -37,11 +37,18 @@ def test_stride_chord_covers_the_gap(name: str) -> None:
         # and so is every vertex (the polytope stays an inner approximation)
         for v in poly.vertices:
             assert robot.leg_ik(leg, v)[1] < 1e-4, (name, leg, v)
-    assert robot.reach_figures().step_length_m >= need
+    # the standard polytopes (stairs, everything else) are not the long-stride ones: shorter
+    assert robot.reach_figures().step_length_m < need
 
 
 def test_stride_faces_moderate() -> None:
     """The stride costs few rows: at most 24 faces per leg (each is a row per stance knot)."""
     for name in GAPS:
-        for poly in load_robot(name).reach_polytopes:
+        robot = load_robot(name)
+        for poly in robot.stride_polytopes:
             assert len(poly.b) <= 24
+        # the standard polytopes keep the 26 directions of the axes and diagonals only
+        for poly in robot.reach_polytopes:
+            a = np.asarray(poly.A)
+            scaled = a / np.max(np.abs(a), axis=1)[:, None]
+            assert np.allclose(scaled, np.round(scaled), atol=1e-9)  # entries -1, 0, 1 up to scale

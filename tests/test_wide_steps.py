@@ -73,6 +73,7 @@ def test_a_40cm_gap_plans_with_small_deviation_bounds_and_says_so(gap_40_plan) -
     assert check_plan(p, t) == []
     bounds = p.stats["deviation_bounds"]
     assert bounds["yaw_rad"] == WIDE_STEP_YAW_DEVIATION_RAD and bounds["tilt_rad"] == WIDE_STEP_TILT_DEVIATION_RAD
+    assert bounds["long_stride"] is True
     assert bounds["widest_step_m"] == pytest.approx(0.46, abs=1e-3)
     assert bounds["stride_default_m"] < 0.46 < bounds["stride_m"] + 0.05
     # the body's yaw and sway stay within the small bounds about a straight, level reference
@@ -83,6 +84,35 @@ def test_a_40cm_gap_plans_with_small_deviation_bounds_and_says_so(gap_40_plan) -
     # a foot crossed the gap in one step: some footstep lands on the far floor from the near one
     far = [s for s in p.footsteps if s.surface == "far"]
     assert far and min(s.position[0] for s in far) >= 0.70 + 0.4 + DEFAULT_INSET_M - 1e-6
+
+
+@pytest.mark.parametrize(("robot", "width", "gait"), [("hyq", 0.5, "walk"), ("hyq", 0.55, "trot"),
+                                                     ("go1", 0.3, "walk"), ("go1", 0.3, "trot")])
+def test_wide_gaps_plan_with_the_long_stride(robot: str, width: float, gait: str) -> None:
+    """HyQ's 50 cm (the issue's figure) and Go1's 30 cm gaps, on the long-stride polytopes."""
+    t = courses.gap(width, robot, gait)
+    p = plan(_problem(t, robot, gait))
+    assert p.status in ("optimal", "feasible"), p.message
+    assert p.verification is not None and p.verification.passed
+    assert check_plan(p, t) == []
+    assert p.stats["deviation_bounds"]["long_stride"] is True
+    # one step spans the gap: from the near floor to the far one
+    for leg in ("LF", "RF", "LH", "RH"):
+        xs = [s.position[0] for s in p.footsteps_of(leg)]
+        assert any(a < 0.70 and b > 0.70 + width for a, b in zip(xs, xs[1:], strict=False)), (leg, xs)
+
+
+def test_the_standard_model_keeps_the_standard_polytopes() -> None:
+    """A route without a wide gap is planned on the standard polytopes (more vertical room on stairs)."""
+    pr = _problem(courses.stairs(0.1, 0.35, 2), "hyq", "walk")
+    assert solve._room_for_wide_steps(pr, 20)[1] == "fallback"  # type: ignore[index]
+    probe = solve._probe(pr, 20)
+    from planner.model.kinematics import model_polytopes
+
+    assert model_polytopes(probe) is pr.robot.reach_polytopes
+    wide = solve._room_for_wide_steps(_problem(courses.gap(0.5, "hyq", "walk"), "hyq", "walk"), 28)
+    assert wide is not None and wide[1] == "route" and wide[0].options.long_stride
+    assert model_polytopes(solve._probe(wide[0], 28)) is pr.robot.stride_polytopes
 
 
 def test_a_replan_keeps_the_small_deviation_bounds(gap_40_plan) -> None:  # type: ignore[no-untyped-def]
@@ -104,6 +134,7 @@ def test_own_deviation_bounds_are_kept_and_the_gap_named() -> None:
     assert m, p.message
     assert int(m.group(1)) == 46 and int(m.group(2)) < 46
     assert "±0.1 rad of yaw and ±0.04 rad of tilt" in p.message
+    assert "long-stride" not in p.message  # the problem's own polytopes, the standard ones
 
 
 def test_swing_points_above_the_footholds_only_next_to_a_riser() -> None:

@@ -127,11 +127,36 @@ def reach_estimates(ctx: ModelContext) -> tuple[float, float]:
     return step, radius
 
 
-def build_model(problem: Problem, stage: str, schedule: Schedule, fixed: Fixed | None = None) -> Model:
+def polytope_step_m(ctx: ModelContext) -> float:
+    """How far one step can move a foot by the reach polytopes, m: the longest chord along the
+    body's x axis through a nominal foot (of the standard or the long-stride polytopes), plus the
+    body's travel in a quarter gait cycle.
+
+    An upper bound for the pre-checks (a gap wider than this is never stepped across); the
+    candidate surfaces keep :func:`reach_estimates`' box figure, which prunes harder.
+    """
+    rob = ctx.problem.robot
+    ex = np.array([1.0, 0.0, 0.0])
+    chords = [poly.chord(np.asarray(rob.nominal_feet_m[i], float), ex)
+              for polys in (rob.reach_polytopes, rob.stride_polytopes) for i, poly in enumerate(polys)]
+    vmax, _ = dynamics.motion_bounds(rob.com_height_m)
+    t = ctx.schedule.timing
+    cycle = 4 * (t.shift_s + t.swing_s)
+    return float(max(hi - lo for lo, hi in chords) + vmax[0] * cycle * 0.25)
+
+
+def build_model(problem: Problem, stage: str, schedule: Schedule, fixed: Fixed | None = None,
+                milp_lift_points: bool = False) -> Model:
+    """The model of ``stage`` on ``schedule`` (``fixed``: the integers, conic stage).
+
+    ``milp_lift_points``: the MILP also asks for the swing's straight lift-off and touch-down
+    points where a step may climb a riser (:func:`planner.model.swing.add_swing`).
+    """
     import time
 
     t0 = time.perf_counter()
     ctx = ModelContext(problem=problem, schedule=schedule, stage=stage, fixed=fixed)
+    ctx.extra["milp_lift_points"] = milp_lift_points
     setup(ctx)
     # (B) gait matrix: data for walk/trot (and in the conic stage), binaries for free
     ctx.swing = schedule.swing_const if schedule.fixed else gait.add_free_gait(ctx)

@@ -16,12 +16,20 @@ pitch by a small deviation d = (δφ, δθ) about the reference
 (``max_tilt_deviation_rad``), linearized about the nominal foot: the term
 ``− d × c_l`` joins the left-hand side. The true base-frame foot is
 ``c_l + Tᵀ Rz(δψ)ᵀ y`` plus the chord and linearization errors for the
-constrained ``y``; the shrink ``s_l`` (one value per face,
-:func:`polytope_shrinks_m`) keeps that point inside ``P_l`` for every yaw
-deviation up to D and roll and pitch deviations up to D_t: a face feels a
+constrained ``y``; the shrink ``s_l`` keeps that point inside ``P_l`` for every
+yaw deviation up to D and roll and pitch deviations up to D_t. The standard
+polytopes use one radius for every face (:func:`deviation_shrink_m`:
+``‖A_xy‖·(2ρ sin(D/2) + √2·ε·‖c_xy‖) + D_t·ρ3 + D·D_t·‖c‖``, ρ and ρ3 the
+polytope's largest horizontal and 3-D distances from ``c_l``); the long-stride
+polytopes (``Options.long_stride``, a wide gap, where every centimetre of the
+stride counts) one value per face (:func:`polytope_shrinks_m`): a face feels a
 rotation through the polytope's extent across it (a face along x feels the yaw
 through the y extent and the pitch through the z extent), bounded over the
 vertices of the shrunk polytope, plus the second-order and chord-error terms.
+The per-face shrink is smaller (HyQ 1.1–7.3 cm a face at 0.1/0.05 rad against
+2.9–7.8 cm), but with it on the standard polytopes a level walk's first step
+settled back 3 cm and Go1's trot up ``slope`` found no motion in stage 2, so the
+standard model keeps the radius.
 The constraint holds at every stance knot (not only at the transition),
 because the verifier runs IK at every knot.
 
@@ -185,6 +193,13 @@ def polytope_shrinks_m(a: np.ndarray, b: np.ndarray, vertices: np.ndarray, c: np
     return valid  # type: ignore[no-any-return]
 
 
+def model_polytopes(ctx: ModelContext) -> tuple:  # type: ignore[type-arg]
+    """The reach polytopes this problem constrains the feet to: the long-stride ones with
+    ``Options.long_stride`` (:attr:`planner.robot.Robot.stride_polytopes`), else the standard ones."""
+    rob = ctx.problem.robot
+    return rob.stride_polytopes if ctx.problem.options.long_stride else rob.reach_polytopes
+
+
 def constraint_polytopes(ctx: ModelContext) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """Per leg (A (m,3), b' (m,), c (3,)): eq. 12 as ``A y ≤ b'`` on ``y = R_refᵀ(p − r) − Rz~(δψ) c``."""
     cached = ctx.extra.get("constraint_polytopes")
@@ -192,14 +207,19 @@ def constraint_polytopes(ctx: ModelContext) -> list[tuple[np.ndarray, np.ndarray
         return cached  # type: ignore[no-any-return]
     rob = ctx.problem.robot
     out = []
-    for leg, poly in enumerate(rob.reach_polytopes):
+    for leg, poly in enumerate(model_polytopes(ctx)):
         c = np.asarray(rob.nominal_feet_m[leg], float)
         a = np.asarray(poly.A, float)
         rho = float(np.max(np.linalg.norm(np.asarray(poly.vertices)[:, :2] - c[:2], axis=1)))
         rho3 = float(np.max(np.linalg.norm(np.asarray(poly.vertices) - c, axis=1)))
-        lo, hi = deviation_range(ctx)
-        shrink = polytope_shrinks_m(a, np.asarray(poly.b, float), np.asarray(poly.vertices), c, max(abs(lo), abs(hi)),
-                                    float(ctx.problem.options.max_tilt_deviation_rad), max_chord_error(ctx))
+        if ctx.problem.options.long_stride:  # every centimetre of the stride counts: per face
+            lo, hi = deviation_range(ctx)
+            shrink = polytope_shrinks_m(a, np.asarray(poly.b, float), np.asarray(poly.vertices), c,
+                                        max(abs(lo), abs(hi)), float(ctx.problem.options.max_tilt_deviation_rad),
+                                        max_chord_error(ctx))
+        else:  # one radius for every face (the standard model's, measured on every bundled terrain)
+            shrink = (np.linalg.norm(a[:, :2], axis=1) * deviation_shrink_m(ctx, rho, float(np.linalg.norm(c[:2])))
+                      + deviation_shrink_m(ctx, 0.0, 0.0, rho3, float(np.linalg.norm(c))))
         b = np.asarray(poly.b, float) - a @ c - shrink
         ctx.extra.setdefault("polytope_shrink", {})[leg] = (shrink, rho, rho3)
         if np.any(b <= 0.002):
@@ -248,9 +268,8 @@ def implied_rows_removed(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def lever_bounds(ctx: ModelContext) -> tuple[np.ndarray, np.ndarray]:
     """(lower (4,3), upper (4,3)) outer bounds of a stance foot relative to the CoM in R_ref axes, m."""
-    rob = ctx.problem.robot
-    lo = np.array([p.lower_m for p in rob.reach_polytopes])
-    hi = np.array([p.upper_m for p in rob.reach_polytopes])
+    lo = np.array([p.lower_m for p in model_polytopes(ctx)])
+    hi = np.array([p.upper_m for p in model_polytopes(ctx)])
     lo_d, hi_d = deviation_range(ctx)
     d = max(abs(lo_d), abs(hi_d))
     r = np.maximum(np.linalg.norm(lo[:, :2], axis=1), np.linalg.norm(hi[:, :2], axis=1))

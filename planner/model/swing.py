@@ -53,9 +53,11 @@ def add_swing(ctx: ModelContext) -> None:
         groups: dict[int, list[int]] = {}
         for kk in rows:
             groups.setdefault(int(sch.target_foothold[leg, kk]), []).append(int(kk))
-        mids, prev, nxt, first, last, lifts = [], [], [], [], [], []
+        mids, prev, nxt, first, last, lifts, before, after = [], [], [], [], [], [], [], []
         for tgt, ks in groups.items():
             mids.append(ks[len(ks) // 2])
+            before.append(ks[0] - 1)
+            after.append(ks[-1] + 1)
             first.append(ks[1] if len(ks) > 2 else ks[0])
             last.append(ks[-1])
             prev.append(int(sch.foothold_at[leg, ks[0]]))
@@ -92,6 +94,20 @@ def add_swing(ctx: ModelContext) -> None:
             touch = np.nonzero(riser_touch)[0]
             if len(touch):
                 sets += [(cp.hstack([p1[:, :2], p0[:, 2:3]])[touch], last_a[touch]), (p1[touch], last_a[touch])]
+        elif ctx.stage == "milp" and ctx.extra.get("milp_lift_points"):
+            # (a retry of stage 1 after stage 2 found no motion, planner.solve) the coarse grid's
+            # swing is one instant: the same points at the stance knots around it (the CoM barely
+            # moves in a knot), where the step may climb a riser (its footholds' candidate surfaces
+            # differ in height), so the MILP chooses footholds the fine grid can lift off from and
+            # come down onto; HiGHS takes much longer with them, so not on the first attempt
+            climb = _riser_possible(ctx, prev, nxt) & np.asarray(lifts, dtype=bool)
+            before_a, after_a = np.array(before), np.array(after)
+            lift = np.nonzero(climb & (before_a >= 0))[0]
+            if len(lift):
+                sets += [(cp.hstack([p0[:, :2], p1[:, 2:3]])[lift], before_a[lift])]
+            touch = np.nonzero(climb & (after_a < sch.n_knots))[0]
+            if len(touch):
+                sets += [(cp.hstack([p1[:, :2], p0[:, 2:3]])[touch], after_a[touch])]
         if ctx.stage == "conic":  # one block of rows per leg (one cvxpy operator, not one per point set)
             pts = cp.vstack([q for q, _ in sets]) if len(sets) > 1 else sets[0][0]
             cons += reach_constraints(ctx, leg, pts + up[None, :], np.concatenate([r for _, r in sets]))
@@ -133,6 +149,30 @@ def _risers(ctx: ModelContext, leg: int, prev: list[int], nxt: list[int]) -> tup
         lift[i] = not hole or max(top, p1[i, 2]) > p0[i, 2] + RISER_TOLERANCE_M
         touch[i] = not hole or max(top, p0[i, 2]) > p1[i, 2] + RISER_TOLERANCE_M
     return lift, touch
+
+
+def _riser_possible(ctx: ModelContext, prev: list[int], nxt: list[int]) -> np.ndarray:
+    """(S,) bool: may the footholds of each swing be on surfaces of different heights (MILP stage)?
+
+    From the candidate surfaces of both footholds (the initial ones stand on their surface):
+    their heights span more than :data:`RISER_TOLERANCE_M` (a sloped surface's own span counts).
+    """
+    cand = ctx.extra.get("candidates")
+    initial = ctx.initial_surface
+    assert initial is not None
+    z_lo = np.array([float(np.min(np.asarray(sf.vertices)[:, 2])) for sf in ctx.surfaces])
+    z_hi = np.array([float(np.max(np.asarray(sf.vertices)[:, 2])) for sf in ctx.surfaces])
+
+    def surfaces(i: int) -> list[int]:
+        if i < 4 or cand is None:
+            return [int(initial[i])] if i < 4 else list(range(len(ctx.surfaces)))
+        return list(cand[i - 4])
+
+    out = np.zeros(len(prev), dtype=bool)
+    for k, (i, j) in enumerate(zip(prev, nxt, strict=True)):
+        both = surfaces(i) + surfaces(j)
+        out[k] = float(np.max(z_hi[both]) - np.min(z_lo[both])) > RISER_TOLERANCE_M
+    return out
 
 
 def swing_positions(p0: np.ndarray, p1: np.ndarray, phase: np.ndarray, apex_z: float,
