@@ -108,9 +108,10 @@ def plan(problem: Problem) -> Plan:
     """Plan contacts, gait and motion for ``problem``; the result carries its verification.
 
     When the footstep count is estimated (``Options.footsteps`` None and no count in the
-    terrain's task) and the MILP proves that no plan has that many footsteps, the plan is tried
-    again with more (shorter steps: a staircase or a gap needs more than its distance says),
-    up to :data:`FOOTSTEP_RETRIES` times; ``stats.footstep_counts_tried`` lists the counts.
+    terrain's task) and the MILP proves that no plan has that many footsteps, or stage 2 finds
+    no motion for the MILP's contacts, the plan is tried again with more (shorter steps: a
+    staircase or a gap needs more than its distance says), up to :data:`FOOTSTEP_RETRIES`
+    times; ``stats.footstep_counts_tried`` lists the counts.
     """
     t_start = time.perf_counter()
     footsteps = choose_footsteps(problem)
@@ -144,8 +145,10 @@ def _plan_counts(problem: Problem, footsteps: int, t_start: float) -> Plan:
         return result
     tried = [footsteps]
     multiple = 4 if problem.gait in ("walk", "free") else 2
-    while (result.stats.get("milp_status") == "infeasible" and len(tried) <= FOOTSTEP_RETRIES
-           and tried[-1] < 64):
+    # more footsteps (shorter steps) when the MILP proves the count infeasible, or when stage 2
+    # finds no motion for its contacts (a stage-1 plan for inspection: ``stats.stage`` "milp")
+    while ((result.stats.get("milp_status") == "infeasible" or result.stats.get("stage") == "milp")
+           and len(tried) <= FOOTSTEP_RETRIES and tried[-1] < 64):
         n = min(64, int(math.ceil(tried[-1] * FOOTSTEP_RETRY_FACTOR / multiple) * multiple))
         tried.append(n)
         result = _plan_with(problem, n, t_start)
