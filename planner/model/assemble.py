@@ -128,9 +128,9 @@ def reach_estimates(ctx: ModelContext) -> tuple[float, float]:
 
 
 def polytope_step_m(ctx: ModelContext) -> float:
-    """How far one step can move a foot by the reach polytopes, m: the longest chord along the
-    body's x axis through a nominal foot (of the standard or the long-stride polytopes), plus the
-    body's travel in a quarter gait cycle.
+    """How far one step can move a foot by the problem's reach polytopes (the standard or, with
+    ``Options.long_stride``, the long-stride ones), m: the longest chord along the body's x axis
+    through a nominal foot, plus the body's travel in a quarter gait cycle.
 
     An upper bound for the pre-checks (a gap wider than this is never stepped across); the
     candidate surfaces keep :func:`reach_estimates`' box figure, which prunes harder.
@@ -138,7 +138,7 @@ def polytope_step_m(ctx: ModelContext) -> float:
     rob = ctx.problem.robot
     ex = np.array([1.0, 0.0, 0.0])
     chords = [poly.chord(np.asarray(rob.nominal_feet_m[i], float), ex)
-              for polys in (rob.reach_polytopes, rob.stride_polytopes) for i, poly in enumerate(polys)]
+              for i, poly in enumerate(kinematics.model_polytopes(ctx))]
     vmax, _ = dynamics.motion_bounds(rob.com_height_m)
     t = ctx.schedule.timing
     cycle = 4 * (t.shift_s + t.swing_s)
