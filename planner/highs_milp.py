@@ -196,12 +196,16 @@ def user_objective(prob: cp.Problem, inverse: list[Any], solver_objective: float
 
 
 def solve_milp(prob: cp.Problem, *, time_limit_s: float, mip_rel_gap: float, mip_abs_gap: float,
-               rounding: Rounding | None = None, improve_limit_s: float | None = None) -> MilpResult:
+               rounding: Rounding | None = None, improve_limit_s: float | None = None,
+               stall_s: float | None = None) -> MilpResult:
     """Solve the cvxpy MILP ``prob`` with HiGHS; variable values are set on success.
 
     With a MIP start, HiGHS gets at most ``improve_limit_s`` seconds to improve it or prove
     the gap (within ``time_limit_s`` overall); the status is then ``improve_limit`` with
     the incumbent. Without a start the whole ``time_limit_s`` goes to the search.
+    ``stall_s``: once there is an incumbent (the start, or HiGHS's first solution), the search
+    stops when no better one has come for this many seconds (HiGHS's interrupt callback,
+    checked as the search runs); the status is then ``stalled`` with the incumbent.
 
     ``objective`` (= ``prob.value``), ``start_objective`` and ``bound`` (HiGHS's dual bound)
     are on one scale: cvxpy's constant part of the objective included.
@@ -236,6 +240,20 @@ def solve_milp(prob: cp.Problem, *, time_limit_s: float, mip_rel_gap: float, mip
         sol.col_value = list(start)
         sol.value_valid = True
         h.setSolution(sol)
+    stalled = [False]
+    if stall_s is not None and len(ints):
+        last: list[float | None] = [time.perf_counter() if start is not None else None]
+
+        def improved(_event: Any) -> None:
+            last[0] = time.perf_counter()
+
+        def maybe_stop(event: Any) -> None:
+            if last[0] is not None and time.perf_counter() - last[0] > stall_s:
+                stalled[0] = True
+                event.interrupt()
+
+        h.cbMipImprovingSolution.subscribe(improved)
+        h.cbMipInterrupt.subscribe(maybe_stop)
     t2 = time.perf_counter()
     try:
         h.run()
@@ -263,7 +281,8 @@ def solve_milp(prob: cp.Problem, *, time_limit_s: float, mip_rel_gap: float, mip
         if has_solution:
             results["model_status"] = "kOptimal"  # unpack the incumbent
             prob.unpack_results(results, chain, inverse)
-            status_name = "improve_limit" if capped else "timeout_with_plan"
+            status_name = ("stalled" if stalled[0] and status == highspy.HighsModelStatus.kInterrupt
+                           else "improve_limit" if capped else "timeout_with_plan")
             return MilpResult(status_name, float(prob.value), float(info.mip_gap), compile_s, start_s,
                               solve_s, start_obj, nodes, bound)
         return MilpResult("timeout", float("nan"), float("nan"), compile_s, start_s, solve_s, start_obj, nodes)

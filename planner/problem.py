@@ -72,6 +72,10 @@ class Options:
             reached it (Exp. 4, gap_30cm, slope, Go1 stairs and stones), where HiGHS's
             root bound stays weak (the margin reward); 1 s cut Exp. 2 walk before it
             closed (HiGHS needs 1.5 s there) and its plan's margin fell from 97 to 9 N.
+        milp_stall_s: once the MILP has a plan, stop when HiGHS has found no better one for
+            this many seconds, s (None: no such stop). 1 s: on the paper's Exp. 4 rows HiGHS never
+            improves its start, and this ends each 0.6–1.2 s sooner with the same plan; Exp. 2's
+            improvements come more than 0.5 s apart (0.5 s cost it its margin).
         mip_gap: relative MIP gap at which HiGHS stops.
         mip_abs_gap: absolute MIP gap (objective units) at which HiGHS stops; the
             objective mixes rewards and costs and can be near zero, where a relative
@@ -121,6 +125,7 @@ class Options:
     milp_swing_knots: int = 1
     time_limit_s: float = 30.0
     milp_improve_s: float | None = 2.0
+    milp_stall_s: float | None = 1.0
     mip_gap: float = 1e-2
     mip_abs_gap: float = 0.1
     goal_tolerance_m: float = 0.03
@@ -302,6 +307,8 @@ def _check_options(o: Options, gait: str) -> None:
         bad("milp_swing_knots", "must be at least 1")
     if o.milp_improve_s is not None and not (math.isfinite(o.milp_improve_s) and o.milp_improve_s > 0):
         bad("milp_improve_s", f"must be a positive number of seconds or None, got {o.milp_improve_s!r}")
+    if o.milp_stall_s is not None and not (math.isfinite(o.milp_stall_s) and o.milp_stall_s > 0):
+        bad("milp_stall_s", f"must be a positive number of seconds or None, got {o.milp_stall_s!r}")
     if o.milp_angular not in ("none", "mccormick"):
         bad("milp_angular", f"must be 'none' or 'mccormick', got {o.milp_angular!r}")
     if o.milp_angular == "mccormick" and gait == "free":

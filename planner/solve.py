@@ -356,6 +356,9 @@ def _milp_message(problem: Problem, milp_status: str, gap: float) -> str:
     if milp_status == "improve_limit":
         return (f"MILP stopped {problem.options.milp_improve_s:g} s after its first plan (milp_improve_s) with a "
                 f"relative gap of {gap:.3g}: feasible, possibly not optimal")
+    if milp_status == "stalled":
+        return (f"MILP stopped when no better plan had come for {problem.options.milp_stall_s:g} s "
+                f"(milp_stall_s) with a relative gap of {gap:.3g}: feasible, possibly not optimal")
     return f"time limit reached: best MILP plan, gap {gap:.3g}"
 
 

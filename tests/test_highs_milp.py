@@ -123,3 +123,26 @@ def test_improve_limit_returns_the_incumbent_no_worse_than_the_start():
     assert res.objective == pytest.approx(float(model.problem.value), abs=1e-9)
     if res.status == "improve_limit":  # a bound, if the root LP finished, is below the incumbent
         assert np.isnan(res.bound) or res.bound <= res.objective + 1e-7
+
+
+def test_stall_stops_when_no_better_plan_comes_and_keeps_the_incumbent():
+    """Exp. 4 trot: HiGHS does not improve its start; with a 0.3 s stall the search stops long
+    before a 20 s improvement cap, with the incumbent (never worse than the start)."""
+    problem, model = _milp("exp4_uneven", "trot")
+    res = solve_milp(model.problem, time_limit_s=30.0, mip_rel_gap=0.0, mip_abs_gap=0.0,
+                     rounding=mip_start(model.ctx), improve_limit_s=20.0, stall_s=0.3)
+    assert res.status == "stalled", res
+    assert res.solve_s < 10.0  # far below the 20 s cap (the stall counts from the last incumbent)
+    assert np.isfinite(res.start_objective) and res.objective <= res.start_objective + 1e-6
+    assert res.objective == pytest.approx(float(model.problem.value), abs=1e-9)
+
+
+def test_stall_is_reported_in_the_plan_message():
+    from planner.solve import plan
+
+    p = plan(make_problem("exp4_uneven", "hyq", gait="trot", milp_stall_s=0.3, milp_improve_s=20.0))
+    assert p.stats["milp_status"] == "stalled"
+    assert "no better plan had come for 0.3 s (milp_stall_s)" in p.message
+    assert p.verification is not None and p.verification.passed
+    with pytest.raises(Exception, match="milp_stall_s"):
+        make_problem("flat", "hyq", milp_stall_s=-1.0)

@@ -26,7 +26,7 @@ class MilpStage:
     """Outcome of stage 1.
 
     Attributes:
-        status: optimal | improve_limit | timeout_with_plan | timeout | infeasible | error: ...
+        status: optimal | improve_limit | stalled | timeout_with_plan | timeout | infeasible | error: ...
         objective: MILP objective (nan without a plan).
         mip_gap: relative gap HiGHS reports.
         seconds: compile + MIP start + branch and bound, s.
@@ -58,12 +58,12 @@ def solve_milp_stage(model: Model, problem: Problem, seed_surfaces: dict[int, li
     seed = seed_from_steps(model.ctx, seed_surfaces) if seed_surfaces and not model.ctx.is_free() else None
     res = solve_milp(model.problem, time_limit_s=float(o.time_limit_s), mip_rel_gap=float(o.mip_gap),
                      mip_abs_gap=float(o.mip_abs_gap), rounding=mip_start(model.ctx, seed),
-                     improve_limit_s=o.milp_improve_s)
+                     improve_limit_s=o.milp_improve_s, stall_s=o.milp_stall_s)
     profile = {"milp_compile_s": res.compile_s, "milp_start_s": res.start_s, "milp_solve_s": res.solve_s,
                "milp_nodes": res.nodes, "objective_mip_start": res.start_objective}
     if seed is not None:
         profile["milp_seeded_footsteps"] = len(seed)
-    has_plan = res.status in ("optimal", "improve_limit", "timeout_with_plan")
+    has_plan = res.status in ("optimal", "improve_limit", "stalled", "timeout_with_plan")
     return MilpStage(status=res.status, objective=res.objective, mip_gap=res.mip_gap,
                      seconds=res.compile_s + res.start_s + res.solve_s, profile=profile,
                      fixed=fixed_from_milp(model.ctx) if has_plan else None)
