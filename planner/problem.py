@@ -73,9 +73,11 @@ class Options:
             root bound stays weak (the margin reward); 1 s cut Exp. 2 walk before it
             closed (HiGHS needs 1.5 s there) and its plan's margin fell from 97 to 9 N.
         milp_stall_s: once the MILP has a plan, stop when HiGHS has found no better one for
-            this many seconds, s (None: no such stop). 1 s: on the paper's Exp. 4 rows HiGHS never
-            improves its start, and this ends each 0.6–1.2 s sooner with the same plan; Exp. 2's
-            improvements come more than 0.5 s apart (0.5 s cost it its margin).
+            this many seconds, s (None, the default: no such stop). Measured on the paper rows:
+            1 s ends Exp. 4 walk, trot and free 0.6–1.2 s sooner with the same plans (HiGHS never
+            improves their start), but stopped Exp. 2 before its better plan in one run of three
+            (its margin 76 → 3 N); 1.5 s saved next to nothing (HiGHS reports the start again as
+            an improving solution after presolve). Off by default, for the plans' sake.
         mip_gap: relative MIP gap at which HiGHS stops.
         mip_abs_gap: absolute MIP gap (objective units) at which HiGHS stops; the
             objective mixes rewards and costs and can be near zero, where a relative
@@ -125,7 +127,7 @@ class Options:
     milp_swing_knots: int = 1
     time_limit_s: float = 30.0
     milp_improve_s: float | None = 2.0
-    milp_stall_s: float | None = 1.0
+    milp_stall_s: float | None = None
     mip_gap: float = 1e-2
     mip_abs_gap: float = 0.1
     goal_tolerance_m: float = 0.03
