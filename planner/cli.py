@@ -195,10 +195,11 @@ def cmd_robots(args: argparse.Namespace) -> int:
         )
         faces = {len(p.b) for p in robot.reach_polytopes}
         level, pitched = robot.reach_figures(0.0), robot.reach_figures(MAX_BODY_PITCH_RAD)
+        long_step = float(robot.step_lengths_m(long_stride=True).min())
         rows.append(
             [name, f"{robot.mass_kg:.1f}", f"{robot.com_height_m:.3f}", boxes,
              "-".join(str(f) for f in sorted(faces)), f"{level.step_length_m:.2f}",
-             f"{level.riser_m:.2f}", f"{pitched.riser_m:.2f}", f"{_long_step_m(robot):.2f}", robot.description]
+             f"{level.riser_m:.2f}", f"{pitched.riser_m:.2f}", f"{long_step:.2f}", robot.description]
         )  # fmt: skip
     _print_table(rows)
     print(
@@ -207,16 +208,6 @@ def cmd_robots(args: argparse.Namespace) -> int:
         "the same x-extent of the long-stride polytopes, used for routes across a wide gap"
     )
     return EXIT_OK
-
-
-def _long_step_m(robot) -> float:  # type: ignore[no-untyped-def]
-    """Smallest x-extent (m) over the legs of the long-stride polytope through the nominal foot."""
-    import numpy as np
-
-    ex = np.array([1.0, 0.0, 0.0])
-    spans = [hi - lo for lo, hi in (p.chord(np.asarray(robot.nominal_feet_m[i], float), ex)
-                                    for i, p in enumerate(robot.stride_polytopes))]
-    return float(min(spans))
 
 
 def cmd_check(args: argparse.Namespace) -> int:

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from shapely.geometry import Point, Polygon
@@ -69,17 +71,45 @@ def riser_reach_m(robot) -> float:  # type: ignore[no-untyped-def]
     return float(min(hi - lo for lo, hi in chords))
 
 
+@dataclass(frozen=True)
+class _Surfaces:
+    """The usable surfaces (inset not empty) as the pre-checks see them."""
+
+    usable: list[Any]
+    polys: list[Polygon]  # inset polygons, horizontal
+    z_lo: np.ndarray  # (n,) lowest vertex height, m
+    z_hi: np.ndarray  # (n,) highest vertex height, m
+    z_reach: float  # largest riser one step climbs (less the swing's clearance), m
+    box_r: float  # half the reach box's horizontal diagonal, m
+
+    def riser_m(self, i: int, j: int) -> float:
+        """Height (m) a step from surface i to surface j (or back) must climb at least."""
+        return float(max(0.0, max(self.z_lo[i], self.z_lo[j]) - min(self.z_hi[i], self.z_hi[j])))
+
+
+def _surfaces(ctx: ModelContext) -> _Surfaces:
+    from .model.swing import EDGE_CLEARANCE_M
+
+    rob = ctx.problem.robot
+    usable = [s for s in ctx.surfaces if s.inset_vertices is not None]
+    lo, hi = np.asarray(rob.reach_lower_m), np.asarray(rob.reach_upper_m)
+    return _Surfaces(usable=usable, polys=[_poly(s) for s in usable],
+                     z_lo=np.array([np.min(np.asarray(s.vertices)[:, 2]) for s in usable]),
+                     z_hi=np.array([np.max(np.asarray(s.vertices)[:, 2]) for s in usable]),
+                     z_reach=riser_reach_m(rob) - EDGE_CLEARANCE_M,
+                     box_r=float(np.max(np.linalg.norm((hi - lo)[:, :2], axis=1)) / 2))
+
+
 def reach_checks(ctx: ModelContext, footsteps: int, step_reach_m: float, stance_radius_m: float) -> str | None:
     """Goal distance against the reach of the footsteps, goal stance, and surface connectivity."""
     p = ctx.problem
-    usable = [s for s in ctx.surfaces if s.inset_vertices is not None]
+    sf = _surfaces(ctx)
+    usable, polys, box_r, z_reach = sf.usable, sf.polys, sf.box_r, sf.z_reach
     if not usable:
         return "no surface is large enough for a foot once shrunk by the safety margin"
     assert ctx.goal_feet is not None and ctx.initial_feet is not None
     # goal stance: every goal foot needs a surface within its kinematic box
     rob = p.robot
-    lo, hi = np.asarray(rob.reach_lower_m), np.asarray(rob.reach_upper_m)
-    box_r = float(np.max(np.linalg.norm((hi - lo)[:, :2], axis=1)) / 2)
     for leg in range(4):
         pt = Point(*ctx.goal_feet[leg, :2])
         dmin = min(_poly(s).distance(pt) for s in usable)
@@ -94,24 +124,18 @@ def reach_checks(ctx: ModelContext, footsteps: int, step_reach_m: float, stance_
     if dist > reach:
         return (f"goal {dist:.2f} m away but at most {reach:.2f} m reachable with {footsteps} footsteps "
                 f"({per_leg} per leg, {step_reach_m:.2f} m per step); plan more footsteps")
-    # connectivity of surfaces within one step of each other
-    polys = [_poly(s) for s in usable]
-    z_lo = np.array([np.min(np.asarray(s.vertices)[:, 2]) for s in usable])
-    z_hi = np.array([np.max(np.asarray(s.vertices)[:, 2]) for s in usable])
-    # a riser between two surfaces is climbed with one foot above it and its neighbour (same x
-    # in the body) below it: the vertical chord of the reach polytope through the nominal foot;
-    # the body's pitch takes the front-hind height difference of a whole flight
-    # (less the clearance a swing keeps above the higher foothold, planner.model.swing)
+    # connectivity of surfaces within one step of each other: a riser between two surfaces is
+    # climbed with one foot above it and its neighbour (same x in the body) below it (the vertical
+    # chord of the reach polytope through the nominal foot; the body's pitch takes the front-hind
+    # height difference of a whole flight), less the clearance a swing keeps above the higher one
     from .model.swing import EDGE_CLEARANCE_M
 
-    z_reach = riser_reach_m(rob) - EDGE_CLEARANCE_M
     n = len(usable)
     adj = [[] for _ in range(n)]  # type: list[list[int]]
     for i in range(n):
         for j in range(i + 1, n):
             gap = polys[i].distance(polys[j])
-            dz = max(0.0, max(z_lo[i], z_lo[j]) - min(z_hi[i], z_hi[j]))
-            if gap <= step_reach_m and dz <= z_reach + 1e-9:
+            if gap <= step_reach_m and sf.riser_m(i, j) <= z_reach + 1e-9:
                 adj[i].append(j)
                 adj[j].append(i)
     start_ids, goal_ids = _route_ends(ctx, polys, box_r)
@@ -131,7 +155,7 @@ def reach_checks(ctx: ModelContext, footsteps: int, step_reach_m: float, stance_
         if others:
             nxt = min(others, key=lambda j: polys[last].distance(polys[j]))
             gap = polys[last].distance(polys[nxt])
-            dz = max(0.0, max(z_lo[last], z_lo[nxt]) - min(z_hi[last], z_hi[nxt]))
+            dz = sf.riser_m(last, nxt)
             why = (f"{gap:.2f} m away (one step reaches {step_reach_m:.2f} m)" if gap > step_reach_m
                    else f"{dz:.2f} m higher or lower: a {dz * 100:.1f} cm riser is more than the "
                    f"{z_reach * 100:.1f} cm {rob.name} climbs (its legs' vertical reach less the swing's "
@@ -162,19 +186,11 @@ def widest_step_m(ctx: ModelContext) -> tuple[float, str, str] | None:
     (a minimax path), and that gap with the ids of the surfaces on either side; None when the
     start's surfaces reach the goal's without a gap (or no chain joins them).
     """
-    from .model.swing import EDGE_CLEARANCE_M
-
-    usable = [s for s in ctx.surfaces if s.inset_vertices is not None]
+    sf = _surfaces(ctx)
+    usable, polys = sf.usable, sf.polys
     if not usable:
         return None
-    rob = ctx.problem.robot
-    lo, hi = np.asarray(rob.reach_lower_m), np.asarray(rob.reach_upper_m)
-    box_r = float(np.max(np.linalg.norm((hi - lo)[:, :2], axis=1)) / 2)
-    polys = [_poly(s) for s in usable]
-    z_lo = np.array([np.min(np.asarray(s.vertices)[:, 2]) for s in usable])
-    z_hi = np.array([np.max(np.asarray(s.vertices)[:, 2]) for s in usable])
-    z_reach = riser_reach_m(rob) - EDGE_CLEARANCE_M
-    start_ids, goal_ids = _route_ends(ctx, polys, box_r)
+    start_ids, goal_ids = _route_ends(ctx, polys, sf.box_r)
     n = len(usable)
     best = np.full(n, math.inf)  # smallest widest gap of a chain from the start to each surface
     via: dict[int, tuple[int, float]] = {}
@@ -187,8 +203,7 @@ def widest_step_m(ctx: ModelContext) -> tuple[float, str, str] | None:
             break
         todo.discard(i)
         for j in todo:
-            dz = max(0.0, max(z_lo[i], z_lo[j]) - min(z_hi[i], z_hi[j]))
-            if dz > z_reach + 1e-9:
+            if sf.riser_m(i, j) > sf.z_reach + 1e-9:
                 continue
             gap = float(polys[i].distance(polys[j]))
             if max(best[i], gap) < best[j]:

@@ -903,6 +903,15 @@ class Robot:
         q = np.asarray(q_leg, dtype=float).reshape(-1, 3)
         return _batch_fk_jac(self._kin, leg, q)[1]
 
+    def step_lengths_m(self, long_stride: bool = False) -> np.ndarray:
+        """(4,) x-extent (m) of each leg's reach polytope through its nominal foot (``long_stride``:
+        of the long-stride polytopes): how far a foot moves along base x between two stance
+        poses at the nominal height."""
+        ex = np.array([1.0, 0.0, 0.0])
+        polys = self.stride_polytopes if long_stride else self.reach_polytopes
+        chords = [p.chord(self.nominal_feet_m[i], ex) for i, p in enumerate(polys)]
+        return np.array([hi - lo for lo, hi in chords])
+
     def reach_figures(self, pitch_rad: float = 0.0) -> ReachFigures:
         """Step length and largest riser that the reach polytopes allow.
 
@@ -926,13 +935,11 @@ class Robot:
         from scipy.optimize import linprog
 
         c, s = math.cos(pitch_rad), math.sin(pitch_rad)
-        lengths = np.zeros(4)
+        lengths = self.step_lengths_m()
         feet = np.zeros((4, 3))
         heights = np.zeros(4)
         for i, poly in enumerate(self.reach_polytopes):
             p0 = self.nominal_feet_m[i]
-            t_min, t_max = poly.chord(p0, np.array([1.0, 0.0, 0.0]))
-            lengths[i] = t_max - t_min
             sign = 1.0 if _LEG_SIGNS[LEGS[i]][0] > 0 else -1.0  # front: highest, hind: lowest
             res = linprog(
                 -sign * np.array([s, c]),

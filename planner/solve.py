@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import replace
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -120,13 +120,13 @@ def plan(problem: Problem) -> Plan:
     if needs_windows(problem, footsteps):
         return plan_long_course(problem, plan, t_start)
     wide = _room_for_wide_steps(problem, footsteps)
-    if wide is not None and wide[1] == "route":
-        problem = wide[0]
+    if wide is not None and wide.mode == "route":
+        problem = wide.problem
     result = _with_deviation_note(_plan_counts(problem, footsteps, t_start), problem, wide)
-    if (wide is not None and wide[1] == "fallback" and result.status == "infeasible"
+    if (wide is not None and wide.mode == "fallback" and result.status == "infeasible"
             and result.stats.get("milp_status") == "infeasible"):
         # the default deviation bounds took the reach a step needs: once more with the small ones
-        retry = _with_deviation_note(_plan_counts(wide[0], footsteps, t_start), wide[0], wide)
+        retry = _with_deviation_note(_plan_counts(wide.problem, footsteps, t_start), wide.problem, wide)
         if retry.status != "infeasible" or retry.stats.get("milp_status") != "infeasible":
             return retry
         result = replace(result, message=retry.message,
@@ -167,9 +167,16 @@ WIDE_STEP_YAW_DEVIATION_RAD = 0.02
 WIDE_STEP_TILT_DEVIATION_RAD = 0.02
 
 
-def _room_for_wide_steps(problem: Problem, footsteps: int) -> tuple[Problem, str, dict[str, Any]] | None:
-    """(the problem with the small deviation bounds and the long-stride polytopes, "route" or
-    "fallback", why), or None.
+class WideSteps(NamedTuple):
+    """The problem for a route with wide steps (:func:`_room_for_wide_steps`)."""
+
+    problem: Problem  # with the small deviation bounds and the long-stride polytopes
+    mode: str  # "route": plan it at once; "fallback": only if the MILP proves the defaults infeasible
+    why: dict[str, Any]  # stats.deviation_bounds
+
+
+def _room_for_wide_steps(problem: Problem, footsteps: int) -> WideSteps | None:
+    """The problem with the small deviation bounds and the long-stride polytopes, and when to use it.
 
     "route": the widest gap the route must cross (:func:`planner.diagnose.widest_step_m`) is
     wider than a foot's stride relative to the body at the default bounds
@@ -202,16 +209,16 @@ def _room_for_wide_steps(problem: Problem, footsteps: int) -> tuple[Problem, str
                    reason=f"the route crosses a {widest[0]:.2f} m gap between {widest[1]!r} and {widest[2]!r}, "
                           f"more than the {stride:.2f} m a foot moves relative to the body at the default "
                           "deviation bounds")
-        return tight, "route", why
+        return WideSteps(tight, "route", why)
     why["reason"] = "no plan with the default deviation bounds"
-    return tight, "fallback", why
+    return WideSteps(tight, "fallback", why)
 
 
-def _with_deviation_note(result: Plan, problem: Problem, wide: tuple[Problem, str, dict[str, Any]] | None) -> Plan:
+def _with_deviation_note(result: Plan, problem: Problem, wide: WideSteps | None) -> Plan:
     """``result`` with ``stats.deviation_bounds`` when it was planned with the small deviation bounds."""
-    if wide is None or problem is not wide[0]:
+    if wide is None or problem is not wide.problem:
         return result
-    return replace(result, stats={**result.stats, "deviation_bounds": wide[2]})
+    return replace(result, stats={**result.stats, "deviation_bounds": wide.why})
 
 
 def _probe(problem: Problem, footsteps: int) -> ModelContext:

@@ -144,5 +144,7 @@ def test_stall_is_reported_in_the_plan_message():
     assert p.stats["milp_status"] == "stalled"
     assert "no better plan had come for 0.3 s (milp_stall_s)" in p.message
     assert p.verification is not None and p.verification.passed
-    with pytest.raises(Exception, match="milp_stall_s"):
+    from planner.errors import InvalidInputError
+
+    with pytest.raises(InvalidInputError, match="milp_stall_s"):
         make_problem("flat", "hyq", milp_stall_s=-1.0)

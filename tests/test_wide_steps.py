@@ -105,14 +105,14 @@ def test_wide_gaps_plan_with_the_long_stride(robot: str, width: float, gait: str
 def test_the_standard_model_keeps_the_standard_polytopes() -> None:
     """A route without a wide gap is planned on the standard polytopes (more vertical room on stairs)."""
     pr = _problem(courses.stairs(0.1, 0.35, 2), "hyq", "walk")
-    assert solve._room_for_wide_steps(pr, 20)[1] == "fallback"  # type: ignore[index]
+    assert solve._room_for_wide_steps(pr, 20).mode == "fallback"  # type: ignore[union-attr]
     probe = solve._probe(pr, 20)
     from planner.model.kinematics import model_polytopes
 
     assert model_polytopes(probe) is pr.robot.reach_polytopes
     wide = solve._room_for_wide_steps(_problem(courses.gap(0.5, "hyq", "walk"), "hyq", "walk"), 28)
-    assert wide is not None and wide[1] == "route" and wide[0].options.long_stride
-    assert model_polytopes(solve._probe(wide[0], 28)) is pr.robot.stride_polytopes
+    assert wide is not None and wide.mode == "route" and wide.problem.options.long_stride
+    assert model_polytopes(solve._probe(wide.problem, 28)) is pr.robot.stride_polytopes
 
 
 def test_a_replan_keeps_the_small_deviation_bounds(gap_40_plan) -> None:  # type: ignore[no-untyped-def]
@@ -137,7 +137,7 @@ def test_own_deviation_bounds_are_kept_and_the_gap_named() -> None:
     assert "long-stride" not in p.message  # the problem's own polytopes, the standard ones
 
 
-def test_swing_points_above_the_footholds_only_next_to_a_riser() -> None:
+def test_swing_points_above_the_footholds_are_left_out_only_across_a_hole() -> None:
     """The conic stage leaves out the straight lift-off / touch-down points only for steps across a hole."""
     for terrain, riser in ((courses.gap(0.2, "hyq", "walk"), False), (courses.stairs(0.1, 0.4, 2), True)):
         pr = _problem(terrain, "hyq", "walk")

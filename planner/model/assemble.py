@@ -119,10 +119,7 @@ def reach_estimates(ctx: ModelContext) -> tuple[float, float]:
     rob = ctx.problem.robot
     lo, hi = np.asarray(rob.reach_lower_m), np.asarray(rob.reach_upper_m)
     ext = hi[:, :2] - lo[:, :2]
-    vmax, _ = dynamics.motion_bounds(rob.com_height_m)
-    t = ctx.schedule.timing
-    cycle = 4 * (t.shift_s + t.swing_s)
-    step = float(np.max(np.linalg.norm(ext, axis=1)) + vmax[0] * cycle * 0.25)
+    step = float(np.max(np.linalg.norm(ext, axis=1)) + _quarter_cycle_travel_m(ctx))
     radius = float(np.max(np.linalg.norm(np.abs(lo[:, :2]), axis=1)) + np.max(np.linalg.norm(ext, axis=1)))
     return step, radius
 
@@ -139,10 +136,14 @@ def polytope_step_m(ctx: ModelContext) -> float:
     ex = np.array([1.0, 0.0, 0.0])
     chords = [poly.chord(np.asarray(rob.nominal_feet_m[i], float), ex)
               for i, poly in enumerate(kinematics.model_polytopes(ctx))]
-    vmax, _ = dynamics.motion_bounds(rob.com_height_m)
+    return float(max(hi - lo for lo, hi in chords) + _quarter_cycle_travel_m(ctx))
+
+
+def _quarter_cycle_travel_m(ctx: ModelContext) -> float:
+    """How far the body travels (m) at its speed bound in a quarter gait cycle (one step of a walk)."""
+    vmax, _ = dynamics.motion_bounds(ctx.problem.robot.com_height_m)
     t = ctx.schedule.timing
-    cycle = 4 * (t.shift_s + t.swing_s)
-    return float(max(hi - lo for lo, hi in chords) + vmax[0] * cycle * 0.25)
+    return float(vmax[0] * 4 * (t.shift_s + t.swing_s) * 0.25)
 
 
 def build_model(problem: Problem, stage: str, schedule: Schedule, fixed: Fixed | None = None,
