@@ -35,7 +35,7 @@ from .problem import Problem
 from .stages import conic
 from .stages.extract import extract_plan, stage1_motion_plan
 from .stages.milp import solve_milp_stage
-from .stages.torque_repair import verify_with_repair
+from .stages.torque_repair import exact_torques, verify_with_repair
 
 FOOTSTEP_RETRIES = 2  # estimated footstep counts tried after the first when the MILP has no plan
 FOOTSTEP_RETRY_FACTOR = 1.35  # each retry plans this many times more footsteps (rounded up)
@@ -311,7 +311,22 @@ def _plan_with(problem: Problem, footsteps: int, t_start: float,
     if o.verify:
         result = _verified(problem, result, stage2, sched2, fixed, stats)
     stats["total_s"] = time.perf_counter() - t_start
+    _count_repairs_in_plan_time(stats)
     return replace(result, stats=stats)
+
+
+def _timed(stats: dict[str, Any], t_start: float) -> dict[str, Any]:
+    """``stats`` with ``total_s`` up to now (``t_start``: perf_counter s) and ``plan_s`` to match."""
+    stats["total_s"] = time.perf_counter() - t_start
+    _count_repairs_in_plan_time(stats)
+    return stats
+
+
+def _count_repairs_in_plan_time(stats: dict[str, Any]) -> None:
+    """``plan_s`` is everything but verification: the stage-2 re-solves of torque repairs, which
+    run inside the verification step, count in it (``total_s − verify_s``)."""
+    if "verify_s" in stats:
+        stats["plan_s"] = stats["total_s"] - stats["verify_s"]
 
 
 def _stage2_failure(problem: Problem, failed: tuple[Any, ...], attempts: list[tuple[int, bool]],
@@ -472,14 +487,30 @@ def replan(previous: Plan, at_time_s: float, goal: Any = None, terrain: Any = No
     if reason is None:
         result = _replan_fixed(problem, previous, k_cut, remaining, t_start)
         if result.status in ("optimal", "feasible"):
-            return replace(result, stats={**result.stats, **info, "replan_path": "fixed_integers",
-                                          "total_s": time.perf_counter() - t_start})
+            return replace(result, stats=_timed({**result.stats, **info, "replan_path": "fixed_integers"}, t_start))
         reason = f"the previous contacts, shifted, give no verified plan: {result.message}"
     # the MILP's start from the previous contacts, each leg's surfaces in order
     seed: dict[int, list[str]] = {leg: [s.surface for s in remaining if s.leg == name] for leg, name in enumerate(LEGS)}
     result = _plan_with(problem, int(problem.options.footsteps or default_steps), t_start, seed)
-    return replace(result, stats={**result.stats, **info, "replan_path": "milp", "replan_reason": reason,
-                                  "total_s": time.perf_counter() - t_start})
+    return replace(result, stats=_timed({**result.stats, **info, "replan_path": "milp", "replan_reason": reason},
+                                        t_start))
+
+
+def _previous_torque_maps(problem: Problem, previous: Plan, k_cut: int, times_s: np.ndarray) -> np.ndarray | None:
+    """(4, K, 3, 3) torque maps R·J(q) of ``previous`` at its knots from ``k_cut`` on, at the knots
+    nearest ``times_s`` (s after the cut), when ``previous`` needed a torque repair; else None.
+
+    A plan whose torques the nominal Jacobians did not bound (``stats.torque_repairs``) would
+    have its replan repaired the same way, one stage-2 solve per round: the Jacobians at the
+    previous motion's IK configurations, the remaining knots of which the replan follows, are
+    the repair's first round done in advance (see :mod:`planner.stages.torque_repair`).
+    """
+    if not previous.stats.get("torque_repairs") or previous.trajectory is None:
+        return None
+    t_old = np.asarray(previous.trajectory.time)[k_cut:] - float(previous.trajectory.time[k_cut])
+    nearest = np.clip(np.searchsorted(t_old, np.asarray(times_s, float) - 0.5 * previous.dt), 0, len(t_old) - 1)
+    _, maps = exact_torques(problem, previous, first_knot=k_cut)
+    return maps[:, k_cut:][:, nearest]
 
 
 def _wrap(a: float) -> float:
@@ -529,7 +560,8 @@ def _replan_fixed(problem: Problem, previous: Plan, k_cut: int, remaining: list[
                   yaw_segments=None, footholds=np.array([s.position for s in remaining], float),
                   com=np.asarray(tr.com)[k_cut:], time=t_old,
                   forces=np.stack([np.asarray(tr.forces[name])[k_cut:] for name in LEGS]),
-                  yaw=np.zeros(sched2.n_slots + 1))
+                  yaw=np.zeros(sched2.n_slots + 1),
+                  torque_jacobians=_previous_torque_maps(problem, previous, k_cut, sched2.time))
     stage2 = conic.solve_conic_stage(problem, sched2, fixed)
     conic.add_stats(stats, stage2)
     stats.update(slots=sched2.n_slots, milp_s=0.0)
@@ -539,4 +571,6 @@ def _replan_fixed(problem: Problem, previous: Plan, k_cut: int, remaining: list[
     stats["plan_s"] = time.perf_counter() - t_start
     if o.verify:
         result = _verified(problem, result, stage2, sched2, fixed, stats)
-    return replace(result, stats={**stats, "total_s": time.perf_counter() - t_start})
+    stats["total_s"] = time.perf_counter() - t_start
+    _count_repairs_in_plan_time(stats)
+    return replace(result, stats=stats)

@@ -68,12 +68,14 @@ def verify_with_repair(problem: Problem, plan: Plan, stage: conic.ConicStage, sc
     return Verified(plan=plan, report=report, stage=stage, repairs=repairs)
 
 
-def exact_torques(problem: Problem, plan_: Plan) -> tuple[np.ndarray, np.ndarray]:
+def exact_torques(problem: Problem, plan_: Plan, first_knot: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Exact joint torques of a plan: ratios and per-knot torque maps.
 
     Returns ((4, 3) largest |J(q)ᵀ f| / τ_max per leg and joint over the stance knots,
     (4, K, 3, 3) world-frame maps M_k = R_k J(q_k) with τ_k = M_kᵀ f_k), q_k from URDF IK
-    of the plan's foot position relative to the CoM in the body's frame R_k (roll, pitch, yaw).
+    of the plan's foot position relative to the CoM in the body's frame R_k (roll, pitch, yaw);
+    at swing knots M_k = R_k J* (the nominal Jacobian). ``first_knot``: only the knots from
+    there on are computed (the maps before it are left zero, the ratios leave them out).
     """
     rob = problem.robot
     tr = plan_.trajectory
@@ -84,19 +86,21 @@ def exact_torques(problem: Problem, plan_: Plan) -> tuple[np.ndarray, np.ndarray
     rpy = tr.orientation_rpy()
     rots = rotation_zyx(rpy[:, 2], rpy[:, 1], rpy[:, 0])
     com = np.asarray(tr.com)
+    knots = np.arange(first_knot, k_total)
     for leg, name in enumerate(LEGS):
         tau_max = np.asarray(rob.torque_limits_nm[leg], float)
-        contact = np.asarray(tr.contact[name], bool)
+        contact = np.asarray(tr.contact[name], bool)[knots]
         feet = np.asarray(tr.feet[name])
         forces = np.asarray(tr.forces[name])
-        for k in range(k_total):
-            rz = rots[k]
-            if not contact[k]:
-                maps[leg, k] = rz @ np.asarray(rob.foot_jacobians[leg])
-                continue
-            q, _ = rob.leg_ik(name, rz.T @ (feet[k] - com[k]))
-            jac = rob.leg_jacobian(name, q)
-            maps[leg, k] = rz @ jac
-            tau = jac.T @ (rz.T @ forces[k])
-            ratios[leg] = np.maximum(ratios[leg], np.abs(tau) / tau_max)
+        swing, stance = knots[~contact], knots[contact]
+        maps[leg, swing] = rots[swing] @ np.asarray(rob.foot_jacobians[leg])
+        if not len(stance):
+            continue
+        rz = rots[stance]
+        local = np.einsum("kji,kj->ki", rz, feet[stance] - com[stance])  # R_kᵀ (p − r)
+        q, _ = rob.leg_ik_batch(name, local)
+        jac = rob.leg_jacobians(name, q)
+        maps[leg, stance] = rz @ jac
+        tau = np.einsum("kji,kj->ki", jac, np.einsum("kji,kj->ki", rz, forces[stance]))  # Jᵀ R_kᵀ f
+        ratios[leg] = np.max(np.abs(tau) / tau_max, axis=0)
     return ratios, maps

@@ -1,0 +1,102 @@
+"""Torque repair: exact joint torques at the plan's IK, the time it costs, and replans of a repaired plan.
+
+HyQ trotting over a 45 cm gap: the nominal Jacobians of the approximate torque limits do not bound
+the exact torques of its first motion, so the verifier's torque check sends it back to stage 2 with
+the Jacobians at the plan's IK configurations (:mod:`planner.stages.torque_repair`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from planner import courses
+from planner.body_reference import rotation_zyx
+from planner.plan import LEGS
+from planner.problem import make_problem
+from planner.solve import _previous_torque_maps, plan, replan
+from planner.stages.torque_repair import exact_torques
+from planner.state import state_at
+from planner.terrain import terrain_from_dict
+
+
+@pytest.fixture(scope="module")
+def gap_trot():
+    terrain = terrain_from_dict(courses.gap(0.45, "hyq", "trot"))
+    problem = make_problem(terrain, "hyq", gait="trot")
+    result = plan(problem)
+    assert result.status in ("optimal", "feasible") and result.verification.passed, result.message
+    assert result.stats.get("torque_repairs", 0) >= 1, "this plan is meant to need a torque repair"
+    return problem, terrain, result
+
+
+def _torques_knot_by_knot(problem, plan_):
+    """The exact torque ratios and maps, one knot and one IK at a time (the reference)."""
+    rob = problem.robot
+    tr = plan_.trajectory
+    rpy = tr.orientation_rpy()
+    rots = rotation_zyx(rpy[:, 2], rpy[:, 1], rpy[:, 0])
+    ratios = np.zeros((4, 3))
+    maps = np.zeros((4, len(tr.time), 3, 3))
+    for leg, name in enumerate(LEGS):
+        for k in range(len(tr.time)):
+            rz = rots[k]
+            if not tr.contact[name][k]:
+                maps[leg, k] = rz @ np.asarray(rob.foot_jacobians[leg])
+                continue
+            q, _ = rob.leg_ik(name, rz.T @ (np.asarray(tr.feet[name][k]) - np.asarray(tr.com[k])))
+            jac = rob.leg_jacobian(name, q)
+            maps[leg, k] = rz @ jac
+            tau = jac.T @ (rz.T @ np.asarray(tr.forces[name][k]))
+            ratios[leg] = np.maximum(ratios[leg], np.abs(tau) / np.asarray(rob.torque_limits_nm[leg]))
+    return ratios, maps
+
+
+def test_exact_torques_are_the_per_knot_ik_torques(gap_trot):
+    problem, _, result = gap_trot
+    ratios, maps = exact_torques(problem, result)
+    ref_ratios, ref_maps = _torques_knot_by_knot(problem, result)
+    assert np.allclose(ratios, ref_ratios, atol=1e-9)
+    assert np.allclose(maps, ref_maps, atol=1e-9)
+    # the verified plan keeps every joint within its URDF limit
+    assert float(np.max(ratios)) <= 1.0 + 1e-6
+    # from a later knot on: the same maps there, none before
+    _, later = exact_torques(problem, result, first_knot=30)
+    assert np.allclose(later[:, 30:], ref_maps[:, 30:], atol=1e-9)
+    assert not np.any(later[:, :30])
+
+
+def test_plan_time_counts_the_repairs(gap_trot):
+    _, _, result = gap_trot
+    s = result.stats
+    # everything but verification: the repair's stage-2 solves run inside the verification step
+    assert s["plan_s"] == pytest.approx(s["total_s"] - s["verify_s"], abs=1e-9)
+    assert s["plan_s"] > s["conic_s"] + s["milp_s"]
+
+
+def test_a_replan_of_a_repaired_plan_starts_from_its_torque_maps(gap_trot):
+    problem, terrain, previous = gap_trot
+    goal = (problem.goal.xy[0] + 0.05, problem.goal.xy[1], problem.goal.yaw)
+    again = replan(previous, 1.0, goal=goal, terrain=terrain)
+    assert again.status in ("optimal", "feasible") and again.verification.passed, again.message
+    assert again.stats["replan_path"] == "fixed_integers"
+    # the previous motion's Jacobians were enough: no repair round of its own
+    assert again.stats.get("torque_repairs", 0) == 0
+    assert again.stats["plan_s"] == pytest.approx(again.stats["total_s"] - again.stats["verify_s"], abs=1e-9)
+
+    _, t_cut = state_at(previous, 1.0)
+    k_cut = int(np.argmin(np.abs(np.asarray(previous.trajectory.time) - t_cut)))
+    times = np.asarray(previous.trajectory.time)[k_cut:] - previous.trajectory.time[k_cut]
+    maps = _previous_torque_maps(problem, previous, k_cut, times)
+    _, ref_maps = _torques_knot_by_knot(problem, previous)
+    assert maps.shape == (4, len(times), 3, 3)
+    assert np.allclose(maps, ref_maps[:, k_cut:], atol=1e-9)
+    # between knots: the nearest knot's map
+    halfway = _previous_torque_maps(problem, previous, k_cut, times[:-1] + 0.4 * previous.dt)
+    assert np.allclose(halfway, ref_maps[:, k_cut:-1], atol=1e-9)
+    # a plan that needed no repair leaves the replan on the nominal Jacobians
+    unrepaired = dataclasses.replace(previous, stats={k: v for k, v in previous.stats.items()
+                                                      if k != "torque_repairs"})
+    assert _previous_torque_maps(problem, unrepaired, k_cut, times) is None
