@@ -2,6 +2,7 @@
 
     python benchmarks/capability_sweep.py            # every case (about 10 minutes on 2 cores)
     python benchmarks/capability_sweep.py gap_       # the cases whose name contains "gap_"
+    python benchmarks/capability_sweep.py --variants # 68 other risers, treads, angles, gaps, turns
 
 The terrains come from :mod:`planner.courses` with each terrain's own task (the planner
 estimates the footsteps); a case counts as planned only when the plan is optimal or
@@ -43,9 +44,35 @@ def cases() -> list[tuple[str, dict[str, Any], str, str]]:
     return out
 
 
+def variant_cases() -> list[tuple[str, dict[str, Any], str, str]]:
+    """(name, terrain dict, robot, gait) of values :func:`cases` does not use: other risers and
+    treads (two to four steps), ramp angles and runs, gap widths and turns, for a check beyond the
+    figures the README's table was read from."""
+    out: list[tuple[str, dict[str, Any], str, str]] = []
+    for g in ("walk", "trot"):
+        for riser, tread, n in ((0.12, 0.30, 3), (0.17, 0.35, 3), (0.20, 0.35, 2), (0.20, 0.50, 3), (0.16, 0.60, 2)):
+            out.append((f"stairs_{riser}_{tread}x{n}_hyq_{g}", courses.stairs(riser, tread, n, robot="hyq", gait=g),
+                        "hyq", g))
+        for riser, tread, n in ((0.05, 0.20, 3), (0.07, 0.22, 3), (0.08, 0.28, 4), (0.09, 0.30, 2)):
+            out.append((f"stairs_{riser}_{tread}x{n}_go1_{g}", courses.stairs(riser, tread, n, robot="go1", gait=g),
+                        "go1", g))
+        for r in ("hyq", "go1"):
+            for angle in (5, 12, 18, 20):
+                out.append((f"ramp_{angle}_{r}_{g}", courses.ramp(angle, 1.2, robot=r, gait=g), r, g))
+            for turn, dist in ((120, 0.0), (-180, 0.0), (45, 0.5), (90, 1.1), (-60, 0.8), (23, 0.5)):
+                out.append((f"turn_{turn}_{dist}_{r}_{g}", courses.turn(turn, dist, robot=r, gait=g), r, g))
+        for w in (0.3, 0.4, 0.5):
+            out.append((f"gap_{w}_hyq_{g}", courses.gap(w, "hyq", g), "hyq", g))
+        for w in (0.15, 0.2):
+            out.append((f"gap_{w}_go1_{g}", courses.gap(w, "go1", g), "go1", g))
+    return out
+
+
 def main(argv: list[str]) -> int:
+    variants = "--variants" in argv
+    argv = [a for a in argv if a != "--variants"]
     pick = argv[0] if argv else ""
-    for name, terrain, robot, gait in cases():
+    for name, terrain, robot, gait in (variant_cases() if variants else cases()):
         if pick not in name:
             continue
         t0 = time.perf_counter()

@@ -37,6 +37,8 @@ import numpy as np
 from cvxpy.settings import OFFSET, PARAM_PROB
 
 DIVE_ROUNDS = 4  # relax-and-round rounds of the MIP start (each: two LPs)
+FIXED_LP_FACTOR = 3.0  # an LP with the binaries fixed gets at most this many times its relaxation's time
+FIXED_LP_MIN_S = 0.2  # ... and at least this long, s
 TINY_COEFFICIENT = 1e-11  # matrix entries below this magnitude are dropped before HiGHS sees them
 
 Rounding = Callable[[Callable[[cp.Variable], np.ndarray]], dict[cp.Variable, np.ndarray] | None]
@@ -110,7 +112,9 @@ def _relax_and_round(lp: highspy.HighsLp, ints: np.ndarray, offsets: dict[int, i
     Each round solves the LP relaxation (with the binaries fixed so far), rounds every
     binary with ``rounding`` and solves the LP with all of them fixed; if that LP is
     infeasible, the binaries the relaxation already sets to (nearly) one are fixed to one
-    and the next round starts from the new relaxation. The binaries in the callback's
+    and the next round starts from the new relaxation. In the first round, the callables in
+    the callback's ``alternatives`` attribute (each called like the callback) give further
+    roundings; the feasible one with the lowest objective is the start. The binaries in the callback's
     ``fixed_before`` attribute (a dict like its answer; the rounding sets them whatever the
     relaxation says) are fixed from the first relaxation on, which makes it smaller.
 
@@ -131,16 +135,21 @@ def _relax_and_round(lp: highspy.HighsLp, ints: np.ndarray, offsets: dict[int, i
         dive_lower[cols] = dive_upper[cols] = flat
     all_cols = np.arange(lp.num_col_, dtype=np.int32)
     h = _highs({})
+    first = True
+
+    relax_s = [0.0]  # seconds of the last relaxation
 
     def solve(lower: np.ndarray, upper: np.ndarray) -> bool:
         nonlocal h
         remaining = t_end - time.perf_counter()
         if remaining <= 0:
             return False
+        t0 = time.perf_counter()
         h = _highs({"time_limit": max(0.05, remaining)})  # cold, see the docstring
         h.passModel(lp)
         h.changeColsBounds(lp.num_col_, all_cols, lower, upper)
         h.run()
+        relax_s[0] = time.perf_counter() - t0
         return h.getModelStatus() == highspy.HighsModelStatus.kOptimal
 
     for _ in range(DIVE_ROUNDS):
@@ -155,25 +164,37 @@ def _relax_and_round(lp: highspy.HighsLp, ints: np.ndarray, offsets: dict[int, i
         fixed = rounding(value)
         if fixed is None:
             return None, float("nan"), h
-        lower = dive_lower.copy()
-        upper = dive_upper.copy()
-        covered = np.zeros(lp.num_col_, dtype=bool)
-        covered[dive_lower == dive_upper] = True
-        for var, vals in fixed.items():
-            off = offsets[var.id]
-            cols = off + np.arange(int(np.prod(var.shape)))
-            flat = np.asarray(vals, float).reshape(-1, order="F")
-            lower[cols] = upper[cols] = flat
-            covered[cols] = True
-        if len(ints) and not np.all(covered[ints]):
-            return None, float("nan"), h  # some binary has no rounding rule: no start
-        h_fixed = _highs({"time_limit": max(0.05, t_end - time.perf_counter())})
-        h_fixed.passModel(lp)
-        h_fixed.changeColsBounds(lp.num_col_, all_cols, lower, upper)
-        h_fixed.run()
-        if h_fixed.getModelStatus() == highspy.HighsModelStatus.kOptimal:
-            return (np.asarray(h_fixed.getSolution().col_value),
-                    float(h_fixed.getInfo().objective_function_value), h)
+        # the first round also tries the rounding's alternatives (other rules for the same
+        # binaries) and keeps the best start of all
+        options = [fixed] + ([alt(value) for alt in getattr(rounding, "alternatives", ())] if first else [])
+        first = False
+        best: tuple[np.ndarray, float] | None = None
+        for choice in options:
+            lower = dive_lower.copy()
+            upper = dive_upper.copy()
+            covered = np.zeros(lp.num_col_, dtype=bool)
+            covered[dive_lower == dive_upper] = True
+            for var, vals in choice.items():
+                off = offsets[var.id]
+                cols = off + np.arange(int(np.prod(var.shape)))
+                flat = np.asarray(vals, float).reshape(-1, order="F")
+                lower[cols] = upper[cols] = flat
+                covered[cols] = True
+            if len(ints) and not np.all(covered[ints]):
+                return None, float("nan"), h  # some binary has no rounding rule: no start
+            # an LP with every binary fixed is smaller than the relaxation; one that takes much
+            # longer is (nearly always) infeasible and HiGHS is slow to prove it: given up
+            cap = max(FIXED_LP_MIN_S, FIXED_LP_FACTOR * relax_s[0])
+            h_fixed = _highs({"time_limit": max(0.05, min(cap, t_end - time.perf_counter()))})
+            h_fixed.passModel(lp)
+            h_fixed.changeColsBounds(lp.num_col_, all_cols, lower, upper)
+            h_fixed.run()
+            if h_fixed.getModelStatus() == highspy.HighsModelStatus.kOptimal:
+                objective = float(h_fixed.getInfo().objective_function_value)
+                if best is None or objective < best[1]:
+                    best = (np.asarray(h_fixed.getSolution().col_value), objective)
+        if best is not None:
+            return best[0], best[1], h
         if time.perf_counter() >= t_end:
             break
         confident = ints[(x[ints] > 0.9) & (dive_lower[ints] < 0.5)]

@@ -148,3 +148,92 @@ def test_stall_is_reported_in_the_plan_message():
 
     with pytest.raises(InvalidInputError, match="milp_stall_s"):
         make_problem("flat", "hyq", milp_stall_s=-1.0)
+
+
+def _two_choices():
+    """min 3a + b + x over one-hot (a, b), x >= 0.5 - 10 b: a = 1 costs 3.5, b = 1 costs 1."""
+    z = cp.Variable(2, boolean=True, name="z")
+    x = cp.Variable(name="x")
+    prob = cp.Problem(cp.Minimize(3 * z[0] + z[1] + x), [cp.sum(z) == 1, x >= 0.5 - 10 * z[1], x >= 0])
+    return prob, z
+
+
+def test_the_start_is_the_best_of_the_rounding_and_its_alternatives():
+    prob, z = _two_choices()
+
+    def rounding(value):
+        return {z: np.array([1.0, 0.0])}  # the worse choice: 3.5
+
+    rounding.alternatives = (lambda value: {z: np.array([0.0, 1.0])},)  # 1.0
+    res = solve_milp(prob, time_limit_s=5.0, mip_rel_gap=0.0, mip_abs_gap=0.0, rounding=rounding)
+    assert res.start_objective == pytest.approx(1.0, abs=1e-6)
+    # and the other way round: the alternative does not replace a better rounding
+    rounding.alternatives = (lambda value: {z: np.array([1.0, 0.0])},)
+
+    def better(value):
+        return {z: np.array([0.0, 1.0])}
+
+    better.alternatives = rounding.alternatives
+    res = solve_milp(prob, time_limit_s=5.0, mip_rel_gap=0.0, mip_abs_gap=0.0, rounding=better)
+    assert res.start_objective == pytest.approx(1.0, abs=1e-6)
+
+
+def test_an_alternative_gives_the_start_when_the_rounding_is_infeasible():
+    z = cp.Variable(2, boolean=True, name="z")
+    x = cp.Variable(name="x")
+    prob = cp.Problem(cp.Minimize(x), [cp.sum(z) == 1, x >= 2 - 4 * z[1], x >= 0, x <= 1])  # z[0] = 1: x >= 2
+
+    def rounding(value):
+        return {z: np.array([1.0, 0.0])}
+
+    rounding.alternatives = (lambda value: {z: np.array([0.0, 1.0])},)
+    res = solve_milp(prob, time_limit_s=5.0, mip_rel_gap=0.0, mip_abs_gap=0.0, rounding=rounding)
+    assert res.start_objective == pytest.approx(0.0, abs=1e-6)
+    assert res.objective == pytest.approx(0.0, abs=1e-6)
+
+
+def test_a_stepping_stone_field_gets_a_start_from_the_reference_feet():
+    """20 stones, 12 footsteps: the relaxation spreads each foot over several stones and rounding
+    each to the stone nearest it gives no motion; the reference pose's feet do (before this start,
+    HiGHS searched 26 s without one)."""
+    from planner.bench import stepping_stone_field
+    from planner.solve import plan
+
+    result = plan(make_problem(stepping_stone_field(20, footsteps=12), "hyq", footsteps=12, time_limit_s=30))
+    assert np.isfinite(result.stats["objective_mip_start"])
+    assert result.stats["milp_status"] == "optimal"
+    assert result.status == "optimal" and result.verification.passed
+
+
+@pytest.mark.parametrize(("terrain", "gait"), [("turn_in_place", "trot"), ("exp3_stones", "walk")])
+def test_reference_feet_follow_the_body_reference(terrain, gait):
+    from planner.model.kinematics import rot2
+    from planner.model.rounding import nominal_footholds_xy
+
+    problem, model = _milp(terrain, gait)
+    ctx = model.ctx
+    feet = nominal_footholds_xy(ctx)
+    sch = ctx.schedule
+    swing = np.asarray(sch.swing_const)
+    nominal = np.asarray(problem.robot.nominal_feet_m)[:, :2]
+    assert feet.shape == (ctx.foothold_var.shape[0], 2)
+    seen = set()
+    for j in range(sch.n_slots):
+        for leg in range(4):
+            if swing[j, leg] > 0.5:
+                row = int(sch.after[j + 1, leg]) - 4
+                seen.add(row)
+                # the foot sits at its nominal offset from the reference base, turned by its yaw:
+                # the offset's length and its angle to the reference heading are the nominal ones
+                later = [jj for jj in range(j + 1, sch.n_slots) if swing[jj, leg] > 0.5]
+                mid = min(len(ctx.ref_nodes.yaw_rad) - 1, (j + 1 + (later[0] if later else sch.n_slots)) // 2)
+                offset = feet[row] - ctx.ref_nodes.xy_m[mid]
+                assert np.allclose(rot2(-float(ctx.ref_nodes.yaw_rad[mid])) @ offset, nominal[leg], atol=1e-9)
+    assert seen == set(range(feet.shape[0]))
+    if terrain == "turn_in_place":  # the feet go round the body: the last ones face the goal's yaw
+        turn = float(np.angle(np.exp(1j * (problem.goal.yaw - problem.start.yaw))))
+        assert abs(turn) > 1.0
+        last_row = max(int(sch.after[j + 1, 0]) - 4 for j in range(sch.n_slots) if swing[j, 0] > 0.5)
+        offset = feet[last_row] - np.asarray(problem.start.xy)
+        turned = np.angle(complex(*offset)) - np.angle(complex(*(rot2(problem.start.yaw) @ nominal[0])))
+        assert abs(float(np.angle(np.exp(1j * turned)))) > 0.5 * abs(turn)

@@ -7,7 +7,9 @@ contains its relaxed yaw, and the free gait's matrix to the walk's crawl order
 (walk is a special case of the free gait, so this start is always admissible
 for the gait rules). The callback's ``fixed_before`` names what it sets whatever
 the relaxation says (the free gait's matrix), so the relaxation is solved with it
-already fixed.
+already fixed. For walk and trot, an alternative start puts each foothold on the
+candidate surface nearest to the foot of the body's reference pose instead
+(:func:`nominal_footholds_xy`); the driver keeps the better of the two.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import numpy as np
 
 from .context import ModelContext
 from .gait import fixed_gait_matrix
+from .kinematics import rot2
 from .regions import _xy_distance
 
 
@@ -73,7 +76,49 @@ def mip_start(ctx: ModelContext, seed: dict[int, int] | None = None,
     # then the walk's relaxation (half the simplex iterations of the free gait's)
     rounding.fixed_before = (  # type: ignore[attr-defined]
         {ctx.swing: fixed_gait_matrix("walk", ctx.schedule.n_slots)} if ctx.is_free() else {})
+    if ctx.region_choice is not None and not ctx.is_free():
+        nominal = nominal_footholds_xy(ctx)
+
+        def at_nominal_feet(value: Callable[[cp.Variable], np.ndarray]) -> dict[cp.Variable, np.ndarray]:
+            """The same start with each foothold on the candidate surface nearest to where the
+            body's reference pose puts that foot (the relaxation left out)."""
+            out = rounding(value)
+            h = np.zeros(ctx.region_choice.shape)
+            for i, cand in enumerate(ctx.extra["candidates"]):
+                r = seeded.get(i)
+                if r is None:
+                    r = min(cand, key=lambda c: _xy_distance(ctx.surfaces[c], nominal[i]))
+                h[i, r] = 1.0
+            out[ctx.region_choice] = h
+            return out
+
+        rounding.alternatives = (at_nominal_feet,)  # type: ignore[attr-defined]
     return rounding
+
+
+def nominal_footholds_xy(ctx: ModelContext) -> np.ndarray:
+    """(n, 2) where each variable foothold of a fixed gait would be, m: the reference base pose
+    (:attr:`ModelContext.ref_nodes`, at the slot boundaries) at the middle of the foothold's
+    stance, its xy plus the leg's nominal foot offset turned by its yaw.
+
+    The relaxation of a terrain with many similar surfaces (a stepping-stone field) spreads each
+    foot over several of them, and the surfaces nearest to the relaxed feet need not admit a
+    motion at all; the feet of the reference pose walk the route at the nominal stance.
+    """
+    sch = ctx.schedule
+    swing = np.asarray(sch.swing_const, float)
+    nominal = np.asarray(ctx.problem.robot.nominal_feet_m, float)[:, :2]
+    ref = ctx.ref_nodes
+    out = np.zeros((ctx.foothold_var.shape[0], 2))
+    for j in range(sch.n_slots):
+        for leg in range(4):
+            if swing[j, leg] < 0.5:
+                continue
+            later = [jj for jj in range(j + 1, sch.n_slots) if swing[jj, leg] > 0.5]
+            end = later[0] if later else sch.n_slots  # the boundary where this stance ends
+            mid = min(len(ref.yaw_rad) - 1, (j + 1 + end) // 2)
+            out[int(sch.after[j + 1, leg]) - 4] = ref.xy_m[mid] + rot2(float(ref.yaw_rad[mid])) @ nominal[leg]
+    return out
 
 
 def seed_from_steps(ctx: ModelContext, surfaces_per_leg: dict[int, list[str]]) -> dict[int, int]:

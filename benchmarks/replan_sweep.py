@@ -1,0 +1,68 @@
+"""Replan generated stairs, ramps, gaps and turns from the middle of a walk; print one line per replan.
+
+    python benchmarks/replan_sweep.py            # 16 terrains x 2 cut times (about 5 minutes on 2 cores)
+    python benchmarks/replan_sweep.py gap_       # the cases whose name contains "gap_"
+
+Each terrain (from :mod:`planner.courses`, with its own task) is planned once, then replanned with
+:func:`planner.solve.replan` from that plan's state at t = 1 s and at half its duration, with the
+goal moved 5 cm along x (the ``replan`` suite of ``gaitplan bench`` does the same on bundled
+terrains). A replan counts as done only when it is optimal or feasible and passes the verifier;
+the line gives its wall time (verification included), the path it took and its torque repairs.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from typing import Any
+
+from planner import courses
+from planner.problem import make_problem
+from planner.solve import plan, replan
+from planner.terrain import terrain_from_dict
+
+GOAL_SHIFT_M = 0.05
+
+
+def cases() -> list[tuple[str, dict[str, Any], str, str]]:
+    """(name, terrain dict, robot, gait) of every case."""
+    out: list[tuple[str, dict[str, Any], str, str]] = []
+    for g in ("walk", "trot"):
+        out += [(f"stairs_0.17_0.35_hyq_{g}", courses.stairs(0.17, 0.35, 3, robot="hyq", gait=g), "hyq", g),
+                (f"stairs_0.07_0.25_go1_{g}", courses.stairs(0.07, 0.25, 3, robot="go1", gait=g), "go1", g),
+                (f"ramp_15_hyq_{g}", courses.ramp(15, 1.2, robot="hyq", gait=g), "hyq", g),
+                (f"ramp_12_go1_{g}", courses.ramp(12, 1.0, robot="go1", gait=g), "go1", g),
+                (f"gap_0.45_hyq_{g}", courses.gap(0.45, "hyq", g), "hyq", g),
+                (f"gap_0.2_go1_{g}", courses.gap(0.2, "go1", g), "go1", g),
+                (f"turn_90_1.0_hyq_{g}", courses.turn(90, 1.0, robot="hyq", gait=g), "hyq", g),
+                (f"turn_180_0_go1_{g}", courses.turn(180, 0.0, robot="go1", gait=g), "go1", g)]
+    return out
+
+
+def main(argv: list[str]) -> int:
+    pick = argv[0] if argv else ""
+    for name, tdict, robot, gait in cases():
+        if pick not in name:
+            continue
+        terrain = terrain_from_dict(tdict)
+        first = plan(make_problem(terrain, robot, gait=gait))
+        if first.status not in ("optimal", "feasible") or not first.verification.passed:
+            print(f"{name:28s} first plan: {first.status} {first.message[:120]}", flush=True)
+            continue
+        duration = float(first.trajectory.time[-1])
+        goal = tdict["task"]["goal"]
+        new_goal = (goal["xy"][0] + GOAL_SHIFT_M, goal["xy"][1], goal.get("yaw", 0.0))
+        for at in (1.0, round(0.5 * duration, 2)):
+            t0 = time.perf_counter()
+            again = replan(first, at, goal=new_goal, terrain=terrain)
+            ok = (again.status in ("optimal", "feasible") and again.verification is not None
+                  and again.verification.passed)
+            print(f"{name:28s} at {at:5.2f} of {duration:5.2f} s {'replanned' if ok else 'NO PLAN':9s} "
+                  f"{time.perf_counter() - t0:5.2f} s path {again.stats.get('replan_path')} "
+                  f"repairs {again.stats.get('torque_repairs', 0)} (first plan {first.stats.get('torque_repairs', 0)})"
+                  f"{'' if ok else ' ' + again.message[:160]}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
