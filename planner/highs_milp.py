@@ -105,9 +105,33 @@ def _highs(options: dict[str, Any]) -> highspy.Highs:
     return h
 
 
+@dataclass
+class StartInfo:
+    """What relax-and-round knows besides its start.
+
+    Attributes:
+        bound: the objective of the first LP relaxation (without cvxpy's constant) when nothing
+            was fixed before it, a lower bound on the MILP's optimum; nan otherwise.
+        solver: the HiGHS instance of the start's LP (None without a start); its solution and
+            info are the start's.
+    """
+
+    bound: float = float("nan")
+    solver: highspy.Highs | None = None
+
+
+def _closed(objective: float, bound: float, mip_rel_gap: float, mip_abs_gap: float) -> bool:
+    """Is ``objective`` within the gaps of the lower ``bound`` (both without cvxpy's constant)?"""
+    if not (np.isfinite(objective) and np.isfinite(bound)):
+        return False
+    gap = objective - bound
+    return gap <= mip_abs_gap or gap <= mip_rel_gap * abs(objective)
+
+
 def _relax_and_round(lp: highspy.HighsLp, ints: np.ndarray, offsets: dict[int, int],
-                     rounding: Rounding, time_limit_s: float) -> tuple[np.ndarray | None, float, highspy.Highs]:
-    """(feasible point or None, its objective without cvxpy's constant, the LP solver) by relax-and-round.
+                     rounding: Rounding, time_limit_s: float, mip_rel_gap: float = 0.0,
+                     mip_abs_gap: float = 0.0) -> tuple[np.ndarray | None, float, StartInfo]:
+    """(feasible point or None, its objective without cvxpy's constant, :class:`StartInfo`) by relax-and-round.
 
     Each round solves the LP relaxation (with the binaries fixed so far), rounds every
     binary with ``rounding`` and solves the LP with all of them fixed; if that LP is
@@ -121,8 +145,9 @@ def _relax_and_round(lp: highspy.HighsLp, ints: np.ndarray, offsets: dict[int, i
     Every LP is solved from scratch (with presolve): warm-started from the previous basis
     they took 10-30% less time, but these LPs are degenerate, a warm start lands on another
     optimal vertex, and the conic stage, which starts from the MILP's point, then ended
-    elsewhere (stairs_20cm HyQ walk failed verification). The last relaxation's instance
-    is returned.
+    elsewhere (stairs_20cm HyQ walk failed verification). The alternatives are not tried when
+    the first start is already within the gaps (``mip_rel_gap``, ``mip_abs_gap``) of the first
+    relaxation's objective, a bound when nothing was fixed before it.
     """
     t_end = time.perf_counter() + time_limit_s
     lower0 = np.asarray(lp.col_lower_).copy()
@@ -136,6 +161,8 @@ def _relax_and_round(lp: highspy.HighsLp, ints: np.ndarray, offsets: dict[int, i
     all_cols = np.arange(lp.num_col_, dtype=np.int32)
     h = _highs({})
     first = True
+    info = StartInfo()
+    fixed_first = bool(np.any(dive_lower != lower0) or np.any(dive_upper != upper0))
 
     relax_s = [0.0]  # seconds of the last relaxation
 
@@ -154,8 +181,10 @@ def _relax_and_round(lp: highspy.HighsLp, ints: np.ndarray, offsets: dict[int, i
 
     for _ in range(DIVE_ROUNDS):
         if not solve(dive_lower, dive_upper):
-            return None, float("nan"), h
+            return None, float("nan"), info
         x = np.asarray(h.getSolution().col_value)
+        if first and not fixed_first:
+            info.bound = float(h.getInfo().objective_function_value)
 
         def value(var: cp.Variable, x: np.ndarray = x) -> np.ndarray:
             off = offsets[var.id]
@@ -163,13 +192,18 @@ def _relax_and_round(lp: highspy.HighsLp, ints: np.ndarray, offsets: dict[int, i
 
         fixed = rounding(value)
         if fixed is None:
-            return None, float("nan"), h
+            return None, float("nan"), info
         # the first round also tries the rounding's alternatives (other rules for the same
         # binaries) and keeps the best start of all
-        options = [fixed] + ([alt(value) for alt in getattr(rounding, "alternatives", ())] if first else [])
+        options = [lambda value=value, fixed=fixed: fixed]
+        if first:
+            options += [lambda value=value, alt=alt: alt(value) for alt in getattr(rounding, "alternatives", ())]
         first = False
-        best: tuple[np.ndarray, float] | None = None
-        for choice in options:
+        best: tuple[np.ndarray, float, highspy.Highs] | None = None
+        for make_choice in options:
+            if best is not None and _closed(best[1], info.bound, mip_rel_gap, mip_abs_gap):
+                break  # the start is as good as the relaxation's bound allows
+            choice = make_choice()
             lower = dive_lower.copy()
             upper = dive_upper.copy()
             covered = np.zeros(lp.num_col_, dtype=bool)
@@ -181,7 +215,7 @@ def _relax_and_round(lp: highspy.HighsLp, ints: np.ndarray, offsets: dict[int, i
                 lower[cols] = upper[cols] = flat
                 covered[cols] = True
             if len(ints) and not np.all(covered[ints]):
-                return None, float("nan"), h  # some binary has no rounding rule: no start
+                return None, float("nan"), info  # some binary has no rounding rule: no start
             # an LP with every binary fixed is smaller than the relaxation; one that takes much
             # longer is (nearly always) infeasible and HiGHS is slow to prove it: given up
             cap = max(FIXED_LP_MIN_S, FIXED_LP_FACTOR * relax_s[0])
@@ -192,16 +226,17 @@ def _relax_and_round(lp: highspy.HighsLp, ints: np.ndarray, offsets: dict[int, i
             if h_fixed.getModelStatus() == highspy.HighsModelStatus.kOptimal:
                 objective = float(h_fixed.getInfo().objective_function_value)
                 if best is None or objective < best[1]:
-                    best = (np.asarray(h_fixed.getSolution().col_value), objective)
+                    best = (np.asarray(h_fixed.getSolution().col_value), objective, h_fixed)
         if best is not None:
-            return best[0], best[1], h
+            info.solver = best[2]
+            return best[0], best[1], info
         if time.perf_counter() >= t_end:
             break
         confident = ints[(x[ints] > 0.9) & (dive_lower[ints] < 0.5)]
         if len(confident) == 0:
             break
         dive_lower[confident] = 1.0
-    return None, float("nan"), h
+    return None, float("nan"), info
 
 
 def user_objective(prob: cp.Problem, inverse: list[Any], solver_objective: float) -> float:
@@ -228,6 +263,10 @@ def solve_milp(prob: cp.Problem, *, time_limit_s: float, mip_rel_gap: float, mip
     stops when no better one has come for this many seconds (HiGHS's interrupt callback,
     checked as the search runs); the status is then ``stalled`` with the incumbent.
 
+    When the start is already within the gaps of the first LP relaxation's objective (a lower
+    bound), it is the answer: status ``optimal``, no branch and bound (``info["closed_at_start"]``,
+    ``solve_s`` 0, ``bound`` the relaxation's).
+
     ``objective`` (= ``prob.value``), ``start_objective`` and ``bound`` (HiGHS's dual bound)
     are on one scale: cvxpy's constant part of the objective included.
     """
@@ -240,9 +279,21 @@ def solve_milp(prob: cp.Problem, *, time_limit_s: float, mip_rel_gap: float, mip
     start_obj = float("nan")
     t1 = time.perf_counter()
     if rounding is not None and len(ints):
-        start, start_lp_obj, _ = _relax_and_round(lp, ints, offsets, rounding, max(1.0, 0.25 * time_limit_s))
+        start, start_lp_obj, start_info = _relax_and_round(lp, ints, offsets, rounding, max(1.0, 0.25 * time_limit_s),
+                                                           mip_rel_gap, mip_abs_gap)
         if start is not None:
             start_obj = user_objective(prob, inverse, start_lp_obj)
+            if _closed(start_lp_obj, start_info.bound, mip_rel_gap, mip_abs_gap):
+                # the start is within the gaps of the relaxation's bound: optimal as HiGHS would
+                # say after its root, without the branch and bound's presolve and root
+                hs = start_info.solver
+                assert hs is not None
+                prob.unpack_results({"solution": hs.getSolution(), "basis": hs.getBasis(), "info": hs.getInfo(),
+                                     "model_status": "kOptimal", "run_time": hs.getRunTime()}, chain, inverse)
+                gap = (start_lp_obj - start_info.bound) / max(abs(start_lp_obj), 1e-9)
+                return MilpResult("optimal", float(prob.value), gap, compile_s, time.perf_counter() - t1, 0.0,
+                                  start_obj, 0, user_objective(prob, inverse, start_info.bound),
+                                  {"closed_at_start": True})
     start_s = time.perf_counter() - t1
     if len(ints):
         integrality = [highspy.HighsVarType.kContinuous] * lp.num_col_

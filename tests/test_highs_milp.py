@@ -237,3 +237,38 @@ def test_reference_feet_follow_the_body_reference(terrain, gait):
         offset = feet[last_row] - np.asarray(problem.start.xy)
         turned = np.angle(complex(*offset)) - np.angle(complex(*(rot2(problem.start.yaw) @ nominal[0])))
         assert abs(float(np.angle(np.exp(1j * turned)))) > 0.5 * abs(turn)
+
+
+def test_a_start_within_the_gaps_of_the_relaxation_is_the_answer_without_branch_and_bound():
+    # min x + 2y, x + y >= 1.5, y binary, 0 <= x <= 1: the relaxation (y = 0.5, x = 1: 2.0) is
+    # below the optimum (y = 1, x = 0.5: 2.5) by 0.5
+    prob, x, y = _toy(0.0)
+    res = solve_milp(prob, time_limit_s=5.0, mip_rel_gap=0.0, mip_abs_gap=0.6,
+                     rounding=lambda value: {y: np.ones(())})
+    assert res.status == "optimal" and res.info.get("closed_at_start")
+    assert res.solve_s == 0.0 and res.nodes == 0
+    assert res.objective == pytest.approx(2.5, abs=1e-6) and res.bound == pytest.approx(2.0, abs=1e-6)
+    assert float(y.value) == pytest.approx(1.0) and float(x.value) == pytest.approx(0.5)
+    # a tighter gap than the relaxation's: HiGHS closes it
+    prob, x, y = _toy(0.0)
+    res = solve_milp(prob, time_limit_s=5.0, mip_rel_gap=0.0, mip_abs_gap=0.1,
+                     rounding=lambda value: {y: np.ones(())})
+    assert res.status == "optimal" and not res.info.get("closed_at_start")
+    assert res.objective == pytest.approx(2.5, abs=1e-6)
+
+
+def test_no_relaxation_bound_when_the_start_fixes_binaries_before_it():
+    # the free gait's start fixes the gait before the first relaxation: that LP bounds the walk,
+    # not the MILP, so it never closes the MILP
+    _, model = _milp("exp4_uneven", "free")
+    data, _, _ = model.problem.get_problem_data("HIGHS")
+    lp, ints = _lp_from_data(data)
+    offsets = dict(data[PARAM_PROB].var_id_to_col)
+    x, obj, info = _relax_and_round(lp, ints, offsets, mip_start(model.ctx), 30.0, 1.0, 1e9)
+    assert x is not None and np.isnan(info.bound)
+    _, model = _milp("exp3_stones", "walk")
+    data, _, _ = model.problem.get_problem_data("HIGHS")
+    lp, ints = _lp_from_data(data)
+    offsets = dict(data[PARAM_PROB].var_id_to_col)
+    x, obj, info = _relax_and_round(lp, ints, offsets, mip_start(model.ctx), 30.0)
+    assert x is not None and np.isfinite(info.bound) and info.bound <= obj + 1e-9

@@ -31,7 +31,8 @@ class MilpStage:
         mip_gap: relative gap HiGHS reports.
         seconds: compile + MIP start + branch and bound, s.
         profile: per-part seconds and counts for ``Plan.stats`` (milp_compile_s, milp_start_s,
-            milp_solve_s, milp_nodes, objective_mip_start).
+            milp_solve_s, milp_nodes, objective_mip_start; milp_closed_at_start when the MIP start
+            was within the gaps of the LP relaxation's bound and HiGHS did not run).
         fixed: the integer decisions for stage 2 (None without a plan).
     """
 
@@ -61,6 +62,8 @@ def solve_milp_stage(model: Model, problem: Problem, seed_surfaces: dict[int, li
                      improve_limit_s=o.milp_improve_s, stall_s=o.milp_stall_s)
     profile = {"milp_compile_s": res.compile_s, "milp_start_s": res.start_s, "milp_solve_s": res.solve_s,
                "milp_nodes": res.nodes, "objective_mip_start": res.start_objective}
+    if res.info.get("closed_at_start"):  # the start was within the gaps of the relaxation: no branch and bound
+        profile["milp_closed_at_start"] = True
     if seed is not None:
         profile["milp_seeded_footsteps"] = len(seed)
     has_plan = res.status in ("optimal", "improve_limit", "stalled", "timeout_with_plan")
