@@ -195,7 +195,7 @@ def test_an_alternative_gives_the_start_when_the_rounding_is_infeasible():
 def test_a_stepping_stone_field_gets_a_start_from_the_reference_feet():
     """20 stones, 12 footsteps: the relaxation spreads each foot over several stones and rounding
     each to the stone nearest it gives no motion; the reference pose's feet do (before this start,
-    HiGHS searched 26 s without one)."""
+    HiGHS searched 29 s without one)."""
     from planner.bench import stepping_stone_field
     from planner.solve import plan
 
