@@ -122,11 +122,11 @@ def plan(problem: Problem) -> Plan:
     wide = _room_for_wide_steps(problem, footsteps)
     if wide is not None and wide.mode == "route":
         problem = wide.problem
-    result = _with_deviation_note(_plan_counts(problem, footsteps, t_start), problem, wide)
+    result = _with_deviation_note(_plan_counts(problem, footsteps, t_start), problem, wide, footsteps)
     if (wide is not None and wide.mode == "fallback" and result.status == "infeasible"
             and result.stats.get("milp_status") == "infeasible"):
         # the default deviation bounds took the reach a step needs: once more with the small ones
-        retry = _with_deviation_note(_plan_counts(wide.problem, footsteps, t_start), wide.problem, wide)
+        retry = _with_deviation_note(_plan_counts(wide.problem, footsteps, t_start), wide.problem, wide, footsteps)
         if retry.status != "infeasible" or retry.stats.get("milp_status") != "infeasible":
             return retry
         result = replace(result, message=retry.message,
@@ -202,22 +202,25 @@ def _room_for_wide_steps(problem: Problem, footsteps: int) -> WideSteps | None:
     stride = diagnose.stride_m(probe)
     why: dict[str, Any] = {"yaw_rad": WIDE_STEP_YAW_DEVIATION_RAD, "tilt_rad": WIDE_STEP_TILT_DEVIATION_RAD,
                            "long_stride": True,
-                           "stride_default_m": round(stride, 4),
-                           "stride_m": round(diagnose.stride_m(_probe(tight, footsteps)), 4)}
+                           "stride_default_m": round(stride, 4)}  # "stride_m": route, or once the fallback runs
     if widest is not None and widest[0] > stride:
         why.update(widest_step_m=round(widest[0], 4), between=[widest[1], widest[2]],
                    reason=f"the route crosses a {widest[0]:.2f} m gap between {widest[1]!r} and {widest[2]!r}, "
                           f"more than the {stride:.2f} m a foot moves relative to the body at the default "
                           "deviation bounds")
+        why["stride_m"] = round(diagnose.stride_m(_probe(tight, footsteps)), 4)
         return WideSteps(tight, "route", why)
     why["reason"] = "no plan with the default deviation bounds"
     return WideSteps(tight, "fallback", why)
 
 
-def _with_deviation_note(result: Plan, problem: Problem, wide: WideSteps | None) -> Plan:
-    """``result`` with ``stats.deviation_bounds`` when it was planned with the small deviation bounds."""
+def _with_deviation_note(result: Plan, problem: Problem, wide: WideSteps | None, footsteps: int) -> Plan:
+    """``result`` with ``stats.deviation_bounds`` when it was planned with the small deviation bounds
+    (and in it the stride they allow, ``stride_m``, worked out only then)."""
     if wide is None or problem is not wide.problem:
         return result
+    if "stride_m" not in wide.why:
+        wide.why["stride_m"] = round(diagnose.stride_m(_probe(wide.problem, footsteps)), 4)
     return replace(result, stats={**result.stats, "deviation_bounds": wide.why})
 
 
