@@ -27,7 +27,7 @@ HiGHS keeps one scheduler per process: no ``threads`` option is ever set here.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -120,6 +120,22 @@ class StartInfo:
     solver: highspy.Highs | None = None
 
 
+def _columns(offsets: dict[int, int], var: cp.Variable) -> np.ndarray:
+    """The HiGHS columns of cvxpy variable ``var``, in cvxpy's (column-major) order."""
+    return offsets[var.id] + np.arange(int(np.prod(var.shape)))
+
+
+def _fix(lower: np.ndarray, upper: np.ndarray, offsets: dict[int, int],
+         values: dict[cp.Variable, np.ndarray]) -> np.ndarray:
+    """Fix each variable of ``values`` at its value in the column bounds (in place); its columns."""
+    fixed = [np.zeros(0, dtype=int)]
+    for var, vals in values.items():
+        cols = _columns(offsets, var)
+        lower[cols] = upper[cols] = np.asarray(vals, float).reshape(-1, order="F")
+        fixed.append(cols)
+    return np.concatenate(fixed)
+
+
 def _closed(objective: float, bound: float, mip_rel_gap: float, mip_abs_gap: float) -> bool:
     """Is ``objective`` within the gaps of the lower ``bound`` (both without cvxpy's constant)?"""
     if not (np.isfinite(objective) and np.isfinite(bound)):
@@ -137,8 +153,9 @@ def _relax_and_round(lp: highspy.HighsLp, ints: np.ndarray, offsets: dict[int, i
     binary with ``rounding`` and solves the LP with all of them fixed; if that LP is
     infeasible, the binaries the relaxation already sets to (nearly) one are fixed to one
     and the next round starts from the new relaxation. In the first round, the callables in
-    the callback's ``alternatives`` attribute (each called like the callback) give further
-    roundings; the feasible one with the lowest objective is the start. The binaries in the callback's
+    the callback's ``alternatives`` attribute (each called with the relaxed values, like the
+    callback, and the callback's answer) give further roundings; the feasible one with the
+    lowest objective is the start. The binaries in the callback's
     ``fixed_before`` attribute (a dict like its answer; the rounding sets them whatever the
     relaxation says) are fixed from the first relaxation on, which makes it smaller.
 
@@ -150,24 +167,17 @@ def _relax_and_round(lp: highspy.HighsLp, ints: np.ndarray, offsets: dict[int, i
     relaxation's objective, a bound when nothing was fixed before it.
     """
     t_end = time.perf_counter() + time_limit_s
-    lower0 = np.asarray(lp.col_lower_).copy()
-    upper0 = np.asarray(lp.col_upper_).copy()
-    dive_lower = lower0.copy()
-    dive_upper = upper0.copy()
-    for var, vals in (getattr(rounding, "fixed_before", None) or {}).items():
-        cols = offsets[var.id] + np.arange(int(np.prod(var.shape)))
-        flat = np.asarray(vals, float).reshape(-1, order="F")
-        dive_lower[cols] = dive_upper[cols] = flat
+    dive_lower = np.asarray(lp.col_lower_).copy()
+    dive_upper = np.asarray(lp.col_upper_).copy()
+    fixed_before = getattr(rounding, "fixed_before", None) or {}
+    _fix(dive_lower, dive_upper, offsets, fixed_before)
     all_cols = np.arange(lp.num_col_, dtype=np.int32)
     h = _highs({})
-    first = True
     info = StartInfo()
-    fixed_first = bool(np.any(dive_lower != lower0) or np.any(dive_upper != upper0))
-
-    relax_s = [0.0]  # seconds of the last relaxation
+    relax_s = 0.0  # seconds of the last relaxation
 
     def solve(lower: np.ndarray, upper: np.ndarray) -> bool:
-        nonlocal h
+        nonlocal h, relax_s
         remaining = t_end - time.perf_counter()
         if remaining <= 0:
             return False
@@ -176,49 +186,43 @@ def _relax_and_round(lp: highspy.HighsLp, ints: np.ndarray, offsets: dict[int, i
         h.passModel(lp)
         h.changeColsBounds(lp.num_col_, all_cols, lower, upper)
         h.run()
-        relax_s[0] = time.perf_counter() - t0
+        relax_s = time.perf_counter() - t0
         return h.getModelStatus() == highspy.HighsModelStatus.kOptimal
 
-    for _ in range(DIVE_ROUNDS):
+    for round_ in range(DIVE_ROUNDS):
         if not solve(dive_lower, dive_upper):
             return None, float("nan"), info
         x = np.asarray(h.getSolution().col_value)
-        if first and not fixed_first:
+        if round_ == 0 and not fixed_before:  # nothing fixed yet: the relaxation bounds the MILP
             info.bound = float(h.getInfo().objective_function_value)
 
         def value(var: cp.Variable, x: np.ndarray = x) -> np.ndarray:
-            off = offsets[var.id]
-            return x[off:off + int(np.prod(var.shape))].reshape(var.shape, order="F")
+            return x[_columns(offsets, var)].reshape(var.shape, order="F")
 
         fixed = rounding(value)
         if fixed is None:
             return None, float("nan"), info
-        # the first round also tries the rounding's alternatives (other rules for the same
-        # binaries) and keeps the best start of all
-        options = [lambda value=value, fixed=fixed: fixed]
-        if first:
-            options += [lambda value=value, alt=alt: alt(value) for alt in getattr(rounding, "alternatives", ())]
-        first = False
+
+        def choices(fixed: dict[cp.Variable, np.ndarray] = fixed, value: Callable[[cp.Variable], np.ndarray] = value,
+                    alternatives: bool = round_ == 0) -> Iterator[dict[cp.Variable, np.ndarray]]:
+            """The rounding, then in the first round its alternatives (other rules for the same binaries)."""
+            yield fixed
+            for alt in (getattr(rounding, "alternatives", ()) if alternatives else ()):
+                yield alt(value, fixed)
+
         best: tuple[np.ndarray, float, highspy.Highs] | None = None
-        for make_choice in options:
+        for choice in choices():
             if best is not None and _closed(best[1], info.bound, mip_rel_gap, mip_abs_gap):
                 break  # the start is as good as the relaxation's bound allows
-            choice = make_choice()
             lower = dive_lower.copy()
             upper = dive_upper.copy()
-            covered = np.zeros(lp.num_col_, dtype=bool)
-            covered[dive_lower == dive_upper] = True
-            for var, vals in choice.items():
-                off = offsets[var.id]
-                cols = off + np.arange(int(np.prod(var.shape)))
-                flat = np.asarray(vals, float).reshape(-1, order="F")
-                lower[cols] = upper[cols] = flat
-                covered[cols] = True
+            covered = dive_lower == dive_upper
+            covered[_fix(lower, upper, offsets, choice)] = True
             if len(ints) and not np.all(covered[ints]):
                 return None, float("nan"), info  # some binary has no rounding rule: no start
             # an LP with every binary fixed is smaller than the relaxation; one that takes much
             # longer is (nearly always) infeasible and HiGHS is slow to prove it: given up
-            cap = max(FIXED_LP_MIN_S, FIXED_LP_FACTOR * relax_s[0])
+            cap = max(FIXED_LP_MIN_S, FIXED_LP_FACTOR * relax_s)
             h_fixed = _highs({"time_limit": max(0.05, min(cap, t_end - time.perf_counter()))})
             h_fixed.passModel(lp)
             h_fixed.changeColsBounds(lp.num_col_, all_cols, lower, upper)

@@ -130,9 +130,8 @@ def plan(problem: Problem) -> Plan:
         if retry.status != "infeasible" or retry.stats.get("milp_status") != "infeasible":
             return retry
         result = replace(result, message=retry.message,
-                         stats={**result.stats, "deviation_retry": retry.stats.get("footstep_counts_tried",
-                                                                                   [footsteps]),
-                                "total_s": time.perf_counter() - t_start})
+                         stats=_timed({**result.stats, "deviation_retry": retry.stats.get("footstep_counts_tried",
+                                                                                          [footsteps])}, t_start))
     return result
 
 
@@ -153,8 +152,7 @@ def _plan_counts(problem: Problem, footsteps: int, t_start: float) -> Plan:
         tried.append(n)
         result = _plan_with(problem, n, t_start)
     if len(tried) > 1:
-        result = replace(result, stats={**result.stats, "footstep_counts_tried": tried,
-                                        "total_s": time.perf_counter() - t_start})
+        result = replace(result, stats=_timed({**result.stats, "footstep_counts_tried": tried}, t_start))
     if result.status == "infeasible" and result.stats.get("milp_status") == "infeasible":
         result = replace(result, message=_infeasible_reason(problem, tried[-1], tried))
     return result
@@ -313,23 +311,19 @@ def _plan_with(problem: Problem, footsteps: int, t_start: float,
     stats["plan_s"] = time.perf_counter() - t_start
     if o.verify:
         result = _verified(problem, result, stage2, sched2, fixed, stats)
-    stats["total_s"] = time.perf_counter() - t_start
-    _count_repairs_in_plan_time(stats)
-    return replace(result, stats=stats)
+    return replace(result, stats=_timed(stats, t_start))
 
 
 def _timed(stats: dict[str, Any], t_start: float) -> dict[str, Any]:
-    """``stats`` with ``total_s`` up to now (``t_start``: perf_counter s) and ``plan_s`` to match."""
+    """``stats`` with ``total_s`` up to now (``t_start``: perf_counter s) and ``plan_s`` to match.
+
+    ``plan_s`` is everything but verification, ``total_s − verify_s``: the stage-2 re-solves of
+    torque repairs, which run inside the verification step, count in it.
+    """
     stats["total_s"] = time.perf_counter() - t_start
-    _count_repairs_in_plan_time(stats)
-    return stats
-
-
-def _count_repairs_in_plan_time(stats: dict[str, Any]) -> None:
-    """``plan_s`` is everything but verification: the stage-2 re-solves of torque repairs, which
-    run inside the verification step, count in it (``total_s − verify_s``)."""
     if "verify_s" in stats:
         stats["plan_s"] = stats["total_s"] - stats["verify_s"]
+    return stats
 
 
 def _stage2_failure(problem: Problem, failed: tuple[Any, ...], attempts: list[tuple[int, bool]],
@@ -574,6 +568,4 @@ def _replan_fixed(problem: Problem, previous: Plan, k_cut: int, remaining: list[
     stats["plan_s"] = time.perf_counter() - t_start
     if o.verify:
         result = _verified(problem, result, stage2, sched2, fixed, stats)
-    stats["total_s"] = time.perf_counter() - t_start
-    _count_repairs_in_plan_time(stats)
-    return replace(result, stats=stats)
+    return replace(result, stats=_timed(stats, t_start))

@@ -164,11 +164,11 @@ def test_the_start_is_the_best_of_the_rounding_and_its_alternatives():
     def rounding(value):
         return {z: np.array([1.0, 0.0])}  # the worse choice: 3.5
 
-    rounding.alternatives = (lambda value: {z: np.array([0.0, 1.0])},)  # 1.0
+    rounding.alternatives = (lambda value, main: {z: np.array([0.0, 1.0])},)  # 1.0
     res = solve_milp(prob, time_limit_s=5.0, mip_rel_gap=0.0, mip_abs_gap=0.0, rounding=rounding)
     assert res.start_objective == pytest.approx(1.0, abs=1e-6)
     # and the other way round: the alternative does not replace a better rounding
-    rounding.alternatives = (lambda value: {z: np.array([1.0, 0.0])},)
+    rounding.alternatives = (lambda value, main: {z: np.array([1.0, 0.0])},)
 
     def better(value):
         return {z: np.array([0.0, 1.0])}
@@ -186,7 +186,7 @@ def test_an_alternative_gives_the_start_when_the_rounding_is_infeasible():
     def rounding(value):
         return {z: np.array([1.0, 0.0])}
 
-    rounding.alternatives = (lambda value: {z: np.array([0.0, 1.0])},)
+    rounding.alternatives = (lambda value, main: {z: np.array([0.0, 1.0])},)
     res = solve_milp(prob, time_limit_s=5.0, mip_rel_gap=0.0, mip_abs_gap=0.0, rounding=rounding)
     assert res.start_objective == pytest.approx(0.0, abs=1e-6)
     assert res.objective == pytest.approx(0.0, abs=1e-6)

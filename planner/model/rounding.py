@@ -79,10 +79,11 @@ def mip_start(ctx: ModelContext, seed: dict[int, int] | None = None,
     if ctx.region_choice is not None and not ctx.is_free():
         nominal = nominal_footholds_xy(ctx)
 
-        def at_nominal_feet(value: Callable[[cp.Variable], np.ndarray]) -> dict[cp.Variable, np.ndarray]:
-            """The same start with each foothold on the candidate surface nearest to where the
-            body's reference pose puts that foot (the relaxation left out)."""
-            out = rounding(value)
+        def at_nominal_feet(value: Callable[[cp.Variable], np.ndarray],
+                            main: dict[cp.Variable, np.ndarray]) -> dict[cp.Variable, np.ndarray]:
+            """``main`` (the rounding's start) with each foothold on the candidate surface nearest to
+            where the body's reference pose puts that foot instead (the relaxation left out)."""
+            out = dict(main)
             h = np.zeros(ctx.region_choice.shape)
             for i, cand in enumerate(ctx.extra["candidates"]):
                 r = seeded.get(i)
