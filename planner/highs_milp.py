@@ -48,7 +48,7 @@ Rounding = Callable[[Callable[[cp.Variable], np.ndarray]], dict[cp.Variable, np.
 class MilpResult:
     """Outcome of one MILP solve; times in seconds."""
 
-    status: str  # optimal | improve_limit | timeout_with_plan | timeout | infeasible | error: ...
+    status: str  # optimal | improve_limit | stalled | timeout_with_plan | timeout | no_start | infeasible | error: ...
     objective: float
     mip_gap: float
     compile_s: float
@@ -257,7 +257,7 @@ def user_objective(prob: cp.Problem, inverse: list[Any], solver_objective: float
 
 def solve_milp(prob: cp.Problem, *, time_limit_s: float, mip_rel_gap: float, mip_abs_gap: float,
                rounding: Rounding | None = None, improve_limit_s: float | None = None,
-               stall_s: float | None = None) -> MilpResult:
+               stall_s: float | None = None, search_without_start: bool = True) -> MilpResult:
     """Solve the cvxpy MILP ``prob`` with HiGHS; variable values are set on success.
 
     With a MIP start, HiGHS gets at most ``improve_limit_s`` seconds to improve it or prove
@@ -270,6 +270,10 @@ def solve_milp(prob: cp.Problem, *, time_limit_s: float, mip_rel_gap: float, mip
     When the start is already within the gaps of the first LP relaxation's objective (a lower
     bound), it is the answer: status ``optimal``, no branch and bound (``info["closed_at_start"]``,
     ``solve_s`` 0, ``bound`` the relaxation's).
+
+    ``search_without_start`` False: when relax-and-round gives no start, HiGHS does not search
+    either (status ``no_start``); for a caller with a cheaper way on, since HiGHS alone seldom
+    finds a first plan in these models before its time limit.
 
     ``objective`` (= ``prob.value``), ``start_objective`` and ``bound`` (HiGHS's dual bound)
     are on one scale: cvxpy's constant part of the objective included.
@@ -299,6 +303,8 @@ def solve_milp(prob: cp.Problem, *, time_limit_s: float, mip_rel_gap: float, mip
                                   start_obj, 0, user_objective(prob, inverse, start_info.bound),
                                   {"closed_at_start": True})
     start_s = time.perf_counter() - t1
+    if start is None and rounding is not None and len(ints) and not search_without_start:
+        return MilpResult("no_start", float("nan"), float("nan"), compile_s, start_s, 0.0)
     if len(ints):
         integrality = [highspy.HighsVarType.kContinuous] * lp.num_col_
         for i in ints:

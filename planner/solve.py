@@ -137,7 +137,10 @@ def plan(problem: Problem) -> Plan:
 
 def _plan_counts(problem: Problem, footsteps: int, t_start: float) -> Plan:
     """:func:`_plan_with` at ``footsteps``, then at more footsteps while the MILP proves there is no plan."""
-    result = _plan_with(problem, footsteps, t_start)
+    def more_after(tried: list[int]) -> bool:  # does the loop below try another count after this one?
+        return problem.options.footsteps is None and len(tried) <= FOOTSTEP_RETRIES and tried[-1] < 64
+
+    result = _plan_with(problem, footsteps, t_start, more_counts=more_after([footsteps]))
     if problem.options.footsteps is not None:
         if result.status == "infeasible" and result.stats.get("milp_status") == "infeasible":
             result = replace(result, message=_infeasible_reason(problem, footsteps))
@@ -147,10 +150,10 @@ def _plan_counts(problem: Problem, footsteps: int, t_start: float) -> Plan:
     # more footsteps (shorter steps) when the MILP proves the count infeasible, or when stage 2
     # finds no motion for its contacts (a stage-1 plan for inspection: ``stats.stage`` "milp")
     while ((result.stats.get("milp_status") == "infeasible" or result.stats.get("stage") == "milp")
-           and len(tried) <= FOOTSTEP_RETRIES and tried[-1] < 64):
+           and more_after(tried)):
         n = min(64, int(math.ceil(tried[-1] * FOOTSTEP_RETRY_FACTOR / multiple) * multiple))
         tried.append(n)
-        result = _plan_with(problem, n, t_start)
+        result = _plan_with(problem, n, t_start, more_counts=more_after(tried))
     if len(tried) > 1:
         result = replace(result, stats=_timed({**result.stats, "footstep_counts_tried": tried}, t_start))
     if result.status == "infeasible" and result.stats.get("milp_status") == "infeasible":
@@ -235,10 +238,14 @@ def _probe(problem: Problem, footsteps: int) -> ModelContext:
 
 
 def _plan_with(problem: Problem, footsteps: int, t_start: float,
-               seed_surfaces: dict[int, list[str]] | None = None) -> Plan:
+               seed_surfaces: dict[int, list[str]] | None = None, more_counts: bool = False) -> Plan:
     """:func:`plan` with a given number of footsteps (``t_start``: perf_counter of the call).
 
     ``seed_surfaces``: leg -> surface ids of its coming footsteps, the MILP's MIP start (a replan).
+    ``more_counts``: the caller tries more footsteps if this count gives no plan; a stage-2 retry
+    whose MILP has no MIP start then ends here instead of searching (HiGHS seldom finds a first
+    plan of those larger models in its time limit: 20 cm stairs down lost 30 s so at 28 footsteps
+    before planning at 40).
     """
     o = problem.options
     stats: dict[str, Any] = {"footsteps": footsteps}
@@ -274,13 +281,18 @@ def _plan_with(problem: Problem, footsteps: int, t_start: float,
             return _empty_plan(problem, "infeasible", "some footstep has no surface within reach: the terrain "
                                "has a gap or height change the robot cannot step across", footsteps, stats, t_start)
         nb, nc, ncons = count(m1.problem)
-        milp = solve_milp_stage(m1, problem, seed_surfaces)
+        milp = solve_milp_stage(m1, problem, seed_surfaces, search_without_start=not (attempt and more_counts))
         stats["build_s"] = stats.get("build_s", 0.0) + m1.build_s  # summed over the attempts
         stats["milp_s"] = stats.get("milp_s", 0.0) + milp.seconds
         stats.update(milp.profile)
         stats.update(mip_gap=milp.mip_gap, binaries=nb, continuous=nc, constraints=ncons,
                      objective_milp=milp.objective, slots=slot_count(problem.gait, footsteps),
                      milp_swing_knots=knots, milp_status=milp.status)
+        if milp.status == "no_start" and failed is not None:
+            stats["stage2_retry_no_start"] = (f"{knots} MILP knot(s) per swing"
+                                              + (" with the lift-off points" if lift_points else "")
+                                              + ": no MIP start; more footsteps next")
+            return _stage2_failure(problem, failed, attempts[:attempt], stats, t_start)
         if lift_points and milp.fixed is None and failed is not None:
             # the retry with the lift-off points found no contacts: report the failure before it
             stats["stage2_retry_lift_points"] = f"MILP {milp.status}"

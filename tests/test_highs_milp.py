@@ -272,3 +272,24 @@ def test_no_relaxation_bound_when_the_start_fixes_binaries_before_it():
     offsets = dict(data[PARAM_PROB].var_id_to_col)
     x, obj, info = _relax_and_round(lp, ints, offsets, mip_start(model.ctx), 30.0)
     assert x is not None and np.isfinite(info.bound) and info.bound <= obj + 1e-9
+
+
+def test_without_a_start_no_search_is_made_when_the_caller_says_so():
+    """A rounding whose fixed LP is infeasible gives no start: with ``search_without_start``
+    False the driver stops there (``no_start``, no branch and bound, no values), with the
+    default HiGHS searches and finds the optimum."""
+    prob, x, y = _toy(0.0)
+
+    def rounding(value):  # y = 0 leaves x + y >= 1.5 with x <= 1: infeasible
+        return {y: np.zeros(())}
+
+    res = solve_milp(prob, time_limit_s=5.0, mip_rel_gap=0.0, mip_abs_gap=0.0, rounding=rounding,
+                     search_without_start=False)
+    assert res.status == "no_start"
+    assert res.solve_s == 0.0 and res.nodes == 0
+    assert np.isnan(res.objective) and np.isnan(res.start_objective)
+    assert y.value is None
+    searched = solve_milp(prob, time_limit_s=5.0, mip_rel_gap=0.0, mip_abs_gap=0.0, rounding=rounding)
+    assert searched.status == "optimal"
+    assert searched.objective == pytest.approx(2.5, abs=1e-6)
+    assert float(y.value) == pytest.approx(1.0)

@@ -244,3 +244,67 @@ def test_free_gait_finds_the_only_feasible_gait():
     swing = np.column_stack([~free.trajectory.contact[leg] for leg in LEGS])
     assert swing.sum(axis=1).max() == 1  # never two legs in the air: no diagonal pair
     assert "+" not in free.gait_pattern
+
+
+@pytest.mark.parametrize("more_counts", [True, False])
+def test_a_stage2_retry_without_a_mip_start_searches_only_when_no_other_count_follows(monkeypatch, more_counts):
+    """Stage 2 fails (forced) on the MILP's contacts; the retry's MILP (one more knot per swing)
+    gets no MIP start (forced). With more footstep counts to come, it ends there; without, HiGHS
+    searches for the retry's plan as before."""
+    from planner import solve
+    from planner.stages import conic
+    from planner.stages import milp as milp_stage
+
+    monkeypatch.setattr(conic, "run_scp", lambda model, fixed, problem: conic.ScpResult(
+        "infeasible", 1, float("inf"), 0.0, "conic stage (Clarabel) status infeasible (forced)"))
+    real_start = milp_stage.mip_start
+    calls: list[int] = []
+
+    def start(ctx, seed=None):
+        calls.append(ctx.schedule.n_knots)
+        return real_start(ctx, seed) if len(calls) == 1 else (lambda value: None)
+
+    monkeypatch.setattr(milp_stage, "mip_start", start)
+    problem = make_problem("exp3_stones", "hyq", gait="trot", footsteps=4, goal=(0.2, 0.0))
+    p = solve._plan_with(problem, 4, time.perf_counter(), more_counts=more_counts)
+    # the retry's MILP has more knots; without more counts, the one with lift-off points follows
+    assert len(calls) == (2 if more_counts else 3) and calls[1] > calls[0]
+    assert p.status == "infeasible" and p.stats["stage"] == "milp" and p.trajectory is not None
+    assert "forced" in p.message
+    if more_counts:
+        assert p.stats["milp_status"] == "no_start" and p.stats["milp_solve_s"] == 0.0
+        assert "no MIP start; more footsteps next" in p.stats["stage2_retry_no_start"]
+        assert "(tried 1 MILP knot(s) per swing)" in p.message  # only the first attempt reached stage 2
+    else:
+        assert p.stats["milp_status"] in ("optimal", "improve_limit")  # HiGHS found the retry's contacts
+        assert "stage2_retry_no_start" not in p.stats
+        assert "(tried 1 MILP knot(s) per swing, 2 MILP knot(s) per swing, " in p.message
+
+
+def test_the_footstep_loop_goes_on_past_a_retry_without_a_start_and_searches_at_its_last_count(monkeypatch):
+    """Stage 2 fails (forced) at every count and only the MILP with one knot per swing gets a
+    MIP start: each count's retries end without a search, except at the last count tried."""
+    from planner import solve
+    from planner.stages import conic
+    from planner.stages import milp as milp_stage
+
+    monkeypatch.setattr(conic, "run_scp", lambda model, fixed, problem: conic.ScpResult(
+        "infeasible", 1, float("inf"), 0.0, "conic stage (Clarabel) status infeasible (forced)"))
+    real_start = milp_stage.mip_start
+    monkeypatch.setattr(milp_stage, "mip_start", lambda ctx, seed=None: (
+        real_start(ctx, seed) if ctx.schedule.timing.swing_knots == 1 else (lambda value: None)))
+    searched: list[tuple[int, bool]] = []  # (knots per swing, search without a start) per MILP
+    real_stage = solve.solve_milp_stage
+
+    def stage(model, problem, seed=None, search_without_start=True):
+        searched.append((model.ctx.schedule.timing.swing_knots, search_without_start))
+        return real_stage(model, problem, seed, search_without_start)
+
+    monkeypatch.setattr(solve, "solve_milp_stage", stage)
+    p = plan(make_problem("exp3_stones", "hyq", gait="trot", goal=(0.3, 0.0)))
+    tried = p.stats["footstep_counts_tried"]
+    assert len(tried) == solve.FOOTSTEP_RETRIES + 1 and tried == sorted(tried)
+    last = searched[2 * solve.FOOTSTEP_RETRIES:]
+    assert searched[:2 * solve.FOOTSTEP_RETRIES] == [(1, True), (2, False)] * solve.FOOTSTEP_RETRIES
+    assert last[0] == (1, True) and len(last) >= 2 and all(flag for _, flag in last)
+    assert p.status == "infeasible" and "forced" in p.message and "no_start" not in str(p.stats)

@@ -256,7 +256,7 @@ def set_linearization(ctx: ModelContext, feet: list[np.ndarray], com: np.ndarray
 
 def exact_rate(feet: list[np.ndarray], com: np.ndarray, forces: list[np.ndarray]) -> np.ndarray:
     """Σ (p_l − r) × λ_l at every knot, N·m."""
-    return sum(cross(feet[leg] - com, forces[leg]) for leg in range(4))  # type: ignore[no-any-return]
+    return np.sum([cross(feet[leg] - com, forces[leg]) for leg in range(4)], axis=0)
 
 
 # Clarabel settings of the conic stage (planner.solve.CLARABEL_SETTINGS is this dict) and of the

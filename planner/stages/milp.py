@@ -26,7 +26,7 @@ class MilpStage:
     """Outcome of stage 1.
 
     Attributes:
-        status: optimal | improve_limit | stalled | timeout_with_plan | timeout | infeasible | error: ...
+        status: optimal | improve_limit | stalled | timeout_with_plan | timeout | no_start | infeasible | error: ...
         objective: MILP objective (nan without a plan).
         mip_gap: relative gap HiGHS reports.
         seconds: compile + MIP start + branch and bound, s.
@@ -48,8 +48,12 @@ class MilpStage:
         return self.fixed is not None
 
 
-def solve_milp_stage(model: Model, problem: Problem, seed_surfaces: dict[int, list[str]] | None = None) -> MilpStage:
+def solve_milp_stage(model: Model, problem: Problem, seed_surfaces: dict[int, list[str]] | None = None,
+                     search_without_start: bool = True) -> MilpStage:
     """Solve the stage-1 model ``model`` with the options of ``problem``.
+
+    ``search_without_start`` False: no branch and bound when the MIP start fails (status
+    ``no_start``, see :func:`planner.highs_milp.solve_milp`).
 
     ``seed_surfaces``: leg -> surface ids of its coming footsteps (a replan's previous contacts,
     shifted): the MIP start rounds those footholds to them (:func:`planner.model.rounding.
@@ -59,7 +63,8 @@ def solve_milp_stage(model: Model, problem: Problem, seed_surfaces: dict[int, li
     seed = seed_from_steps(model.ctx, seed_surfaces) if seed_surfaces and not model.ctx.is_free() else None
     res = solve_milp(model.problem, time_limit_s=float(o.time_limit_s), mip_rel_gap=float(o.mip_gap),
                      mip_abs_gap=float(o.mip_abs_gap), rounding=mip_start(model.ctx, seed),
-                     improve_limit_s=o.milp_improve_s, stall_s=o.milp_stall_s)
+                     improve_limit_s=o.milp_improve_s, stall_s=o.milp_stall_s,
+                     search_without_start=search_without_start)
     profile = {"milp_compile_s": res.compile_s, "milp_start_s": res.start_s, "milp_solve_s": res.solve_s,
                "milp_nodes": res.nodes, "objective_mip_start": res.start_objective}
     if res.info.get("closed_at_start"):  # the start was within the gaps of the relaxation: no branch and bound
