@@ -3,6 +3,7 @@
     python benchmarks/capability_sweep.py            # every case (about 10 minutes on 2 cores)
     python benchmarks/capability_sweep.py gap_       # the cases whose name contains "gap_"
     python benchmarks/capability_sweep.py --variants # 68 other risers, treads, angles, gaps, turns
+    python benchmarks/capability_sweep.py --turned   # 20 down stairs and ramps, courses turned in the plane
 
 The terrains come from :mod:`planner.courses` with each terrain's own task (the planner
 estimates the footsteps); a case counts as planned only when the plan is optimal or
@@ -68,11 +69,31 @@ def variant_cases() -> list[tuple[str, dict[str, Any], str, str]]:
     return out
 
 
+def turned_cases() -> list[tuple[str, dict[str, Any], str, str]]:
+    """(name, terrain dict, robot, gait): stairs and ramps down, and courses that do not run along +x."""
+    out: list[tuple[str, dict[str, Any], str, str]] = []
+    for g in ("walk", "trot"):
+        out += [(f"down_0.2_0.4_hyq_{g}", courses.stairs(0.20, 0.40, 3, "hyq", g, down=True), "hyq", g),
+                (f"down_0.08_0.25_go1_{g}", courses.stairs(0.08, 0.25, 3, "go1", g, down=True), "go1", g),
+                (f"ramp_down_20_hyq_{g}", courses.ramp(-20, 1.0, "hyq", g), "hyq", g),
+                (f"ramp_down_15_go1_{g}", courses.ramp(-15, 1.0, "go1", g), "go1", g),
+                (f"stairs_0.2_0.4_turned_90_hyq_{g}",
+                 courses.turned(courses.stairs(0.20, 0.40, 3, "hyq", g), 90), "hyq", g),
+                (f"stairs_0.08_0.25_turned_135_go1_{g}",
+                 courses.turned(courses.stairs(0.08, 0.25, 3, "go1", g), 135), "go1", g),
+                (f"gap_0.5_turned_-60_hyq_{g}", courses.turned(courses.gap(0.5, "hyq", g), -60), "hyq", g),
+                (f"ramp_20_turned_45_hyq_{g}", courses.turned(courses.ramp(20, 1.0, "hyq", g), 45), "hyq", g),
+                (f"turn_150_0.0_go1_{g}", courses.turn(150, 0.0, "go1", g), "go1", g),
+                (f"turn_-100_1.0_hyq_{g}", courses.turn(-100, 1.0, "hyq", g), "hyq", g)]
+    return out
+
+
 def main(argv: list[str]) -> int:
-    variants = "--variants" in argv
-    argv = [a for a in argv if a != "--variants"]
+    sets = {"--variants": variant_cases, "--turned": turned_cases}
+    chosen = [sets[a] for a in argv if a in sets]
+    argv = [a for a in argv if a not in sets]
     pick = argv[0] if argv else ""
-    for name, terrain, robot, gait in (variant_cases() if variants else cases()):
+    for name, terrain, robot, gait in (chosen[0]() if chosen else cases()):
         if pick not in name:
             continue
         t0 = time.perf_counter()

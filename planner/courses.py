@@ -10,6 +10,7 @@ the robot starts at the origin facing +x.
 
 from __future__ import annotations
 
+import copy
 import math
 from typing import Any
 
@@ -135,3 +136,22 @@ def detour(robot: str = "hyq", gait: str = "walk", name: str = "detour") -> dict
             "the straight line to the goal (3.0, 0) and is wider than any step, so the route goes left "
             "through the corridor (about 4.4 m).")
     return _terrain(name, desc, surfaces, robot, gait, (3.0, 0.0), 0.0)
+
+
+def turned(terrain: dict[str, Any], degrees: float) -> dict[str, Any]:
+    """A copy of ``terrain`` (a terrain dict) turned by ``degrees`` about the z axis through the origin:
+    its surfaces, and its task's start and goal (positions and yaws); the name gets a suffix."""
+    out = copy.deepcopy(terrain)
+    th = math.radians(degrees)
+    c, s = math.cos(th), math.sin(th)
+
+    def rot(x: float, y: float) -> list[float]:
+        return [round(c * x - s * y, 5), round(s * x + c * y, 5)]
+
+    for surf in out["surfaces"]:
+        surf["vertices"] = [rot(v[0], v[1]) + [v[2]] for v in surf["vertices"]]
+    for end in ("start", "goal"):
+        out["task"][end]["xy"] = rot(*out["task"][end]["xy"])
+        out["task"][end]["yaw"] = out["task"][end]["yaw"] + th
+    out["name"] = f"{out['name']}_turned_{degrees:g}deg"
+    return out

@@ -135,6 +135,9 @@ VARIANTS = {
     "go1-turn-90-walking-walk": (courses.turn(-90, 0.5, robot="go1"), "go1", "walk"),
     "go1-ramp-12-trot": (courses.ramp(12, 0.5, robot="go1"), "go1", "trot"),
     "hyq-stairs-12cm-45cm-walk": (courses.stairs(0.12, 0.45, 2), "hyq", "walk"),
+    # courses that do not run along +x, and down
+    "go1-stairs-8cm-turned-135-walk": (courses.turned(courses.stairs(0.08, 0.25, 3, robot="go1"), 135), "go1", "walk"),
+    "hyq-ramp-down-20-trot": (courses.ramp(-20, 1.0, robot="hyq", gait="trot"), "hyq", "trot"),
 }
 
 
@@ -251,3 +254,29 @@ def test_plan_json_round_trip_keeps_orientation(variant_plans: dict) -> None:  #
     old = plan_from_dict(d)
     assert old.trajectory is not None
     np.testing.assert_allclose(old.trajectory.orientation_rpy()[:, :2], 0.0)
+
+
+def test_a_turned_course_is_walked_along_its_own_axis(variant_plans: dict) -> None:  # type: ignore[type-arg]
+    p = variant_plans["go1-stairs-8cm-turned-135-walk"]
+    tr = p.trajectory
+    assert tr is not None
+    axis = np.array([math.cos(math.radians(135)), math.sin(math.radians(135))])
+    along = np.asarray(tr.com)[:, :2] @ axis
+    across = np.asarray(tr.com)[:, :2] @ np.array([-axis[1], axis[0]])
+    assert along[-1] > 1.5 and float(np.max(np.abs(across))) < 0.1  # up the stairs, not beside them
+    assert np.allclose(np.unwrap(tr.yaw), math.radians(135), atol=0.15)
+    last = {s.leg: s for s in sorted(p.footsteps, key=lambda s: s.index)}  # each leg's last foothold
+    assert all(s.surface == "landing" and s.position[2] == pytest.approx(0.24, abs=0.01) for s in last.values())
+    assert float(np.asarray(tr.com)[-1, 2] - np.asarray(tr.com)[0, 2]) > 0.2
+    assert float(np.min(tr.pitch)) < math.radians(-3)  # nose up on the way
+
+
+def test_a_ramp_down_is_walked_nose_down(variant_plans: dict) -> None:  # type: ignore[type-arg]
+    p = variant_plans["hyq-ramp-down-20-trot"]
+    tr = p.trajectory
+    assert tr is not None
+    drop = math.tan(math.radians(20)) * 1.0
+    last = {s.leg: s for s in sorted(p.footsteps, key=lambda s: s.index)}  # each leg's last foothold
+    assert all(s.surface == "top" and s.position[2] == pytest.approx(-drop, abs=0.01) for s in last.values())
+    assert float(np.asarray(tr.com)[-1, 2] - np.asarray(tr.com)[0, 2]) < -0.7 * drop
+    assert float(np.max(tr.pitch)) > math.radians(10)  # nose down on the ramp (pitch about +y)
