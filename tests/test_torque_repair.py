@@ -100,3 +100,35 @@ def test_a_replan_of_a_repaired_plan_starts_from_its_torque_maps(gap_trot):
     unrepaired = dataclasses.replace(previous, stats={k: v for k, v in previous.stats.items()
                                                       if k != "torque_repairs"})
     assert _previous_torque_maps(problem, unrepaired, k_cut, times) is None
+
+
+def test_a_repair_linearizes_about_the_motion_it_repairs(monkeypatch):
+    """The repair's stage 2 changes only the torque rows: its SCP starts from the CoM, footholds
+    and forces of the stage-2 plan whose torques failed (on the fine grid), not from the MILP's."""
+    from planner.stages import conic
+
+    seen = []
+    real = conic.solve_conic_stage
+
+    def recording(problem, schedule, fixed):
+        stage = real(problem, schedule, fixed)
+        seen.append((fixed, stage))
+        return stage
+
+    monkeypatch.setattr(conic, "solve_conic_stage", recording)
+    problem = make_problem(terrain_from_dict(courses.gap(0.45, "hyq", "trot")), "hyq", gait="trot")
+    result = plan(problem)
+    assert result.verification is not None and result.verification.passed
+    assert result.stats["torque_repairs"] >= 1 and len(seen) >= 2
+    (first_fixed, first), (repair_fixed, _) = seen[0], seen[1]
+    ctx = first.model.ctx
+    assert len(first_fixed.time) < ctx.n_knots  # the first stage 2 linearizes about the coarse MILP motion
+    np.testing.assert_array_equal(repair_fixed.time, ctx.schedule.time)
+    np.testing.assert_allclose(repair_fixed.com, np.asarray(ctx.com.value))
+    np.testing.assert_allclose(repair_fixed.footholds, np.asarray(ctx.footholds.value)[4:])
+    forces = first.scp.polished["forces"] if first.scp.polished is not None else np.stack(
+        [np.asarray(f.value) for f in ctx.forces])
+    np.testing.assert_allclose(repair_fixed.forces, forces)
+    # the integers are the MILP's, the Jacobians the verified plan's
+    np.testing.assert_array_equal(repair_fixed.surfaces, first_fixed.surfaces)
+    assert repair_fixed.torque_jacobians is not None and first_fixed.torque_jacobians is None

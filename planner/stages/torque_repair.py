@@ -22,7 +22,7 @@ from ..plan import LEGS, Plan
 from ..problem import Problem
 from ..verify import Verification, verify
 from . import conic
-from .extract import extract_plan
+from .extract import extract_plan, values
 
 TORQUE_REPAIR_ROUNDS = 4  # stage-2 re-solves with tightened joint torque limits after a torque failure
 TORQUE_REPAIR_TARGET = 0.97  # a repaired joint aims at this fraction of its URDF torque limit
@@ -55,7 +55,7 @@ def verify_with_repair(problem: Problem, plan: Plan, stage: conic.ConicStage, sc
         ratios, jacobians = exact_torques(problem, plan)
         if repairs > 2:  # the Jacobians alone did not do it: shrink the joints still over
             scale = scale * np.minimum(1.0, TORQUE_REPAIR_TARGET / np.maximum(ratios, 1e-9))
-        fixed = replace(fixed, torque_scale=scale, torque_jacobians=jacobians)
+        fixed = replace(_linearized_at(stage, schedule, fixed), torque_scale=scale, torque_jacobians=jacobians)
         again = conic.solve_conic_stage(problem, schedule, fixed)
         conic.add_stats(stats, again)
         if not again.ok:
@@ -66,6 +66,20 @@ def verify_with_repair(problem: Problem, plan: Plan, stage: conic.ConicStage, sc
         report = verify(plan, problem.terrain, problem.robot)
         stats["verify_s"] += time.perf_counter() - t0
     return Verified(plan=plan, report=report, stage=stage, repairs=repairs)
+
+
+def _linearized_at(stage: conic.ConicStage, schedule: Schedule, fixed: Fixed) -> Fixed:
+    """``fixed`` with the motion of the stage-2 solve ``stage`` as the linearization point.
+
+    A repair changes the torque rows only, so its SCP starts where the last one ended (its CoM,
+    footholds and forces, the polished ones when the polish ran) instead of at the MILP's motion:
+    its first linearization is then nearly exact (measured on 20 cm stairs down, 40 footsteps:
+    one SCP step instead of two, 3 s less per repair round).
+    """
+    v = values(stage.model.ctx)
+    forces = stage.scp.polished["forces"] if stage.scp.polished is not None else v["forces"]
+    return replace(fixed, com=v["com"], time=np.asarray(schedule.time, float), forces=np.asarray(forces, float),
+                   footholds=v["footholds"][4:], yaw=v["yaw_deviation_nodes"])
 
 
 def exact_torques(problem: Problem, plan_: Plan, first_knot: int = 0) -> tuple[np.ndarray, np.ndarray]:
