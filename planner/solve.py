@@ -244,8 +244,8 @@ def _plan_with(problem: Problem, footsteps: int, t_start: float,
     ``seed_surfaces``: leg -> surface ids of its coming footsteps, the MILP's MIP start (a replan).
     ``more_counts``: the caller tries more footsteps if this count gives no plan; a stage-2 retry
     whose MILP has no MIP start then ends here instead of searching (HiGHS seldom finds a first
-    plan of those larger models in its time limit: 20 cm stairs down lost 30 s so at 28 footsteps
-    before planning at 40).
+    plan of those larger models in its time limit: HyQ's 20 cm stairs down answered ``timeout``
+    so at 28 footsteps, where 40 plan).
     """
     o = problem.options
     stats: dict[str, Any] = {"footsteps": footsteps}

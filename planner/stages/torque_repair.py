@@ -3,8 +3,9 @@
 The model's torque limits use each leg's nominal Jacobian. When the verifier's
 exact torques J(q)ᵀf at the plan's IK configurations exceed a limit (and
 nothing else fails), stage 2 runs again with the same integers and each stance
-knot's Jacobian at the last plan's IK configuration; after two such rounds the
-joints still over their limit get a smaller share of it.
+knot's Jacobian at the last plan's IK configuration, linearized about the last
+plan's motion; after two such rounds the joints still over their limit get a
+smaller share of it.
 """
 
 from __future__ import annotations
