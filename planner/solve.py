@@ -288,14 +288,15 @@ def _plan_with(problem: Problem, footsteps: int, t_start: float,
         stats.update(mip_gap=milp.mip_gap, binaries=nb, continuous=nc, constraints=ncons,
                      objective_milp=milp.objective, slots=slot_count(problem.gait, footsteps),
                      milp_swing_knots=knots, milp_status=milp.status)
-        if milp.status == "no_start" and failed is not None:
-            stats["stage2_retry_no_start"] = (f"{knots} MILP knot(s) per swing"
-                                              + (" with the lift-off points" if lift_points else "")
-                                              + ": no MIP start; more footsteps next")
-            return _stage2_failure(problem, failed, attempts[:attempt], stats, t_start)
-        if lift_points and milp.fixed is None and failed is not None:
-            # the retry with the lift-off points found no contacts: report the failure before it
-            stats["stage2_retry_lift_points"] = f"MILP {milp.status}"
+        if failed is not None and milp.fixed is None and (lift_points or milp.status == "no_start"):
+            # a retry found no contacts (the last one, or one without a start while more footstep
+            # counts follow): report the stage-2 failure before it
+            if milp.status == "no_start":
+                stats["stage2_retry_no_start"] = (f"{knots} MILP knot(s) per swing"
+                                                  + (" with the lift-off points" if lift_points else "")
+                                                  + ": no MIP start; more footsteps next")
+            else:
+                stats["stage2_retry_lift_points"] = f"MILP {milp.status}"
             return _stage2_failure(problem, failed, attempts[:attempt], stats, t_start)
         if milp.status == "infeasible":
             return _empty_plan(problem, "infeasible", _infeasible_reason(problem, footsteps), footsteps, stats, t_start)
