@@ -800,7 +800,8 @@ def format_report(report: dict[str, Any]) -> str:
             lines.append("| " + " | ".join([r["suite"], r["scenario"], *[_stage_median(r, k) for k, _ in STAGE_KEYS],
                                             _f(_other_s(r))]) + " |")
         lines.append("")
-        lines.append("'other' = plan − build − MILP total − conic build − conic total − extract: "
+        lines.append("'other' = plan − build − MILP total − conic build − conic total − extract "
+                     "(+ the seconds stage 2 ran beside HiGHS's search, counted in both): "
                      "pre-checks, schedules, bookkeeping.")
         lines.append("")
     if report.get("targets"):
@@ -852,8 +853,10 @@ def _other_s(row: dict[str, Any]) -> float:
         parts = [s.get(k) for k in ("build_s", "milp_s", "conic_build_s", "conic_s", "extract_s")]
         # milp_s is the MILP stage total (compile + start + HiGHS); conic_s the Clarabel stage's
         total = run["plan_s"]
+        # stage 2 that ran beside HiGHS's search is in both milp_s and conic_s for that while
+        overlap = s.get("conic_beside_milp_s", 0.0) if s.get("conic_beside_milp") == "used" else 0.0
         if _finite(total):
-            vals.append(total - sum(float(p) for p in parts if _finite(p)))
+            vals.append(total - sum(float(p) for p in parts if _finite(p)) + (overlap if _finite(overlap) else 0.0))
     return float(statistics.median(vals)) if vals else math.nan
 
 

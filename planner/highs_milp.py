@@ -26,8 +26,12 @@ HiGHS keeps one scheduler per process: no ``threads`` option is ever set here.
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable, Iterator
+from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import TimeoutError as FuturesTimeout
+from concurrent.futures import wait as futures_wait
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -136,6 +140,38 @@ def _fix(lower: np.ndarray, upper: np.ndarray, offsets: dict[int, int],
     return np.concatenate(fixed)
 
 
+def _usable_cores() -> int:
+    """Cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+_SIDE_POOL: ThreadPoolExecutor | None = None
+
+
+def _side_pool() -> ThreadPoolExecutor:
+    """Threads for HiGHS runs beside this one: the MIP start's LPs, and the branch and bound while
+    the caller works (made on first use, kept: each thread keeps its own HiGHS scheduler, which
+    a new thread would build again; four, so plans in several threads of one process do not
+    queue behind each other's LPs)."""
+    global _SIDE_POOL
+    if _SIDE_POOL is None:
+        _SIDE_POOL = ThreadPoolExecutor(max_workers=4, thread_name_prefix="gaitplan-highs")
+    return _SIDE_POOL
+
+
+def _solve_fixed(lp: highspy.HighsLp, all_cols: np.ndarray, bounds: tuple[np.ndarray, np.ndarray],
+                 time_limit_s: float) -> highspy.Highs:
+    """A fresh HiGHS instance with ``lp`` under the column ``bounds`` (lower, upper), run."""
+    h = _highs({"time_limit": time_limit_s})
+    h.passModel(lp)
+    h.changeColsBounds(lp.num_col_, all_cols, bounds[0], bounds[1])
+    h.run()
+    return h
+
+
 def _closed(objective: float, bound: float, mip_rel_gap: float, mip_abs_gap: float) -> bool:
     """Is ``objective`` within the gaps of the lower ``bound`` (both without cvxpy's constant)?"""
     if not (np.isfinite(objective) and np.isfinite(bound)):
@@ -157,14 +193,23 @@ def _relax_and_round(lp: highspy.HighsLp, ints: np.ndarray, offsets: dict[int, i
     callback, and the callback's answer) give further roundings; the feasible one with the
     lowest objective is the start. The binaries in the callback's
     ``fixed_before`` attribute (a dict like its answer; the rounding sets them whatever the
-    relaxation says) are fixed from the first relaxation on, which makes it smaller.
+    relaxation says) are fixed from the first relaxation on, which makes it smaller. The
+    callables in its ``before_relaxation`` attribute (no arguments) give starts that need no
+    relaxation: they are tried first, after the first relaxation (whose bound says whether one
+    is good enough), and on two cores their LPs are solved on a second thread while the
+    relaxation is, each waited for as long as a fixed LP gets (``FIXED_LP_FACTOR`` times the
+    relaxation's time) counted from its start; one still running then is not read, and ends
+    on its own at the start's time limit.
 
     Every LP is solved from scratch (with presolve): warm-started from the previous basis
     they took 10-30% less time, but these LPs are degenerate, a warm start lands on another
     optimal vertex, and the conic stage, which starts from the MILP's point, then ended
     elsewhere (stairs_20cm HyQ walk failed verification). The alternatives are not tried when
     the first start is already within the gaps (``mip_rel_gap``, ``mip_abs_gap``) of the first
-    relaxation's objective, a bound when nothing was fixed before it.
+    relaxation's objective, a bound when nothing was fixed before it. On two cores or more the
+    alternatives' LPs are solved on a second thread while this one solves the first start's
+    (HiGHS releases the GIL while it runs): the answer is the one the LPs in turn would give, and
+    an alternative the first start makes unnecessary is not waited for.
     """
     t_end = time.perf_counter() + time_limit_s
     dive_lower = np.asarray(lp.col_lower_).copy()
@@ -189,19 +234,63 @@ def _relax_and_round(lp: highspy.HighsLp, ints: np.ndarray, offsets: dict[int, i
         relax_s = time.perf_counter() - t0
         return h.getModelStatus() == highspy.HighsModelStatus.kOptimal
 
+    # starts that need no relaxation: on two cores their LPs run while the relaxation does
+    side_by_side = _usable_cores() >= 2
+    early: list[tuple[np.ndarray, np.ndarray]] = []
+    for make in getattr(rounding, "before_relaxation", ()):
+        lower, upper = dive_lower.copy(), dive_upper.copy()
+        covered = dive_lower == dive_upper
+        covered[_fix(lower, upper, offsets, make())] = True
+        if not len(ints) or np.all(covered[ints]):
+            early.append((lower, upper))
+    t_early = time.perf_counter()
+    early_jobs = ([_side_pool().submit(_solve_fixed, lp, all_cols, bnd, time_limit_s) for bnd in early]
+                  if side_by_side else [])
+    best: tuple[np.ndarray, float, highspy.Highs] | None = None
+
+    def consider(h_fixed: highspy.Highs | None) -> None:
+        nonlocal best
+        if h_fixed is not None and h_fixed.getModelStatus() == highspy.HighsModelStatus.kOptimal:
+            objective = float(h_fixed.getInfo().objective_function_value)
+            if best is None or objective < best[1]:
+                best = (np.asarray(h_fixed.getSolution().col_value), objective, h_fixed)
+
+    def closed() -> bool:
+        return best is not None and _closed(best[1], info.bound, mip_rel_gap, mip_abs_gap)
+
     for round_ in range(DIVE_ROUNDS):
         if not solve(dive_lower, dive_upper):
             return None, float("nan"), info
         x = np.asarray(h.getSolution().col_value)
         if round_ == 0 and not fixed_before:  # nothing fixed yet: the relaxation bounds the MILP
             info.bound = float(h.getInfo().objective_function_value)
+        # an LP with every binary fixed is smaller than the relaxation; one that takes much
+        # longer is (nearly always) infeasible and HiGHS is slow to prove it: given up
+        cap = max(FIXED_LP_MIN_S, FIXED_LP_FACTOR * relax_s)
+
+        def limit_s(cap: float = cap) -> float:
+            return max(0.05, min(cap, t_end - time.perf_counter()))
+
+        if round_ == 0:  # the starts without the relaxation first: one within the gaps is the answer
+            for i, bnd in enumerate(early):
+                if closed():
+                    break
+                if early_jobs:  # running since before the relaxation: given what a fixed LP gets
+                    try:
+                        consider(early_jobs[i].result(timeout=max(0.0, cap - (time.perf_counter() - t_early))))
+                    except FuturesTimeout:
+                        pass  # left to end at its own time limit, unread
+                else:
+                    consider(_solve_fixed(lp, all_cols, bnd, limit_s()))
+            if closed():
+                break
 
         def value(var: cp.Variable, x: np.ndarray = x) -> np.ndarray:
             return x[_columns(offsets, var)].reshape(var.shape, order="F")
 
         fixed = rounding(value)
         if fixed is None:
-            return None, float("nan"), info
+            break
 
         def choices(fixed: dict[cp.Variable, np.ndarray] = fixed, value: Callable[[cp.Variable], np.ndarray] = value,
                     alternatives: bool = round_ == 0) -> Iterator[dict[cp.Variable, np.ndarray]]:
@@ -210,37 +299,36 @@ def _relax_and_round(lp: highspy.HighsLp, ints: np.ndarray, offsets: dict[int, i
             for alt in (getattr(rounding, "alternatives", ()) if alternatives else ()):
                 yield alt(value, fixed)
 
-        best: tuple[np.ndarray, float, highspy.Highs] | None = None
+        bounds: list[tuple[np.ndarray, np.ndarray]] = []
         for choice in choices():
-            if best is not None and _closed(best[1], info.bound, mip_rel_gap, mip_abs_gap):
-                break  # the start is as good as the relaxation's bound allows
             lower = dive_lower.copy()
             upper = dive_upper.copy()
             covered = dive_lower == dive_upper
             covered[_fix(lower, upper, offsets, choice)] = True
             if len(ints) and not np.all(covered[ints]):
-                return None, float("nan"), info  # some binary has no rounding rule: no start
-            # an LP with every binary fixed is smaller than the relaxation; one that takes much
-            # longer is (nearly always) infeasible and HiGHS is slow to prove it: given up
-            cap = max(FIXED_LP_MIN_S, FIXED_LP_FACTOR * relax_s)
-            h_fixed = _highs({"time_limit": max(0.05, min(cap, t_end - time.perf_counter()))})
-            h_fixed.passModel(lp)
-            h_fixed.changeColsBounds(lp.num_col_, all_cols, lower, upper)
-            h_fixed.run()
-            if h_fixed.getModelStatus() == highspy.HighsModelStatus.kOptimal:
-                objective = float(h_fixed.getInfo().objective_function_value)
-                if best is None or objective < best[1]:
-                    best = (np.asarray(h_fixed.getSolution().col_value), objective, h_fixed)
-        if best is not None:
-            info.solver = best[2]
-            return best[0], best[1], info
-        if time.perf_counter() >= t_end:
+                bounds = []  # some binary has no rounding rule: no start from this rounding
+                break
+            bounds.append((lower, upper))
+        if not bounds:
+            break
+        # the alternatives' LPs run on the other core while this thread solves the first one
+        # (HiGHS releases the GIL); one the first start makes unnecessary ends on its own, unread
+        ahead = ([_side_pool().submit(_solve_fixed, lp, all_cols, bnd, limit_s()) for bnd in bounds[1:]]
+                 if len(bounds) > 1 and side_by_side else [])
+        for i, bnd in enumerate(bounds):
+            if closed():
+                break  # the start is as good as the relaxation's bound allows
+            consider(ahead[i - 1].result() if i and ahead else _solve_fixed(lp, all_cols, bnd, limit_s()))
+        if best is not None or time.perf_counter() >= t_end:
             break
         confident = ints[(x[ints] > 0.9) & (dive_lower[ints] < 0.5)]
         if len(confident) == 0:
             break
         dive_lower[confident] = 1.0
-    return None, float("nan"), info
+    if best is None:
+        return None, float("nan"), info
+    info.solver = best[2]
+    return best[0], best[1], info
 
 
 def user_objective(prob: cp.Problem, inverse: list[Any], solver_objective: float) -> float:
@@ -257,7 +345,8 @@ def user_objective(prob: cp.Problem, inverse: list[Any], solver_objective: float
 
 def solve_milp(prob: cp.Problem, *, time_limit_s: float, mip_rel_gap: float, mip_abs_gap: float,
                rounding: Rounding | None = None, improve_limit_s: float | None = None,
-               stall_s: float | None = None, search_without_start: bool = True) -> MilpResult:
+               stall_s: float | None = None, search_without_start: bool = True,
+               beside_search: Callable[[], Any] | None = None) -> MilpResult:
     """Solve the cvxpy MILP ``prob`` with HiGHS; variable values are set on success.
 
     With a MIP start, HiGHS gets at most ``improve_limit_s`` seconds to improve it or prove
@@ -274,6 +363,14 @@ def solve_milp(prob: cp.Problem, *, time_limit_s: float, mip_rel_gap: float, mip
     ``search_without_start`` False: when relax-and-round gives no start, HiGHS does not search
     either (status ``no_start``); for a caller with a cheaper way on, since HiGHS alone seldom
     finds a first plan in these models before its time limit.
+
+    ``beside_search``: work to do while HiGHS searches. When the branch and bound runs from a
+    start (without ``stall_s``, whose callback needs this thread's GIL, and with two cores), the
+    start is first put into the cvxpy variables, HiGHS searches on a second thread (it releases
+    the GIL) and ``beside_search()`` runs on this one; its answer is in
+    ``info["beside_search"]`` and ``info["beside_search_s"]`` its seconds. The variables then
+    hold HiGHS's answer as usual: the caller compares what it used with them. ``solve_s`` is
+    HiGHS's own wall time.
 
     ``objective`` (= ``prob.value``), ``start_objective`` and ``bound`` (HiGHS's dual bound)
     are on one scale: cvxpy's constant part of the objective included.
@@ -336,13 +433,41 @@ def solve_milp(prob: cp.Problem, *, time_limit_s: float, mip_rel_gap: float, mip
 
         h.cbMipImprovingSolution.subscribe(improved)
         h.cbMipInterrupt.subscribe(maybe_stop)
+    beside: dict[str, Any] = {}
+    if (beside_search is not None and start is not None and len(ints) and stall_s is None
+            and _usable_cores() >= 2):
+        hs = start_info.solver
+        assert hs is not None
+        prob.unpack_results({"solution": hs.getSolution(), "basis": hs.getBasis(), "info": hs.getInfo(),
+                             "model_status": "kOptimal", "run_time": hs.getRunTime()}, chain, inverse)
+    else:
+        beside_search = None
     t2 = time.perf_counter()
+    t_done = [t2]
+
+    def search() -> None:
+        try:
+            h.run()
+        finally:
+            t_done[0] = time.perf_counter()
+
+    job = None
+    if beside_search is not None:
+        job = _side_pool().submit(search)
+        try:  # an exception here is the caller's: raised once HiGHS has ended
+            beside["beside_search"] = beside_search()
+            beside["beside_search_s"] = time.perf_counter() - t2
+        finally:
+            futures_wait([job])
     try:
-        h.run()
+        if job is not None:
+            job.result()
+        else:
+            search()
     except Exception as exc:  # highspy raises on internal errors
         return MilpResult(f"error: {exc}", float("nan"), float("nan"), compile_s, start_s,
-                          time.perf_counter() - t2, start_obj)
-    solve_s = time.perf_counter() - t2
+                          t_done[0] - t2, start_obj, info=beside)
+    solve_s = t_done[0] - t2
     status = h.getModelStatus()
     info = h.getInfo()
     solution = h.getSolution()
@@ -357,7 +482,8 @@ def solve_milp(prob: cp.Problem, *, time_limit_s: float, mip_rel_gap: float, mip
     if status == highspy.HighsModelStatus.kOptimal:
         prob.unpack_results(results, chain, inverse)
         gap = float(info.mip_gap) if np.isfinite(info.mip_gap) else 0.0
-        return MilpResult("optimal", float(prob.value), gap, compile_s, start_s, solve_s, start_obj, nodes, bound)
+        return MilpResult("optimal", float(prob.value), gap, compile_s, start_s, solve_s, start_obj, nodes, bound,
+                          beside)
     if status in (highspy.HighsModelStatus.kTimeLimit, highspy.HighsModelStatus.kInterrupt,
                   highspy.HighsModelStatus.kIterationLimit, highspy.HighsModelStatus.kSolutionLimit):
         if has_solution:
@@ -366,9 +492,11 @@ def solve_milp(prob: cp.Problem, *, time_limit_s: float, mip_rel_gap: float, mip
             status_name = ("stalled" if stalled[0] and status == highspy.HighsModelStatus.kInterrupt
                            else "improve_limit" if capped else "timeout_with_plan")
             return MilpResult(status_name, float(prob.value), float(info.mip_gap), compile_s, start_s,
-                              solve_s, start_obj, nodes, bound)
-        return MilpResult("timeout", float("nan"), float("nan"), compile_s, start_s, solve_s, start_obj, nodes)
+                              solve_s, start_obj, nodes, bound, beside)
+        return MilpResult("timeout", float("nan"), float("nan"), compile_s, start_s, solve_s, start_obj, nodes,
+                          info=beside)
     if status in (highspy.HighsModelStatus.kInfeasible, highspy.HighsModelStatus.kUnboundedOrInfeasible):
-        return MilpResult("infeasible", float("nan"), float("nan"), compile_s, start_s, solve_s, start_obj, nodes)
+        return MilpResult("infeasible", float("nan"), float("nan"), compile_s, start_s, solve_s, start_obj, nodes,
+                          info=beside)
     return MilpResult(f"error: HiGHS status {status.name}", float("nan"), float("nan"), compile_s, start_s,
-                      solve_s, start_obj, nodes)
+                      solve_s, start_obj, nodes, info=beside)

@@ -28,7 +28,7 @@ import numpy as np
 from . import diagnose
 from .body_reference import total_turn_rad
 from .model.assemble import build_model, count, polytope_step_m, reach_estimates, setup
-from .model.context import ModelContext
+from .model.context import Fixed, ModelContext
 from .model.gait import build_schedule, default_durations, make_timing, slot_count
 from .plan import LEGS, Plan
 from .problem import Problem
@@ -281,7 +281,13 @@ def _plan_with(problem: Problem, footsteps: int, t_start: float,
             return _empty_plan(problem, "infeasible", "some footstep has no surface within reach: the terrain "
                                "has a gap or height change the robot cannot step across", footsteps, stats, t_start)
         nb, nc, ncons = count(m1.problem)
-        milp = solve_milp_stage(m1, problem, seed_surfaces, search_without_start=not (attempt and more_counts))
+
+        def stage2_for(fixed: Fixed) -> tuple[Any, conic.ConicStage]:
+            sched2 = build_schedule(problem.gait, footsteps, fine, swing_matrix=fixed.swing, phase=phase)
+            return sched2, conic.solve_conic_stage(problem, sched2, fixed)
+
+        milp = solve_milp_stage(m1, problem, seed_surfaces, search_without_start=not (attempt and more_counts),
+                                conic_beside=stage2_for)
         stats["build_s"] = stats.get("build_s", 0.0) + m1.build_s  # summed over the attempts
         stats["milp_s"] = stats.get("milp_s", 0.0) + milp.seconds
         stats.update(milp.profile)
@@ -306,8 +312,8 @@ def _plan_with(problem: Problem, footsteps: int, t_start: float,
         if milp.fixed is None:
             return _empty_plan(problem, "infeasible", f"MILP stage failed: {milp.status}", footsteps, stats, t_start)
         fixed = milp.fixed
-        sched2 = build_schedule(problem.gait, footsteps, fine, swing_matrix=fixed.swing, phase=phase)
-        stage2 = conic.solve_conic_stage(problem, sched2, fixed)
+        # stage 2 for the MIP start ran while HiGHS searched; HiGHS ended on that start
+        sched2, stage2 = milp.beside if milp.beside is not None else stage2_for(fixed)
         conic.add_stats(stats, stage2)
         if stage2.ok:
             break
@@ -542,7 +548,6 @@ def _fixed_integer_replan_blocker(problem: Problem, previous: Plan, remaining: l
 
 def _replan_fixed(problem: Problem, previous: Plan, k_cut: int, remaining: list[Any], t_start: float) -> Plan:
     """Stage 2 alone, with the previous plan's remaining contacts and surfaces as the integers."""
-    from .model.context import Fixed
     from .model.gait import fixed_gait_matrix
 
     o = problem.options

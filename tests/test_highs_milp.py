@@ -178,6 +178,86 @@ def test_the_start_is_the_best_of_the_rounding_and_its_alternatives():
     assert res.start_objective == pytest.approx(1.0, abs=1e-6)
 
 
+
+@pytest.mark.parametrize("cores", [1, 2])
+def test_a_first_start_within_the_gaps_is_kept_even_beside_a_better_alternative(monkeypatch, cores):
+    """The alternatives' LPs may run on a second core, but the answer is the one the LPs in turn
+    give: a first start within the gaps of the relaxation's bound ends the search."""
+    import planner.highs_milp as hm
+
+    monkeypatch.setattr(hm, "_usable_cores", lambda: cores)
+    prob, z = _two_choices()  # the relaxation's bound is 1.0 (z = (0, 1)); z = (1, 0) costs 3.5
+
+    def rounding(value):
+        return {z: np.array([1.0, 0.0])}
+
+    rounding.alternatives = (lambda value, main: {z: np.array([0.0, 1.0])},)
+    res = solve_milp(prob, time_limit_s=5.0, mip_rel_gap=0.0, mip_abs_gap=3.5, rounding=rounding)
+    assert res.info.get("closed_at_start")
+    assert res.start_objective == pytest.approx(3.5, abs=1e-6)
+    assert np.allclose(z.value, [1.0, 0.0])
+    res = solve_milp(prob, time_limit_s=5.0, mip_rel_gap=0.0, mip_abs_gap=2.0, rounding=rounding)
+    assert res.start_objective == pytest.approx(1.0, abs=1e-6)  # not within the gaps: the better one
+    assert np.allclose(z.value, [0.0, 1.0])
+
+
+def test_side_by_side_lps_give_the_start_the_lps_in_turn_give(monkeypatch):
+    """Exp. 2 walk: the reference feet's start needs no relaxation (no yaw segments) and is within
+    the gaps of the relaxation's bound, while the rounding of the relaxation is not. On two cores its
+    LP runs beside the relaxation; on one core after it; the start is the same point either way."""
+    import planner.highs_milp as hm
+
+    pool = hm._side_pool()
+    submitted = []
+    real_submit = type(pool).submit
+    monkeypatch.setattr(pool, "submit", lambda *a, **k: submitted.append(a) or real_submit(pool, *a, **k))
+    problem, model = _milp("exp2_gap_and_step")
+    o = problem.options
+    data, _, _ = model.problem.get_problem_data("HIGHS")
+    lp, ints = _lp_from_data(data)
+    offsets = dict(data[PARAM_PROB].var_id_to_col)
+    starts = {}
+    for cores in (1, 2):
+        monkeypatch.setattr(hm, "_usable_cores", lambda cores=cores: cores)
+        submitted.clear()
+        rounding = mip_start(model.ctx)
+        assert len(rounding.before_relaxation) == 1 and not getattr(rounding, "alternatives", ())
+        x, obj, info = _relax_and_round(lp, ints, offsets, rounding, 30.0, o.mip_gap, o.mip_abs_gap)
+        assert x is not None and np.isfinite(info.bound)
+        assert hm._closed(obj, info.bound, o.mip_gap, o.mip_abs_gap)
+        assert len(submitted) == (1 if cores == 2 else 0)
+        _check_feasible(lp, ints, x)
+        starts[cores] = (x[ints], obj)
+    assert np.array_equal(starts[1][0], starts[2][0])
+    assert starts[1][1] == pytest.approx(starts[2][1], rel=1e-9, abs=1e-9)
+    # the relaxation's own rounding is worse, and not within the gaps: the reference feet mattered
+    rounding = mip_start(model.ctx)
+    rounding.before_relaxation = ()
+    x, obj_rounded, info = _relax_and_round(lp, ints, offsets, rounding, 30.0, o.mip_gap, o.mip_abs_gap)
+    assert x is not None and obj_rounded > starts[1][1] + o.mip_abs_gap
+    assert not hm._closed(obj_rounded, info.bound, o.mip_gap, o.mip_abs_gap)
+
+
+@pytest.mark.parametrize("cores", [1, 2])
+def test_a_start_before_the_relaxation_comes_first(monkeypatch, cores):
+    """A start that needs no relaxation is tried first: within the gaps it is the answer, even
+    beside a better rounding; otherwise the best of all the starts is."""
+    import planner.highs_milp as hm
+
+    monkeypatch.setattr(hm, "_usable_cores", lambda: cores)
+    prob, z = _two_choices()  # the relaxation's bound is 1.0 (z = (0, 1)); z = (1, 0) costs 3.5
+
+    def rounding(value):
+        return {z: np.array([0.0, 1.0])}  # 1.0
+
+    rounding.before_relaxation = (lambda: {z: np.array([1.0, 0.0])},)  # 3.5
+    res = solve_milp(prob, time_limit_s=5.0, mip_rel_gap=0.0, mip_abs_gap=3.0, rounding=rounding)
+    assert res.info.get("closed_at_start") and res.start_objective == pytest.approx(3.5, abs=1e-6)
+    assert np.allclose(z.value, [1.0, 0.0])
+    res = solve_milp(prob, time_limit_s=5.0, mip_rel_gap=0.0, mip_abs_gap=2.0, rounding=rounding)
+    assert res.start_objective == pytest.approx(1.0, abs=1e-6)
+    assert np.allclose(z.value, [0.0, 1.0])
+
 def test_an_alternative_gives_the_start_when_the_rounding_is_infeasible():
     z = cp.Variable(2, boolean=True, name="z")
     x = cp.Variable(name="x")
@@ -293,3 +373,43 @@ def test_without_a_start_no_search_is_made_when_the_caller_says_so():
     assert searched.status == "optimal"
     assert searched.objective == pytest.approx(2.5, abs=1e-6)
     assert float(y.value) == pytest.approx(1.0)
+
+
+def test_work_beside_the_search_sees_the_start_and_the_answer_is_highs(monkeypatch):
+    """While HiGHS searches from a start that is not within the gaps, ``beside_search`` runs with
+    the start in the variables; afterwards they hold HiGHS's better answer. On one core, or with a
+    stall stop (whose callback needs the GIL), nothing runs beside."""
+    import planner.highs_milp as hm
+
+    prob, z = _two_choices()
+
+    def rounding(value):
+        return {z: np.array([1.0, 0.0])}  # 3.5, against the bound 1.0 and the optimum 1.0
+
+    seen = []
+    res = solve_milp(prob, time_limit_s=5.0, mip_rel_gap=0.0, mip_abs_gap=0.0, rounding=rounding,
+                     beside_search=lambda: seen.append(np.array(z.value)) or "stage 2")
+    assert len(seen) == 1 and np.allclose(seen[0], [1.0, 0.0])
+    assert res.info["beside_search"] == "stage 2" and res.info["beside_search_s"] >= 0.0
+    assert res.status == "optimal" and res.objective == pytest.approx(1.0, abs=1e-6)
+    assert np.allclose(z.value, [0.0, 1.0])
+    for cores, stall in ((1, None), (2, 5.0)):
+        monkeypatch.setattr(hm, "_usable_cores", lambda cores=cores: cores)
+        seen.clear()
+        res = solve_milp(prob, time_limit_s=5.0, mip_rel_gap=0.0, mip_abs_gap=0.0, rounding=rounding,
+                         stall_s=stall, beside_search=lambda: seen.append(1))
+        assert not seen and "beside_search" not in res.info
+        assert res.objective == pytest.approx(1.0, abs=1e-6)
+
+
+def test_an_exception_beside_the_search_is_raised_after_highs_ends():
+    prob, z = _two_choices()
+
+    def rounding(value):
+        return {z: np.array([1.0, 0.0])}
+
+    def fails():
+        raise RuntimeError("stage 2 broke")
+
+    with pytest.raises(RuntimeError, match="stage 2 broke"):
+        solve_milp(prob, time_limit_s=5.0, mip_rel_gap=0.0, mip_abs_gap=0.0, rounding=rounding, beside_search=fails)

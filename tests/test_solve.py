@@ -296,9 +296,9 @@ def test_the_footstep_loop_goes_on_past_a_retry_without_a_start_and_searches_at_
     searched: list[tuple[int, bool]] = []  # (knots per swing, search without a start) per MILP
     real_stage = solve.solve_milp_stage
 
-    def stage(model, problem, seed=None, search_without_start=True):
+    def stage(model, problem, seed=None, search_without_start=True, **kw):
         searched.append((model.ctx.schedule.timing.swing_knots, search_without_start))
-        return real_stage(model, problem, seed, search_without_start)
+        return real_stage(model, problem, seed, search_without_start, **kw)
 
     monkeypatch.setattr(solve, "solve_milp_stage", stage)
     p = plan(make_problem("exp3_stones", "hyq", gait="trot", goal=(0.3, 0.0)))
@@ -308,3 +308,43 @@ def test_the_footstep_loop_goes_on_past_a_retry_without_a_start_and_searches_at_
     assert searched[:2 * solve.FOOTSTEP_RETRIES] == [(1, True), (2, False)] * solve.FOOTSTEP_RETRIES
     assert last[0] == (1, True) and len(last) >= 2 and all(flag for _, flag in last)
     assert p.status == "infeasible" and "forced" in p.message and "no_start" not in str(p.stats)
+
+
+def test_stage2_beside_the_milp_search_gives_the_plan_stage2_after_it_gives(monkeypatch):
+    """Exp. 4 trot: HiGHS searches from its start for ``milp_improve_s`` and ends on it. Stage 2
+    for the start runs beside the search on two cores and is used; on one core it runs after the
+    search. The plans are the same, footholds, motion and forces."""
+    import planner.highs_milp as hm
+
+    plans = {}
+    for cores in (2, 1):
+        monkeypatch.setattr(hm, "_usable_cores", lambda cores=cores: cores)
+        plans[cores] = plan(make_problem("exp4_uneven", "hyq", gait="trot", milp_improve_s=1.0))
+    beside, after = plans[2], plans[1]
+    assert beside.stats["conic_beside_milp"] == "used" and beside.stats["conic_beside_milp_s"] > 0.0
+    assert "conic_beside_milp" not in after.stats
+    assert beside.stats["milp_status"] == after.stats["milp_status"] == "improve_limit"
+    assert beside.verification.passed and after.verification.passed
+    assert beside.stats["objective"] == after.stats["objective"]
+    assert [(s.leg, s.surface) for s in beside.footsteps] == [(s.leg, s.surface) for s in after.footsteps]
+    assert np.array_equal([s.position for s in beside.footsteps], [s.position for s in after.footsteps])
+    assert np.array_equal(beside.trajectory.com, after.trajectory.com)
+    for leg in beside.trajectory.forces:
+        assert np.array_equal(beside.trajectory.forces[leg], after.trajectory.forces[leg])
+
+
+def test_same_decisions_compares_every_input_of_stage2():
+    from dataclasses import replace
+
+    from planner.model.context import Fixed
+    from planner.stages.milp import same_decisions
+
+    rng = np.random.default_rng(3)
+    a = Fixed(swing=np.eye(4), surfaces=np.array([0, 1, 2]), yaw_segments=None, footholds=rng.random((3, 3)),
+              com=rng.random((5, 3)), time=np.arange(5.0), forces=rng.random((4, 5, 3)), yaw=np.zeros(3))
+    assert same_decisions(a, replace(a))
+    nudged = a.com.copy()
+    nudged[2, 1] += 1e-12
+    assert not same_decisions(a, replace(a, com=nudged))
+    assert not same_decisions(a, replace(a, surfaces=np.array([0, 1, 1])))
+    assert not same_decisions(a, replace(a, yaw_segments=np.zeros(3, int)))

@@ -9,7 +9,10 @@ for the gait rules). The callback's ``fixed_before`` names what it sets whatever
 the relaxation says (the free gait's matrix), so the relaxation is solved with it
 already fixed. For walk and trot, an alternative start puts each foothold on the
 candidate surface nearest to the foot of the body's reference pose instead
-(:func:`nominal_footholds_xy`); the driver keeps the better of the two.
+(:func:`nominal_footholds_xy`); the driver keeps the better of the two. That start needs
+nothing from the relaxation when the surfaces are the model's only binaries (no yaw
+segments): it is then tried first (``before_relaxation``), and on two cores its LP is solved
+while the relaxation is.
 """
 
 from __future__ import annotations
@@ -79,21 +82,27 @@ def mip_start(ctx: ModelContext, seed: dict[int, int] | None = None,
     if ctx.region_choice is not None and not ctx.is_free():
         nominal = nominal_footholds_xy(ctx)
 
-        def at_nominal_feet(value: Callable[[cp.Variable], np.ndarray],
-                            main: dict[cp.Variable, np.ndarray]) -> dict[cp.Variable, np.ndarray]:
-            """``main`` (the rounding's start) with each foothold on the candidate surface nearest to
-            where the body's reference pose puts that foot instead (the relaxation left out)."""
-            out = dict(main)
+        def nominal_choice() -> np.ndarray:
+            """Each foothold on the candidate surface nearest to where the body's reference pose
+            puts that foot (a replan's seeded surfaces kept)."""
             h = np.zeros(ctx.region_choice.shape)
             for i, cand in enumerate(ctx.extra["candidates"]):
                 r = seeded.get(i)
                 if r is None:
                     r = min(cand, key=lambda c: _xy_distance(ctx.surfaces[c], nominal[i]))
                 h[i, r] = 1.0
-            out[ctx.region_choice] = h
-            return out
+            return h
 
-        rounding.alternatives = (at_nominal_feet,)  # type: ignore[attr-defined]
+        if ctx.yaw_segment_choice is None:  # the surfaces are all its binaries: no relaxation needed
+            rounding.before_relaxation = (  # type: ignore[attr-defined]
+                lambda: {ctx.region_choice: nominal_choice()},)
+        else:
+            def at_nominal_feet(value: Callable[[cp.Variable], np.ndarray],
+                                main: dict[cp.Variable, np.ndarray]) -> dict[cp.Variable, np.ndarray]:
+                """``main`` (the rounding's start, its yaw segments) with the reference pose's surfaces."""
+                return {**main, ctx.region_choice: nominal_choice()}
+
+            rounding.alternatives = (at_nominal_feet,)  # type: ignore[attr-defined]
     return rounding
 
 

@@ -9,6 +9,7 @@ point) out of the solved model.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -34,6 +35,9 @@ class MilpStage:
             milp_solve_s, milp_nodes, objective_mip_start; milp_closed_at_start when the MIP start
             was within the gaps of the LP relaxation's bound and HiGHS did not run).
         fixed: the integer decisions for stage 2 (None without a plan).
+        beside: what ``conic_beside`` returned for the MIP start, when HiGHS's answer is that
+            start (the same integers and the same motion): the caller's stage 2, done while
+            HiGHS searched (None otherwise).
     """
 
     status: str
@@ -42,6 +46,7 @@ class MilpStage:
     seconds: float
     profile: dict[str, Any] = field(default_factory=dict)
     fixed: Fixed | None = None
+    beside: Any = None
 
     @property
     def has_plan(self) -> bool:
@@ -49,8 +54,17 @@ class MilpStage:
 
 
 def solve_milp_stage(model: Model, problem: Problem, seed_surfaces: dict[int, list[str]] | None = None,
-                     search_without_start: bool = True) -> MilpStage:
+                     search_without_start: bool = True,
+                     conic_beside: Callable[[Fixed], Any] | None = None) -> MilpStage:
     """Solve the stage-1 model ``model`` with the options of ``problem``.
+
+    ``conic_beside``: stage 2 for a set of integer decisions. While HiGHS's branch and bound
+    searches from the MIP start (on a second core), it runs for the start's decisions; when
+    HiGHS ends on that start, exactly, its answer is :attr:`MilpStage.beside` and the caller
+    need not run it again. HiGHS ends on its start whenever it finds nothing better (Exp. 4's
+    rows, every time). ``profile["conic_beside_milp"]`` says ``used`` or ``discarded``, with
+    the seconds the two ran side by side (``conic_beside_milp_s``) or the discarded run's
+    (``conic_beside_discarded_s``).
 
     ``search_without_start`` False: no branch and bound when the MIP start fails (status
     ``no_start``, see :func:`planner.highs_milp.solve_milp`).
@@ -61,20 +75,48 @@ def solve_milp_stage(model: Model, problem: Problem, seed_surfaces: dict[int, li
     """
     o = problem.options
     seed = seed_from_steps(model.ctx, seed_surfaces) if seed_surfaces and not model.ctx.is_free() else None
+    ctx = model.ctx
+
+    def beside() -> tuple[Fixed, Any]:
+        start = fixed_from_milp(ctx)  # the MIP start, in the variables while HiGHS searches
+        assert conic_beside is not None
+        return start, conic_beside(start)
+
     res = solve_milp(model.problem, time_limit_s=float(o.time_limit_s), mip_rel_gap=float(o.mip_gap),
-                     mip_abs_gap=float(o.mip_abs_gap), rounding=mip_start(model.ctx, seed),
+                     mip_abs_gap=float(o.mip_abs_gap), rounding=mip_start(ctx, seed),
                      improve_limit_s=o.milp_improve_s, stall_s=o.milp_stall_s,
-                     search_without_start=search_without_start)
-    profile = {"milp_compile_s": res.compile_s, "milp_start_s": res.start_s, "milp_solve_s": res.solve_s,
-               "milp_nodes": res.nodes, "objective_mip_start": res.start_objective}
+                     search_without_start=search_without_start,
+                     beside_search=beside if conic_beside is not None else None)
+    profile: dict[str, Any] = {"milp_compile_s": res.compile_s, "milp_start_s": res.start_s,
+                               "milp_solve_s": res.solve_s, "milp_nodes": res.nodes,
+                               "objective_mip_start": res.start_objective}
     if res.info.get("closed_at_start"):  # the start was within the gaps of the relaxation: no branch and bound
         profile["milp_closed_at_start"] = True
     if seed is not None:
         profile["milp_seeded_footsteps"] = len(seed)
     has_plan = res.status in ("optimal", "improve_limit", "stalled", "timeout_with_plan")
+    fixed = fixed_from_milp(ctx) if has_plan else None
+    used = None
+    if "beside_search" in res.info:
+        start, answer = res.info["beside_search"]
+        if fixed is not None and same_decisions(start, fixed):
+            used = answer
+            profile.update(conic_beside_milp="used",
+                           conic_beside_milp_s=min(res.solve_s, res.info["beside_search_s"]))
+        else:
+            profile.update(conic_beside_milp="discarded", conic_beside_discarded_s=res.info["beside_search_s"])
     return MilpStage(status=res.status, objective=res.objective, mip_gap=res.mip_gap,
                      seconds=res.compile_s + res.start_s + res.solve_s, profile=profile,
-                     fixed=fixed_from_milp(model.ctx) if has_plan else None)
+                     fixed=fixed, beside=used)
+
+
+def same_decisions(a: Fixed, b: Fixed) -> bool:
+    """Are ``a`` and ``b`` the same stage-2 input: integers, motion and forces, exactly?"""
+    pairs = [(a.swing, b.swing), (a.surfaces, b.surfaces), (a.footholds, b.footholds), (a.com, b.com),
+             (a.time, b.time), (a.forces, b.forces), (a.yaw, b.yaw), (a.torque_scale, b.torque_scale),
+             (a.torque_jacobians, b.torque_jacobians), (a.yaw_segments, b.yaw_segments)]
+    return all((x is None and y is None) or (x is not None and y is not None and np.array_equal(x, y))
+               for x, y in pairs)
 
 
 def fixed_from_milp(ctx: ModelContext) -> Fixed:
