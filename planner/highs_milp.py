@@ -271,30 +271,15 @@ def _relax_and_round(lp: highspy.HighsLp, ints: np.ndarray, offsets: dict[int, i
         def limit_s(cap: float = cap) -> float:
             return max(0.05, min(cap, t_end - time.perf_counter()))
 
-        if round_ == 0:  # the starts without the relaxation first: one within the gaps is the answer
-            for i, bnd in enumerate(early):
-                if closed():
-                    break
-                if early_jobs:  # running since before the relaxation: given what a fixed LP gets
-                    try:
-                        consider(early_jobs[i].result(timeout=max(0.0, cap - (time.perf_counter() - t_early))))
-                    except FuturesTimeout:
-                        pass  # left to end at its own time limit, unread
-                else:
-                    consider(_solve_fixed(lp, all_cols, bnd, limit_s()))
-            if closed():
-                break
-
         def value(var: cp.Variable, x: np.ndarray = x) -> np.ndarray:
             return x[_columns(offsets, var)].reshape(var.shape, order="F")
 
-        fixed = rounding(value)
-        if fixed is None:
-            break
-
-        def choices(fixed: dict[cp.Variable, np.ndarray] = fixed, value: Callable[[cp.Variable], np.ndarray] = value,
+        def choices(value: Callable[[cp.Variable], np.ndarray] = value,
                     alternatives: bool = round_ == 0) -> Iterator[dict[cp.Variable, np.ndarray]]:
             """The rounding, then in the first round its alternatives (other rules for the same binaries)."""
+            fixed = rounding(value)
+            if fixed is None:
+                return
             yield fixed
             for alt in (getattr(rounding, "alternatives", ()) if alternatives else ()):
                 yield alt(value, fixed)
@@ -309,16 +294,29 @@ def _relax_and_round(lp: highspy.HighsLp, ints: np.ndarray, offsets: dict[int, i
                 bounds = []  # some binary has no rounding rule: no start from this rounding
                 break
             bounds.append((lower, upper))
+        waits_early = round_ == 0 and bool(early_jobs)
+        # on two cores the LPs run on other threads (HiGHS releases the GIL): all of them while
+        # this one waits for the starts made before the relaxation, else all but the first; one
+        # that an earlier start makes unnecessary ends on its own, unread
+        jobs = ({i: _side_pool().submit(_solve_fixed, lp, all_cols, bnd, limit_s())
+                 for i, bnd in enumerate(bounds) if i or waits_early} if side_by_side else {})
+        if round_ == 0:  # the starts without the relaxation first: one within the gaps is the answer
+            for i, bnd in enumerate(early):
+                if closed():
+                    break
+                if early_jobs:  # running since before the relaxation: waited for as a fixed LP is
+                    try:
+                        consider(early_jobs[i].result(timeout=max(0.0, cap - (time.perf_counter() - t_early))))
+                    except FuturesTimeout:
+                        pass  # left to end at its own time limit, unread
+                else:
+                    consider(_solve_fixed(lp, all_cols, bnd, limit_s()))
         if not bounds:
-            break
-        # the alternatives' LPs run on the other core while this thread solves the first one
-        # (HiGHS releases the GIL); one the first start makes unnecessary ends on its own, unread
-        ahead = ([_side_pool().submit(_solve_fixed, lp, all_cols, bnd, limit_s()) for bnd in bounds[1:]]
-                 if len(bounds) > 1 and side_by_side else [])
+            break  # no rounding (or one that leaves a binary free): no further rounds either
         for i, bnd in enumerate(bounds):
             if closed():
                 break  # the start is as good as the relaxation's bound allows
-            consider(ahead[i - 1].result() if i and ahead else _solve_fixed(lp, all_cols, bnd, limit_s()))
+            consider(jobs[i].result() if i in jobs else _solve_fixed(lp, all_cols, bnd, limit_s()))
         if best is not None or time.perf_counter() >= t_end:
             break
         confident = ints[(x[ints] > 0.9) & (dive_lower[ints] < 0.5)]

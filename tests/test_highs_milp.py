@@ -225,7 +225,9 @@ def test_side_by_side_lps_give_the_start_the_lps_in_turn_give(monkeypatch):
         x, obj, info = _relax_and_round(lp, ints, offsets, rounding, 30.0, o.mip_gap, o.mip_abs_gap)
         assert x is not None and np.isfinite(info.bound)
         assert hm._closed(obj, info.bound, o.mip_gap, o.mip_abs_gap)
-        assert len(submitted) == (1 if cores == 2 else 0)
+        # two cores: the reference feet's LP beside the relaxation, then the rounding's beside the
+        # wait for it (not read: the first start is within the gaps); one core: nothing beside
+        assert len(submitted) == (2 if cores == 2 else 0)
         _check_feasible(lp, ints, x)
         starts[cores] = (x[ints], obj)
     assert np.array_equal(starts[1][0], starts[2][0])
