@@ -77,7 +77,9 @@ class Options:
             1 s ends Exp. 4 walk, trot and free 0.6–1.2 s sooner with the same plans (HiGHS never
             improves their start), but stopped Exp. 2 before its better plan in one run of three
             (its margin 76 → 3 N); 1.5 s saved next to nothing (HiGHS reports the start again as
-            an improving solution after presolve). Off by default, for the plans' sake.
+            an improving solution after presolve). Off by default, for the plans' sake. When set,
+            stage 2 does not run beside HiGHS's search (the stall check is a Python callback
+            that needs the planner's thread; see :func:`planner.highs_milp.solve_milp`).
         mip_gap: relative MIP gap at which HiGHS stops.
         mip_abs_gap: absolute MIP gap (objective units) at which HiGHS stops; the
             objective mixes rewards and costs and can be near zero, where a relative
