@@ -151,6 +151,16 @@ def _usable_cores() -> int:
 _SIDE_POOL: ThreadPoolExecutor | None = None
 
 
+def _forget_side_pool() -> None:
+    """In a forked child: the parent's threads do not exist there, so its pool would never run a job."""
+    global _SIDE_POOL
+    _SIDE_POOL = None
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_forget_side_pool)
+
+
 def _side_pool() -> ThreadPoolExecutor:
     """Threads for HiGHS runs beside this one: the MIP start's LPs, and the branch and bound while
     the caller works (made on first use, kept: each thread keeps its own HiGHS scheduler, which

@@ -415,3 +415,25 @@ def test_an_exception_beside_the_search_is_raised_after_highs_ends():
 
     with pytest.raises(RuntimeError, match="stage 2 broke"):
         solve_milp(prob, time_limit_s=5.0, mip_rel_gap=0.0, mip_abs_gap=0.0, rounding=rounding, beside_search=fails)
+
+
+def test_a_forked_child_gets_its_own_threads_for_the_lps():
+    """A child forked after the parent used the side threads has none of them: it makes its own
+    pool (the parent's would queue its LPs forever)."""
+    import multiprocessing
+
+    import planner.highs_milp as hm
+
+    parent_pool = hm._side_pool()
+    assert parent_pool.submit(lambda: 1).result() == 1
+    ctx = multiprocessing.get_context("fork")
+    with ctx.Pool(1) as pool:
+        assert pool.apply_async(_child_uses_side_pool).get(timeout=60) == (True, 2)
+    assert hm._side_pool() is parent_pool
+
+
+def _child_uses_side_pool():
+    import planner.highs_milp as hm
+
+    fresh = hm._SIDE_POOL is None
+    return fresh, hm._side_pool().submit(lambda: 2).result(timeout=30)
