@@ -1,6 +1,6 @@
 """Plan generated stairs, ramps, gaps and turns for both robots and gaits; print one line per case.
 
-    python benchmarks/capability_sweep.py            # every case (about 10 minutes on 2 cores)
+    python benchmarks/capability_sweep.py            # every case (5-10 minutes on 2 cores)
     python benchmarks/capability_sweep.py gap_       # the cases whose name contains "gap_"
     python benchmarks/capability_sweep.py --variants # 68 other risers, treads, angles, gaps, turns
     python benchmarks/capability_sweep.py --turned   # 20 down stairs and ramps, courses turned in the plane

@@ -120,7 +120,12 @@ def test_a_repair_linearizes_about_the_motion_it_repairs(monkeypatch):
     result = plan(problem)
     assert result.verification is not None and result.verification.passed
     assert result.stats["torque_repairs"] >= 1 and len(seen) >= 2
-    (first_fixed, first), (repair_fixed, _) = seen[0], seen[1]
+    # the repair is the first stage 2 with the plan's own Jacobians; the stage 2 before it is the
+    # plan it repairs (a stage 2 that ran beside HiGHS's search for a start HiGHS then bettered
+    # comes before both)
+    i = next(k for k, (f, _) in enumerate(seen) if f.torque_jacobians is not None)
+    assert i >= 1
+    (first_fixed, first), (repair_fixed, _) = seen[i - 1], seen[i]
     ctx = first.model.ctx
     assert len(first_fixed.time) < ctx.n_knots  # the first stage 2 linearizes about the coarse MILP motion
     np.testing.assert_array_equal(repair_fixed.time, ctx.schedule.time)
