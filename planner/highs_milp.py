@@ -182,6 +182,24 @@ def _solve_fixed(lp: highspy.HighsLp, all_cols: np.ndarray, bounds: tuple[np.nda
     return h
 
 
+def _fixed_bounds(lower: np.ndarray, upper: np.ndarray, offsets: dict[int, int], ints: np.ndarray,
+                  fixing: dict[cp.Variable, np.ndarray]) -> tuple[np.ndarray, np.ndarray] | None:
+    """Column bounds (lower, upper) with ``fixing`` applied on top of ``lower``/``upper``, or
+    None when some integer column is left free (the fixing has no rule for it)."""
+    lower, upper = lower.copy(), upper.copy()
+    covered = lower == upper
+    covered[_fix(lower, upper, offsets, fixing)] = True
+    return (lower, upper) if not len(ints) or np.all(covered[ints]) else None
+
+
+def _unpack_start(prob: cp.Problem, start_info: StartInfo, chain: Any, inverse: Any) -> None:
+    """The start's values (its LP's solution) into ``prob``'s cvxpy variables."""
+    hs = start_info.solver
+    assert hs is not None
+    prob.unpack_results({"solution": hs.getSolution(), "basis": hs.getBasis(), "info": hs.getInfo(),
+                         "model_status": "kOptimal", "run_time": hs.getRunTime()}, chain, inverse)
+
+
 def _closed(objective: float, bound: float, mip_rel_gap: float, mip_abs_gap: float) -> bool:
     """Is ``objective`` within the gaps of the lower ``bound`` (both without cvxpy's constant)?"""
     if not (np.isfinite(objective) and np.isfinite(bound)):
@@ -248,11 +266,9 @@ def _relax_and_round(lp: highspy.HighsLp, ints: np.ndarray, offsets: dict[int, i
     side_by_side = _usable_cores() >= 2
     early: list[tuple[np.ndarray, np.ndarray]] = []
     for make in getattr(rounding, "before_relaxation", ()):
-        lower, upper = dive_lower.copy(), dive_upper.copy()
-        covered = dive_lower == dive_upper
-        covered[_fix(lower, upper, offsets, make())] = True
-        if not len(ints) or np.all(covered[ints]):
-            early.append((lower, upper))
+        bnd = _fixed_bounds(dive_lower, dive_upper, offsets, ints, make())
+        if bnd is not None:
+            early.append(bnd)
     t_early = time.perf_counter()
     early_jobs = ([_side_pool().submit(_solve_fixed, lp, all_cols, bnd, time_limit_s) for bnd in early]
                   if side_by_side else [])
@@ -296,14 +312,11 @@ def _relax_and_round(lp: highspy.HighsLp, ints: np.ndarray, offsets: dict[int, i
 
         bounds: list[tuple[np.ndarray, np.ndarray]] = []
         for choice in choices():
-            lower = dive_lower.copy()
-            upper = dive_upper.copy()
-            covered = dive_lower == dive_upper
-            covered[_fix(lower, upper, offsets, choice)] = True
-            if len(ints) and not np.all(covered[ints]):
+            bnd = _fixed_bounds(dive_lower, dive_upper, offsets, ints, choice)
+            if bnd is None:
                 bounds = []  # some binary has no rounding rule: no start from this rounding
                 break
-            bounds.append((lower, upper))
+            bounds.append(bnd)
         waits_early = round_ == 0 and bool(early_jobs)
         # on two cores the LPs run on other threads (HiGHS releases the GIL): all of them while
         # this one waits for the starts made before the relaxation, else all but the first; one
@@ -399,10 +412,7 @@ def solve_milp(prob: cp.Problem, *, time_limit_s: float, mip_rel_gap: float, mip
             if _closed(start_lp_obj, start_info.bound, mip_rel_gap, mip_abs_gap):
                 # the start is within the gaps of the relaxation's bound: optimal as HiGHS would
                 # say after its root, without the branch and bound's presolve and root
-                hs = start_info.solver
-                assert hs is not None
-                prob.unpack_results({"solution": hs.getSolution(), "basis": hs.getBasis(), "info": hs.getInfo(),
-                                     "model_status": "kOptimal", "run_time": hs.getRunTime()}, chain, inverse)
+                _unpack_start(prob, start_info, chain, inverse)
                 gap = (start_lp_obj - start_info.bound) / max(abs(start_lp_obj), 1e-9)
                 return MilpResult("optimal", float(prob.value), gap, compile_s, time.perf_counter() - t1, 0.0,
                                   start_obj, 0, user_objective(prob, inverse, start_info.bound),
@@ -444,10 +454,7 @@ def solve_milp(prob: cp.Problem, *, time_limit_s: float, mip_rel_gap: float, mip
     beside: dict[str, Any] = {}
     if (beside_search is not None and start is not None and len(ints) and stall_s is None
             and _usable_cores() >= 2):
-        hs = start_info.solver
-        assert hs is not None
-        prob.unpack_results({"solution": hs.getSolution(), "basis": hs.getBasis(), "info": hs.getInfo(),
-                             "model_status": "kOptimal", "run_time": hs.getRunTime()}, chain, inverse)
+        _unpack_start(prob, start_info, chain, inverse)  # the variables hold the start meanwhile
     else:
         beside_search = None
     t2 = time.perf_counter()
