@@ -317,12 +317,22 @@ def _relax_and_round(lp: highspy.HighsLp, ints: np.ndarray, offsets: dict[int, i
                 bounds = []  # some binary has no rounding rule: no start from this rounding
                 break
             bounds.append(bnd)
+        if round_ == 0 and early_jobs and all(job.done() for job in early_jobs):
+            # the starts made before the relaxation have all ended with it: read now, so that no LP
+            # is started for a rounding they already make unnecessary
+            for job in early_jobs:
+                if closed():
+                    break
+                consider(job.result())
+            early_jobs = []
+            early = []
         waits_early = round_ == 0 and bool(early_jobs)
         # on two cores the LPs run on other threads (HiGHS releases the GIL): all of them while
         # this one waits for the starts made before the relaxation, else all but the first; one
         # that an earlier start makes unnecessary ends on its own, unread
         jobs = ({i: _side_pool().submit(_solve_fixed, lp, all_cols, bnd, limit_s())
-                 for i, bnd in enumerate(bounds) if i or waits_early} if side_by_side else {})
+                 for i, bnd in enumerate(bounds) if (i or waits_early) and not closed()}
+                if side_by_side else {})
         if round_ == 0:  # the starts without the relaxation first: one within the gaps is the answer
             for i, bnd in enumerate(early):
                 if closed():

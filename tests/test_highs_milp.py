@@ -204,39 +204,64 @@ def test_a_first_start_within_the_gaps_is_kept_even_beside_a_better_alternative(
 def test_side_by_side_lps_give_the_start_the_lps_in_turn_give(monkeypatch):
     """Exp. 2 walk: the reference feet's start needs no relaxation (no yaw segments) and is within
     the gaps of the relaxation's bound, while the rounding of the relaxation is not. On two cores its
-    LP runs beside the relaxation; on one core after it; the start is the same point either way."""
+    LP runs beside the relaxation; on one core after it; the start is the same point either way.
+
+    On two cores the test sets the order: the reference feet's LP either ends before the relaxation
+    does (it is read first and no LP is started for the rounding) or is held until the rounding's LP
+    has been started beside the wait for it (that one is then not read)."""
+    import threading
+
     import planner.highs_milp as hm
 
     pool = hm._side_pool()
     submitted = []
     real_submit = type(pool).submit
-    monkeypatch.setattr(pool, "submit", lambda *a, **k: submitted.append(a) or real_submit(pool, *a, **k))
     problem, model = _milp("exp2_gap_and_step")
     o = problem.options
     data, _, _ = model.problem.get_problem_data("HIGHS")
     lp, ints = _lp_from_data(data)
     offsets = dict(data[PARAM_PROB].var_id_to_col)
     starts = {}
-    for cores in (1, 2):
+    for cores, order in ((1, "none"), (2, "early_ends_first"), (2, "early_held")):
         monkeypatch.setattr(hm, "_usable_cores", lambda cores=cores: cores)
         submitted.clear()
+        release = threading.Event()
+
+        def held(fn, *args, release=release):
+            assert release.wait(30.0)
+            return fn(*args)
+
+        def submit(fn, *args, order=order, release=release):
+            submitted.append(args)
+            if order == "early_ends_first" and len(submitted) == 1:
+                job = real_submit(pool, fn, *args)
+                job.result()  # ended before the relaxation starts
+                return job
+            if order == "early_held" and len(submitted) == 1:
+                return real_submit(pool, held, fn, *args)
+            release.set()
+            return real_submit(pool, fn, *args)
+
+        monkeypatch.setattr(pool, "submit", submit)
         rounding = mip_start(model.ctx)
         assert len(rounding.before_relaxation) == 1 and not getattr(rounding, "alternatives", ())
         x, obj, info = _relax_and_round(lp, ints, offsets, rounding, 30.0, o.mip_gap, o.mip_abs_gap)
         assert x is not None and np.isfinite(info.bound)
         assert hm._closed(obj, info.bound, o.mip_gap, o.mip_abs_gap)
-        # two cores: the reference feet's LP beside the relaxation, then the rounding's beside the
-        # wait for it (not read: the first start is within the gaps); one core: nothing beside
-        assert len(submitted) == (2 if cores == 2 else 0)
+        # one core: nothing beside; two cores: the reference feet's LP beside the relaxation, and the
+        # rounding's only while the first is still running
+        assert len(submitted) == {"none": 0, "early_ends_first": 1, "early_held": 2}[order]
         _check_feasible(lp, ints, x)
-        starts[cores] = (x[ints], obj)
-    assert np.array_equal(starts[1][0], starts[2][0])
-    assert starts[1][1] == pytest.approx(starts[2][1], rel=1e-9, abs=1e-9)
+        starts[order] = (x[ints], obj)
+    for order in ("early_ends_first", "early_held"):
+        assert np.array_equal(starts["none"][0], starts[order][0])
+        assert starts["none"][1] == pytest.approx(starts[order][1], rel=1e-9, abs=1e-9)
+    monkeypatch.setattr(pool, "submit", lambda *a, **k: real_submit(pool, *a, **k))
     # the relaxation's own rounding is worse, and not within the gaps: the reference feet mattered
     rounding = mip_start(model.ctx)
     rounding.before_relaxation = ()
     x, obj_rounded, info = _relax_and_round(lp, ints, offsets, rounding, 30.0, o.mip_gap, o.mip_abs_gap)
-    assert x is not None and obj_rounded > starts[1][1] + o.mip_abs_gap
+    assert x is not None and obj_rounded > starts["none"][1] + o.mip_abs_gap
     assert not hm._closed(obj_rounded, info.bound, o.mip_gap, o.mip_abs_gap)
 
 
