@@ -317,33 +317,34 @@ def _relax_and_round(lp: highspy.HighsLp, ints: np.ndarray, offsets: dict[int, i
                 bounds = []  # some binary has no rounding rule: no start from this rounding
                 break
             bounds.append(bnd)
-        if round_ == 0 and early_jobs and all(job.done() for job in early_jobs):
-            # the starts made before the relaxation have all ended with it: read now, so that no LP
-            # is started for a rounding they already make unnecessary
-            for job in early_jobs:
-                if closed():
-                    break
-                consider(job.result())
-            early_jobs = []
-            early = []
-        waits_early = round_ == 0 and bool(early_jobs)
-        # on two cores the LPs run on other threads (HiGHS releases the GIL): all of them while
-        # this one waits for the starts made before the relaxation, else all but the first; one
-        # that an earlier start makes unnecessary ends on its own, unread
-        jobs = ({i: _side_pool().submit(_solve_fixed, lp, all_cols, bnd, limit_s())
-                 for i, bnd in enumerate(bounds) if (i or waits_early) and not closed()}
-                if side_by_side else {})
-        if round_ == 0:  # the starts without the relaxation first: one within the gaps is the answer
+        def read_early(cap: float = cap, limit_s: Callable[[], float] = limit_s) -> None:
+            """The starts without the relaxation, in turn: one within the gaps is the answer. A
+            job running since before the relaxation is waited for as a fixed LP is, from its start."""
             for i, bnd in enumerate(early):
                 if closed():
                     break
-                if early_jobs:  # running since before the relaxation: waited for as a fixed LP is
+                if early_jobs:
                     try:
                         consider(early_jobs[i].result(timeout=max(0.0, cap - (time.perf_counter() - t_early))))
                     except FuturesTimeout:
                         pass  # left to end at its own time limit, unread
                 else:
                     consider(_solve_fixed(lp, all_cols, bnd, limit_s()))
+
+        # the starts made before the relaxation are read before any LP is started for the rounding
+        # (which one within the gaps makes unnecessary), unless their LPs are still running: then
+        # the rounding's LPs run beside the wait for them
+        waits_early = round_ == 0 and not all(job.done() for job in early_jobs)
+        if round_ == 0 and not waits_early:
+            read_early()
+        # on two cores the LPs run on other threads (HiGHS releases the GIL): all of them while
+        # this one waits for the starts made before the relaxation, else all but the first; one
+        # that an earlier start makes unnecessary ends on its own, unread
+        jobs = ({i: _side_pool().submit(_solve_fixed, lp, all_cols, bnd, limit_s())
+                 for i, bnd in enumerate(bounds) if (i or waits_early) and not closed()}
+                if side_by_side else {})
+        if waits_early:
+            read_early()
         if not bounds:
             break  # no rounding (or one that leaves a binary free): no further rounds either
         for i, bnd in enumerate(bounds):
