@@ -10,7 +10,7 @@ point) out of the solved model.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import numpy as np
@@ -112,9 +112,7 @@ def solve_milp_stage(model: Model, problem: Problem, seed_surfaces: dict[int, li
 
 def same_decisions(a: Fixed, b: Fixed) -> bool:
     """Are ``a`` and ``b`` the same stage-2 input: integers, motion and forces, exactly?"""
-    pairs = [(a.swing, b.swing), (a.surfaces, b.surfaces), (a.footholds, b.footholds), (a.com, b.com),
-             (a.time, b.time), (a.forces, b.forces), (a.yaw, b.yaw), (a.torque_scale, b.torque_scale),
-             (a.torque_jacobians, b.torque_jacobians), (a.yaw_segments, b.yaw_segments)]
+    pairs = [(getattr(a, f.name), getattr(b, f.name)) for f in fields(Fixed)]
     return all((x is None and y is None) or (x is not None and y is not None and np.array_equal(x, y))
                for x, y in pairs)
 
