@@ -17,9 +17,10 @@ to :func:`plan_long_course`:
    its footsteps' candidate surfaces pruned to those the guide's legs reach
    near that stretch (as SL1M prunes);
 3. each window but the last is cut after its first :data:`COMMIT_FOOTSTEPS`
-   footsteps, at the start of the next four-leg support phase (every foot
-   down): the rest of the window is the overlap that keeps a window from
-   ending in a dead end (it is planned, to rest at its sub-goal, but not kept);
+   footsteps, one knot into the next four-leg support phase (every foot
+   down; :func:`cut_time`): the rest of the window is the overlap that keeps
+   a window from ending in a dead end (it is planned, to rest at its
+   sub-goal, but not kept);
 4. the kept pieces are stitched into one plan in the plan contract (knot times
    ``k·dt`` from 0, footsteps numbered per leg, a foot standing across a cut
    is one footstep) and the verifier checks the stitched plan as a whole; a
@@ -207,12 +208,6 @@ def _plan_windows(problem: Problem, plan_window: Any, guide: Guide, commit: int,
                                                                yaw=state.yaw_rad))
         return window, s_to, last
 
-    def cut_of(wp: Plan, commit: int) -> float:
-        landings = sorted(st.touchdown for st in wp.footsteps if st.touchdown > 1e-9)
-        if len(landings) <= commit:  # a short window: keep it whole and go on from its end
-            return float(wp.trajectory.time[-1]) if wp.trajectory is not None else 0.0
-        return landings[commit - 1]  # the next four-leg support phase starts at this touch-down
-
     state = None
     s_cur = 0.0
     for i in range(MAX_WINDOWS):
@@ -228,7 +223,7 @@ def _plan_windows(problem: Problem, plan_window: Any, guide: Guide, commit: int,
         for how, ahead in tries:
             if how == "earlier cut":
                 prev, _ = pieces[-1]
-                state, cut = state_at(prev, cut_of(prev, commit // 2))
+                state, cut = state_at(prev, cut_time(prev, commit // 2))
                 pieces[-1] = (prev, cut)
                 windows[-1]["kept_s"] = cut
                 s_cur = _nearest_arc(guide, np.asarray(state.com_m[:2]), max(0.0, s_cur - WINDOW_AHEAD_M))
@@ -249,7 +244,7 @@ def _plan_windows(problem: Problem, plan_window: Any, guide: Guide, commit: int,
         if last:
             pieces.append((wp, math.inf))
             break
-        state, cut = state_at(wp, cut_of(wp, commit))
+        state, cut = state_at(wp, cut_time(wp, commit))
         pieces.append((wp, cut))
         windows[-1]["kept_s"] = cut
     else:
@@ -269,6 +264,31 @@ def _plan_windows(problem: Problem, plan_window: Any, guide: Guide, commit: int,
         return stitched.with_verification(report, status="infeasible",
                                           message=f"the stitched plan failed verification ({bad}): not executable")
     return stitched.with_verification(report)
+
+
+def cut_time(plan: Plan, commit: int) -> float:
+    """Where a window plan is cut after its first ``commit`` footsteps, s.
+
+    The knot after the ``commit``-th touch-down, when every foot is still down there: inside the
+    four-leg support phase, not on its first knot. The touch-down knot is a slot boundary, where
+    the body's yaw (linear between boundaries) may change its rate from one knot to the next; a
+    state cut there carries an angular momentum that matches the average of the two rates, which
+    no plan starting from it can match on both sides, so the stitched plan's central difference
+    at the seam would not match it either (the ``body_rotation`` check). One knot in, the rate
+    is the same on both sides. The touch-down itself when the support phase has a single knot;
+    the plan's end when it has no more than ``commit`` footsteps (a short window, kept whole).
+    """
+    tr = plan.trajectory
+    if tr is None:
+        return 0.0
+    t = np.asarray(tr.time, float)
+    landings = sorted(st.touchdown for st in plan.footsteps if st.touchdown > 1e-9)
+    if len(landings) <= commit:
+        return float(t[-1])
+    k = int(np.argmin(np.abs(t - landings[commit - 1])))
+    if k + 1 < len(t) - 1 and all(bool(np.asarray(tr.contact[leg])[k + 1]) for leg in LEGS):
+        return float(t[k + 1])
+    return float(t[k])
 
 
 def _rest_of(plan: Plan, cut_s: float) -> BodyReference:

@@ -113,3 +113,37 @@ def test_a_stitched_plan_that_fails_the_verifier_is_planned_again_with_other_sea
     assert [a["commit_footsteps"] for a in p.stats["attempts"]] == seen
     assert p.stats["attempts"][0]["failed_checks"] == ["body_rotation"]
     assert p.status in ("optimal", "feasible") and p.verification.passed
+
+
+def test_windows_are_cut_inside_the_four_leg_support_so_the_seams_keep_the_body_rotation():
+    """A 2.7 m trot up a 20° ramp (windows because of its length). Cut on the touch-down knot, a
+    slot boundary where the yaw's rate changes from one knot to the next, every seam of both
+    attempts failed ``body_rotation``: the state's angular momentum matched the average of the two
+    rates, the next window could only match one of them. Cut one knot into the support, it passes."""
+    from planner import long_course
+
+    d = courses.ramp(20, 1.4, robot="hyq", gait="trot", friction=0.7, start_floor_m=0.8, top_m=1.0)
+    terrain = terrain_from_dict(d)
+    cuts = []
+    real = long_course.cut_time
+
+    def recorded(window_plan, commit):
+        cut = real(window_plan, commit)
+        cuts.append((window_plan, commit, cut))
+        return cut
+
+    long_course.cut_time = recorded
+    try:
+        p = plan(make_problem(terrain))
+    finally:
+        long_course.cut_time = real
+    _check_stitched(p, terrain, load_robot("hyq"))
+    assert len(p.stats["attempts"]) == 1  # no seam failed
+    assert cuts
+    for wp, commit, cut in cuts:
+        tr = wp.trajectory
+        t = np.asarray(tr.time)
+        k = int(np.argmin(np.abs(t - cut)))
+        landing = sorted(s.touchdown for s in wp.footsteps if s.touchdown > 1e-9)[commit - 1]
+        assert t[k - 1] == pytest.approx(landing, abs=1e-9)  # one knot after the commit-th touch-down
+        assert all(tr.contact[leg][k - 1] and tr.contact[leg][k] for leg in LEGS)  # every foot down
