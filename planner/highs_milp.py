@@ -44,6 +44,16 @@ DIVE_ROUNDS = 4  # relax-and-round rounds of the MIP start (each: two LPs)
 FIXED_LP_FACTOR = 3.0  # an LP with the binaries fixed gets at most this many times its relaxation's time
 FIXED_LP_MIN_S = 0.2  # ... and at least this long, s
 TINY_COEFFICIENT = 1e-11  # matrix entries below this magnitude are dropped before HiGHS sees them
+# HiGHS options of every LP of the MIP start (the relaxations and the LPs with the binaries
+# fixed): the simplex scales each row and column by its largest entry instead of HiGHS's default
+# equilibration. Measured on the first relaxation of the six paper rows and four bundled terrains
+# (newtons beside metres in one row, m·g beside 1e-3 in one column): 1-43 % fewer simplex
+# iterations on nine (gap_30cm 4 % more), 1.7-3.1x faster on six (Exp. 2 0.32 s -> 0.14 s,
+# ramp_20deg walk 1.03 s -> 0.33 s), 1.3x on stairs_20cm, within 10 % on the other three (Exp. 3
+# 8 % slower); the same optimal values. It lands on other optimal vertices of these degenerate
+# LPs, so the roundings, starts and plans are not the default scaling's (the terrain matrix of
+# tests/test_planner_terrains.py and benchmarks/capability_sweep.py check them).
+START_LP_OPTIONS: dict[str, Any] = {"simplex_scale_strategy": 4}
 
 Rounding = Callable[[Callable[[cp.Variable], np.ndarray]], dict[cp.Variable, np.ndarray] | None]
 
@@ -175,7 +185,7 @@ def _side_pool() -> ThreadPoolExecutor:
 def _solve_fixed(lp: highspy.HighsLp, all_cols: np.ndarray, bounds: tuple[np.ndarray, np.ndarray],
                  time_limit_s: float) -> highspy.Highs:
     """A fresh HiGHS instance with ``lp`` under the column ``bounds`` (lower, upper), run."""
-    h = _highs({"time_limit": time_limit_s})
+    h = _highs({"time_limit": time_limit_s, **START_LP_OPTIONS})
     h.passModel(lp)
     h.changeColsBounds(lp.num_col_, all_cols, bounds[0], bounds[1])
     h.run()
@@ -255,7 +265,7 @@ def _relax_and_round(lp: highspy.HighsLp, ints: np.ndarray, offsets: dict[int, i
         if remaining <= 0:
             return False
         t0 = time.perf_counter()
-        h = _highs({"time_limit": max(0.05, remaining)})  # cold, see the docstring
+        h = _highs({"time_limit": max(0.05, remaining), **START_LP_OPTIONS})  # cold, see the docstring
         h.passModel(lp)
         h.changeColsBounds(lp.num_col_, all_cols, lower, upper)
         h.run()

@@ -203,8 +203,9 @@ def test_a_first_start_within_the_gaps_is_kept_even_beside_a_better_alternative(
 
 def test_side_by_side_lps_give_the_start_the_lps_in_turn_give(monkeypatch):
     """Exp. 2 walk: the reference feet's start needs no relaxation (no yaw segments) and is within
-    the gaps of the relaxation's bound, while the rounding of the relaxation is not. On two cores its
-    LP runs beside the relaxation; on one core after it; the start is the same point either way.
+    the gaps of the relaxation's bound; the rounding of the relaxation is another start (other
+    surfaces). On two cores the reference feet's LP runs beside the relaxation; on one core after
+    it; the start is the same point either way, and it is the reference feet's, which come first.
 
     On two cores the test sets the order: the reference feet's LP either ends before the relaxation
     does (it is read first and no LP is started for the rounding) or is held until the rounding's LP
@@ -257,12 +258,13 @@ def test_side_by_side_lps_give_the_start_the_lps_in_turn_give(monkeypatch):
         assert np.array_equal(starts["none"][0], starts[order][0])
         assert starts["none"][1] == pytest.approx(starts[order][1], rel=1e-9, abs=1e-9)
     monkeypatch.setattr(pool, "submit", lambda *a, **k: real_submit(pool, *a, **k))
-    # the relaxation's own rounding is worse, and not within the gaps: the reference feet mattered
+    # the relaxation's own rounding is another start (other surfaces): had the side-by-side runs
+    # taken it instead of the reference feet's, their integers would differ from the run in turn's
     rounding = mip_start(model.ctx)
     rounding.before_relaxation = ()
     x, obj_rounded, info = _relax_and_round(lp, ints, offsets, rounding, 30.0, o.mip_gap, o.mip_abs_gap)
-    assert x is not None and obj_rounded > starts["none"][1] + o.mip_abs_gap
-    assert not hm._closed(obj_rounded, info.bound, o.mip_gap, o.mip_abs_gap)
+    assert x is not None and not np.array_equal(x[ints], starts["none"][0])
+    assert obj_rounded != pytest.approx(starts["none"][1], rel=1e-9, abs=1e-9)
 
 
 @pytest.mark.parametrize("cores", [1, 2])
