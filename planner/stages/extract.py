@@ -154,18 +154,13 @@ def _reachable_arc(problem: Problem, leg: int, p0: np.ndarray, p1: np.ndarray, n
     best = None
     for hold in (1.0, 0.5, 0.0):
         xy = np.vstack([swing_positions(p0, p1, phase, apex, hold=hold)[:, :2], p1[None, :2]])  # apex: z only
-        seg = np.array([_segment_ground(problem, xy[i], xy[i + 1]) for i in range(n)])
+        seg = _segments_ground(problem, xy)
         floor = np.full(n, -math.inf)
         floor[1:] = np.maximum(seg[:-1], seg[1:]) + SWING_EDGE_CLEARANCE_M
         for a in np.linspace(apex, max(lowest, min(apex, lowest)), 6):
             arc = swing_positions(p0, p1, phase, float(a), floor, hold)
-            ok = True
-            for i in range(n):
-                rel = rot[i].T @ (arc[i] - com[i])  # base axes
-                if robot.leg_ik(LEGS[leg], rel)[1] > SWING_IK_TOL_M:
-                    ok = False
-                    break
-            if ok:
+            rel = np.einsum("kji,kj->ki", rot, arc - com)  # base axes, knot by knot
+            if np.all(robot.leg_ik_batch(LEGS[leg], rel)[1] <= SWING_IK_TOL_M):
                 return arc
             if best is None:
                 best = arc
@@ -180,10 +175,19 @@ def _path_height(problem: Problem, p0: np.ndarray, p1: np.ndarray) -> float:
 
 def _segment_ground(problem: Problem, a: np.ndarray, b: np.ndarray) -> float:
     """Highest terrain top under the horizontal span of the segment a→b (−inf over no surface), m."""
-    n = max(2, int(math.ceil(float(np.linalg.norm(b[:2] - a[:2])) / 0.005)) + 1)
-    s = np.linspace(0.0, 1.0, n)[:, None]
-    h = problem.terrain.heights_at((1 - s) * a[None, :2] + s * b[None, :2])
-    return float(np.nanmax(h)) if np.any(np.isfinite(h)) else -math.inf
+    return float(_segments_ground(problem, np.vstack([a[:2], b[:2]]))[0])
+
+
+def _segments_ground(problem: Problem, xy: np.ndarray) -> np.ndarray:
+    """(n-1,) :func:`_segment_ground` of each segment xy[i]→xy[i+1] of the (n,2) points: the
+    terrain sampled every 5 mm along each (both ends included), in one call, m."""
+    xy = np.asarray(xy, float)[:, :2]
+    counts = np.maximum(2, np.ceil(np.linalg.norm(np.diff(xy, axis=0), axis=1) / 0.005).astype(int) + 1)
+    first = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    seg = np.repeat(np.arange(len(counts)), counts)
+    s = ((np.arange(int(counts.sum())) - first[seg]) / (counts[seg] - 1))[:, None]
+    h = problem.terrain.heights_at((1 - s) * xy[seg] + s * xy[seg + 1])
+    return np.maximum.reduceat(np.where(np.isnan(h), -math.inf, h), first)
 
 
 def _foothold_surfaces(ctx: ModelContext) -> np.ndarray:
