@@ -259,18 +259,16 @@ def exact_rate(feet: list[np.ndarray], com: np.ndarray, forces: list[np.ndarray]
     return np.sum([cross(feet[leg] - com, forces[leg]) for leg in range(4)], axis=0)
 
 
-# Clarabel settings of the conic stage (planner.solve.CLARABEL_SETTINGS is this dict) and of the
-# force polish: no iterative refinement of the KKT solves (about half of each interior-point
-# iteration's time; the regularized steps converge in as many iterations), a feasibility
-# tolerance of 1e-7 instead of 1e-8 and a duality gap of 1e-4 (absolute, or relative to the
-# objective) instead of 1e-8. The feasibility tolerance is what bounds the constraints' residuals
-# (the angular dynamics' included), far below the planner's own (the angular residual's
-# 1e-3 m·g·h; every plan is verified independently); the gap only says how near the optimum the
-# plan is: within about 0.01 of Exp. 2's objective of -123, far below what tells two plans apart.
-# Against a gap of 1e-6 it saves two or three of the conic stage's ~30 iterations (each a
-# factorization of the ~80,000-row KKT system of a paper row, ~25 ms) and two of the polish's ~18.
-CLARABEL_SETTINGS: dict[str, object] = {"iterative_refinement_enable": False, "tol_gap_abs": 1e-4,
-                                      "tol_gap_rel": 1e-4, "tol_feas": 1e-7}
+# Clarabel settings of the force polish (the conic stage's are planner.stages.conic.SCP_CLARABEL_SETTINGS,
+# these with a looser duality gap): no iterative refinement of the KKT solves (about half of each
+# interior-point iteration's time; the regularized steps converge in as many iterations) and gap /
+# feasibility tolerances of 1e-6 / 1e-7 instead of 1e-8 (two to three iterations fewer), far below
+# the planner's own (the angular residual's 1e-3 m·g·h; every plan is verified independently).
+# The polish keeps the 1e-6 gap: with 1e-4 it saved one to four of its ~18 iterations, but left
+# forces of ~3e-8 N on swing feet and a body-rotation error 2e-4 above its bound (Go1 trot on a
+# 12° ramp), where the tests hold these to 1e-8 N and 1e-5.
+CLARABEL_SETTINGS: dict[str, object] = {"iterative_refinement_enable": False, "tol_gap_abs": 1e-6,
+                                      "tol_gap_rel": 1e-6, "tol_feas": 1e-7}
 
 
 def polish_forces(ctx: ModelContext, feet: list[np.ndarray], com: np.ndarray, acc: np.ndarray,
