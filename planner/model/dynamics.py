@@ -259,9 +259,10 @@ def exact_rate(feet: list[np.ndarray], com: np.ndarray, forces: list[np.ndarray]
     return np.sum([cross(feet[leg] - com, forces[leg]) for leg in range(4)], axis=0)
 
 
-# Clarabel settings of the force polish (the conic stage's are planner.stages.conic.SCP_CLARABEL_SETTINGS,
-# these with a looser duality gap): no iterative refinement of the KKT solves (about half of each
-# interior-point iteration's time; the regularized steps converge in as many iterations) and gap /
+# Clarabel settings of the force polish (the conic stage's linearization solves use these with a
+# looser duality gap, planner.stages.conic.SCP_CLARABEL_SETTINGS): no iterative refinement of
+# the KKT solves (about half of each interior-point iteration's time; the regularized steps
+# converge in as many iterations) and gap /
 # feasibility tolerances of 1e-6 / 1e-7 instead of 1e-8 (two to three iterations fewer), far below
 # the planner's own (the angular residual's 1e-3 m·g·h; every plan is verified independently).
 # The polish keeps the 1e-6 gap: with 1e-4 it saved one to four of its ~18 iterations, but left

@@ -28,15 +28,15 @@ RESIDUAL_TOL_FRACTION = 1e-3  # SCP stops when |k̇ − Σ(p−r)×λ| < this ×
 FIRST_TRUST_RADIUS_M = 0.3  # trust region of footholds and CoM about the MILP motion, first SCP step
 TRUST_RADIUS_M = 0.05  # trust region of the following SCP steps (halved when progress stalls)
 POLISH_BELOW = math.inf  # try the force polish once the SCP residual is below this many tolerances
-# Clarabel settings of the force polish (see the constant's comment)
-CLARABEL_SETTINGS = dynamics.CLARABEL_SETTINGS
-# ... and of the sequential linearization's solves: the polish's, with a duality gap of 1e-4
+# Clarabel settings of the sequential linearization's solves: the force polish's
+# (planner.model.dynamics.CLARABEL_SETTINGS), with a duality gap of 1e-4
 # (absolute, or relative to the objective) instead of 1e-6. Feasibility keeps its 1e-7, so the
 # constraints hold to the same tolerance; only the optimality is looser, by at most 0.0005 in the
 # paper rows' objectives (-70 to -124), far below what tells two plans apart. It saves two or three
 # of Clarabel's ~30 iterations there (each a factorization of the ~80,000-row KKT system, ~27 ms).
 # The polish, which makes the angular dynamics exact, keeps 1e-6.
-SCP_CLARABEL_SETTINGS: dict[str, object] = {**CLARABEL_SETTINGS, "tol_gap_abs": 1e-4, "tol_gap_rel": 1e-4}
+SCP_CLARABEL_SETTINGS: dict[str, object] = {**dynamics.CLARABEL_SETTINGS, "tol_gap_abs": 1e-4,
+                                           "tol_gap_rel": 1e-4}
 
 
 @dataclass(frozen=True)
