@@ -23,6 +23,7 @@ from ..model.context import Fixed, ModelContext
 from ..model.gait import Schedule
 from ..problem import Problem
 from .extract import interp, surface_index_per_knot, values
+from .recompile import PartialRecompile
 
 RESIDUAL_TOL_FRACTION = 1e-3  # SCP stops when |k̇ − Σ(p−r)×λ| < this × m·g·h (N·m)
 FIRST_TRUST_RADIUS_M = 0.3  # trust region of footholds and CoM about the MILP motion, first SCP step
@@ -52,6 +53,9 @@ class ScpResult:
         message: why it failed ("" when optimal).
         polished: forces, margin, angular momentum, its rate (and sway) of the force polish,
             or None when the SCP iterate itself is the plan.
+        partial_compiles: linearizations after the first whose solve compiled only the rows that
+            hold the linearization (:class:`planner.stages.recompile.PartialRecompile`).
+        full_compile_reason: why they compiled the whole problem instead ("" when they did not).
     """
 
     status: str
@@ -60,6 +64,8 @@ class ScpResult:
     seconds: float
     message: str = ""
     polished: dict[str, Any] | None = None
+    partial_compiles: int = 0
+    full_compile_reason: str = ""
 
 
 @dataclass(frozen=True)
@@ -96,7 +102,10 @@ def add_stats(stats: dict[str, Any], stage: ConicStage) -> None:
     for key, value in stage.stats().items():
         stats[key] = stats.get(key, 0.0) + value
     stats.update(scp_iterations=stage.scp.iterations, angular_residual_max_nm=stage.scp.residual_nm,
-                 force_polish=stage.scp.polished is not None)
+                 force_polish=stage.scp.polished is not None,
+                 scp_partial_compiles=stage.scp.partial_compiles)
+    if stage.scp.full_compile_reason:
+        stats["scp_full_compile_reason"] = stage.scp.full_compile_reason
     if stage.ok:
         stats.update(objective_conic=stage.objective, objective=stage.objective)
 
@@ -143,20 +152,28 @@ def run_scp(model: Model, fixed: Fixed, problem: Problem) -> ScpResult:
     worst = math.inf
     best_worst = math.inf
     it = 0
+    compiled = PartialRecompile(model.problem, SCP_CLARABEL_SETTINGS)
+
+    def done(status: str, iterations: int, residual_nm: float, seconds: float, message: str = "",
+             polished: dict[str, Any] | None = None) -> ScpResult:
+        return ScpResult(status, iterations, residual_nm, seconds, message, polished,
+                         partial_compiles=compiled.partial_solves,
+                         full_compile_reason=compiled.full_compile_reason)
+
     for it in range(1, o.scp_iterations + 1):
         t0 = time.perf_counter()
         try:
-            model.problem.solve(solver="CLARABEL", ignore_dpp=True, **SCP_CLARABEL_SETTINGS)
+            compiled.solve()  # the whole problem the first time, then only the linearization's rows
         except cp.error.SolverError as exc:
             solve_s += time.perf_counter() - t0
-            return ScpResult("error", it, worst, solve_s, f"Clarabel failed: {exc}")
+            return done("error", it, worst, solve_s, f"Clarabel failed: {exc}")
         solve_s += time.perf_counter() - t0
         prof = ctx.extra.setdefault("conic_profile", {"compile_s": 0.0, "solver_s": 0.0, "polish_s": 0.0})
-        prof["compile_s"] += float(getattr(model.problem, "compilation_time", None) or 0.0)
+        prof["compile_s"] += compiled.compile_s
         if model.problem.solver_stats is not None and model.problem.solver_stats.solve_time is not None:
             prof["solver_s"] += float(model.problem.solver_stats.solve_time)
         if model.problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
-            return ScpResult(model.problem.status, it, worst, solve_s,
+            return done(model.problem.status, it, worst, solve_s,
                              f"conic stage (Clarabel) status {model.problem.status} at linearization {it}")
         vals = values(ctx)
         feet = [vals["feet"][leg] for leg in range(4)]
@@ -166,7 +183,7 @@ def run_scp(model: Model, fixed: Fixed, problem: Problem) -> ScpResult:
         # with two stance feet or fewer no force can make a moment about the line through them, so
         # a residual there, however small, leaves the motion without any equilibrium force: polish
         if worst < tol and not line_support:
-            return ScpResult("optimal", it, worst, solve_s)
+            return done("optimal", it, worst, solve_s)
         if worst < POLISH_BELOW * tol or it == o.scp_iterations:
             t0 = time.perf_counter()
             orientation = {"yaw_deviation_nodes": vals["yaw_deviation_nodes"], "tilt": vals["tilt"],
@@ -177,14 +194,14 @@ def run_scp(model: Model, fixed: Fixed, problem: Problem) -> ScpResult:
             ctx.extra["conic_profile"]["polish_s"] += time.perf_counter() - t0
             if pol is not None:
                 res = float(np.max(np.abs(pol["rate"] - dynamics.exact_rate(feet, vals["com"], list(pol["forces"])))))
-                return ScpResult("optimal", it, res, solve_s, polished=pol)
+                return done("optimal", it, res, solve_s, polished=pol)
         if it == 1:
             rho.value = TRUST_RADIUS_M
         elif worst > 0.7 * best_worst:
             rho.value = max(0.005, float(rho.value) * 0.5)
         best_worst = min(best_worst, worst)
         dynamics.set_linearization(ctx, feet, vals["com"], forces, vals["footholds"][4:])
-    return ScpResult("not_converged", it, worst, solve_s, (
+    return done("not_converged", it, worst, solve_s, (
         f"angular dynamics did not converge in {it} linearizations (residual {worst:.3g} N·m, "
         f"tolerance {tol:.3g} N·m), and no force distribution with exact angular dynamics exists "
         "for the last motion"))
