@@ -56,9 +56,7 @@ def _small_problem():
     return cp.Problem(cp.Minimize(cp.sum_squares(x) + cp.sum(y)), cons), (p, q, r)
 
 
-@pytest.mark.parametrize("cores", [1, 2])
-def test_small_problem_patched_data_equal_a_fresh_compile(monkeypatch, cores):
-    monkeypatch.setattr(recompile, "_usable_cores", lambda: cores)
+def test_small_problem_patched_data_equal_a_fresh_compile():
     problem, (p, q, r) = _small_problem()
     rec = recompile.PartialRecompile(problem, SETTINGS)
     rec.solve()
@@ -97,9 +95,7 @@ def test_parameters_in_the_objective_compile_the_whole_problem():
     np.testing.assert_allclose(x.value, [0.0, 1.0], atol=1e-7)
 
 
-@pytest.mark.parametrize("cores", [1, 2])
-def test_a_row_map_that_does_not_fit_falls_back_to_full_compiles(monkeypatch, cores):
-    monkeypatch.setattr(recompile, "_usable_cores", lambda: cores)
+def test_a_row_map_that_does_not_fit_falls_back_to_full_compiles(monkeypatch):
     original = recompile._row_offsets
     problem, (p, q, r) = _small_problem()
     rec = recompile.PartialRecompile(problem, SETTINGS)

@@ -15,16 +15,15 @@ those matrices does not depend on a Parameter and stays as it was. The rows and 
 mapped through cvxpy's own bookkeeping (the constraint-id map of the solving chain and the
 variable offsets of its cone-matrix stuffing). The map is checked once, on the second solve:
 compiled alone with the first solve's numbers, the Parameter constraints must give, entry for
-entry, the rows the full compile holds. If they do not (or the problem has Parameters outside
+entry, the rows the full compile holds (one more compile of those rows; a plan whose first
+linearization is its last, most walks, pays nothing). If they do not (or the problem has Parameters outside
 its constraints), every solve compiles the whole problem, as cvxpy would, and
 :attr:`PartialRecompile.full_compile_reason` says why.
 """
 
 from __future__ import annotations
 
-import os
 import time
-from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
 
 import cvxpy as cp
@@ -35,34 +34,6 @@ from cvxpy.reductions.solvers.conic_solvers.clarabel_conif import CLARABEL
 
 SOLVER = "CLARABEL"
 MAP_CHECK_ATOL = 1e-12  # the Parameter rows compiled alone against the full compile (entries are O(1e3) at most)
-
-_POOL: ThreadPoolExecutor | None = None
-
-
-def _forget_pool() -> None:
-    """In a forked child: the parent's threads do not exist there."""
-    global _POOL
-    _POOL = None
-
-
-if hasattr(os, "register_at_fork"):
-    os.register_at_fork(after_in_child=_forget_pool)
-
-
-def _pool() -> ThreadPoolExecutor:
-    """A thread that checks the row map while Clarabel (which releases the GIL) solves."""
-    global _POOL
-    if _POOL is None:
-        _POOL = ThreadPoolExecutor(max_workers=2, thread_name_prefix="gaitplan-recompile")
-    return _POOL
-
-
-def _usable_cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        return os.cpu_count() or 1
-
 
 def _reason(exc: Exception) -> str:
     return str(exc) if isinstance(exc, LookupError) else f"{type(exc).__name__}: {exc}"
@@ -111,7 +82,6 @@ class PartialRecompile:
             Parameter rows).
         partial_solves: solves that compiled only the Parameter rows.
         full_compile_reason: why every solve compiles the whole problem, or "" when it does not.
-        map_s: seconds of building and checking the row map beside the first solve (0 until then).
     """
 
     def __init__(self, problem: cp.Problem, solver_opts: dict[str, Any]) -> None:
@@ -120,7 +90,6 @@ class PartialRecompile:
         self.compile_s = 0.0
         self.partial_solves = 0
         self.full_compile_reason = ""
-        self.map_s = 0.0
         self._param_cons = [c for c in problem.constraints if c.parameters()]
         if problem.objective.parameters():
             self.full_compile_reason = "the objective holds Parameters"
@@ -143,26 +112,23 @@ class PartialRecompile:
         data, chain, inverse = alone.get_problem_data(solver=SOLVER, ignore_dpp=True)
         return sp.coo_matrix(data["A"]), np.asarray(data["b"], float), chain, inverse
 
-    def _build_map(self, at_first_values: bool) -> None:
+    def _build_map(self) -> None:
         """Map the Parameter rows into the full compile, checked against it at the first values.
 
-        ``at_first_values``: the Parameters hold other values now; set the first solve's for
-        the check and restore them (otherwise they are the first solve's, which is the case
-        while that solve runs).
+        The Parameters hold the next solve's values by now: the first solve's are set for the
+        check and the current ones restored after it.
         """
         assert self._compiled is not None
         data, chain, inverse = self._compiled
         params = {p.id: p for c in self._param_cons for p in c.parameters()}
         now = {pid: p.value for pid, p in params.items()}
         try:
-            if at_first_values:
-                for pid, value in self._first_values.items():
-                    params[pid].value = value
+            for pid, value in self._first_values.items():
+                params[pid].value = value
             a_rows, b_rows, small_chain, small_inverse = self._compile_param_rows()
         finally:
-            if at_first_values:
-                for pid, value in now.items():
-                    params[pid].value = value
+            for pid, value in now.items():
+                params[pid].value = value
         big_cols, _ = _stuffing_offsets(chain, inverse)
         small_cols, small_sizes = _stuffing_offsets(small_chain, small_inverse)
         colmap = np.full(a_rows.shape[1], -1, dtype=np.int64)
@@ -218,15 +184,6 @@ class PartialRecompile:
         return new
 
     # -- solving -----------------------------------------------------------------------------
-    def _map_beside(self) -> None:
-        """The map and its check, in a thread while the first solve runs (Parameters untouched)."""
-        t0 = time.perf_counter()
-        try:
-            self._build_map(at_first_values=False)
-        except Exception as exc:  # any failure only means: compile the whole problem, as before
-            self.full_compile_reason = _reason(exc)
-        self.map_s = time.perf_counter() - t0
-
     def current_data(self) -> dict[str, Any]:
         """Clarabel's data at the Parameters' current values (the first call compiles it all).
 
@@ -245,7 +202,7 @@ class PartialRecompile:
         t0 = time.perf_counter()
         try:
             if self._map is None:
-                self._build_map(at_first_values=True)
+                self._build_map()
             data = self._patched()
             self.partial_solves += 1
         except Exception as exc:  # any failure only means: compile the whole problem, as before
@@ -261,16 +218,8 @@ class PartialRecompile:
         Raises:
             cvxpy.error.SolverError: as ``problem.solve`` does when Clarabel fails.
         """
-        first = self._compiled is None
         data = self.current_data()
-        job: Future[None] | None = None
-        if first and not self.full_compile_reason and _usable_cores() >= 2:
-            job = _pool().submit(self._map_beside)  # check the map on the other core while Clarabel solves
-        try:
-            assert self._compiled is not None
-            _, chain, inverse = self._compiled
-            solution = chain.solve_via_data(self.problem, data, False, False, dict(self.solver_opts))
-            self.problem.unpack_results(solution, chain, inverse)
-        finally:
-            if job is not None:
-                job.result()  # done before the caller changes a Parameter
+        assert self._compiled is not None
+        _, chain, inverse = self._compiled
+        solution = chain.solve_via_data(self.problem, data, False, False, dict(self.solver_opts))
+        self.problem.unpack_results(solution, chain, inverse)
