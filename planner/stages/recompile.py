@@ -35,6 +35,7 @@ from cvxpy.reductions.solvers.conic_solvers.clarabel_conif import CLARABEL
 SOLVER = "CLARABEL"
 MAP_CHECK_ATOL = 1e-12  # the Parameter rows compiled alone against the full compile (entries are O(1e3) at most)
 
+
 def _reason(exc: Exception) -> str:
     return str(exc) if isinstance(exc, LookupError) else f"{type(exc).__name__}: {exc}"
 
