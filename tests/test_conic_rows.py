@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 from scipy.spatial import HalfspaceIntersection
 
-import planner.solve as solve_module
 from planner.model import dynamics, kinematics
 from planner.problem import make_problem
 from planner.stages import conic, extract
+from tests.model_capture import plan_keeping_conic_model
 
 TOL = 1e-6
 
@@ -39,22 +39,9 @@ def solved(request):
     kw = {"robot": robot}
     if gait:
         kw["gait"] = gait
-    captured = {}
-    original = conic.solve_conic_stage
-
-    def capture(problem, sched2, fixed):
-        out = original(problem, sched2, fixed)
-        captured.setdefault("model", out.model)
-        return out
-
-    mp = pytest.MonkeyPatch()
-    mp.setattr(conic, "solve_conic_stage", capture)
-    try:
-        result = solve_module.plan(make_problem(name, **kw))
-    finally:
-        mp.undo()
+    result, model = plan_keeping_conic_model(make_problem(name, **kw))
     assert result.status in ("optimal", "feasible") and result.verification.passed
-    return captured["model"]
+    return model
 
 
 def test_pruned_facets_hold_on_the_kept_polytope(solved):

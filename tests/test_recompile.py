@@ -14,11 +14,11 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-import planner.solve as solve_module
 from planner.model import dynamics
 from planner.problem import make_problem
 from planner.stages import conic, recompile
 from planner.stages.extract import values
+from tests.model_capture import plan_keeping_conic_model
 
 SETTINGS = conic.SCP_CLARABEL_SETTINGS
 
@@ -135,21 +135,7 @@ def test_a_parameter_inside_a_canonicalized_atom_falls_back_to_full_compiles():
 @pytest.fixture(scope="module")
 def trot_plan():
     """HyQ trotting on the flat terrain: its linearization is solved twice (measured)."""
-    captured = {}
-    original = conic.solve_conic_stage
-
-    def capture(problem, sched2, fixed):
-        out = original(problem, sched2, fixed)
-        captured.setdefault("model", out.model)
-        return out
-
-    mp = pytest.MonkeyPatch()
-    mp.setattr(conic, "solve_conic_stage", capture)
-    try:
-        result = solve_module.plan(make_problem("flat", robot="hyq", gait="trot"))
-    finally:
-        mp.undo()
-    return result, captured["model"]
+    return plan_keeping_conic_model(make_problem("flat", robot="hyq", gait="trot"))
 
 
 def test_a_plan_with_two_linearizations_compiles_only_the_rows_the_second_time(trot_plan):
