@@ -29,6 +29,14 @@ RESIDUAL_TOL_FRACTION = 1e-3  # SCP stops when |k̇ − Σ(p−r)×λ| < this ×
 FIRST_TRUST_RADIUS_M = 0.3  # trust region of footholds and CoM about the MILP motion, first SCP step
 TRUST_RADIUS_M = 0.05  # trust region of the following SCP steps (halved when progress stalls)
 POLISH_BELOW = math.inf  # try the force polish once the SCP residual is below this many tolerances
+# ... and, when some knot has two stance feet or fewer (a trot), below this many: there the forces
+# must also make no moment about the line through the feet, which a motion this far from its
+# exact angular dynamics never admitted. Measured on 14 trot plans (HyQ and Go1 on flat ground,
+# 45 cm and 25 cm gaps, 15° ramps, a 90° turn, 8 cm stairs, Exp. 4): every polish tried at
+# 56-159 tolerances found no forces (the first linearization's, 0.08-0.48 s each), the polishes
+# that succeeded were at 1.7-15. A polish not tried changes nothing when it would have failed:
+# the next linearization starts from the same iterate.
+LINE_SUPPORT_POLISH_BELOW = 40.0
 # Clarabel settings of the sequential linearization's solves: the force polish's
 # (planner.model.dynamics.CLARABEL_SETTINGS), with a duality gap of 1e-4
 # (absolute, or relative to the objective) instead of 1e-6. Feasibility keeps its 1e-7, so the
@@ -56,6 +64,7 @@ class ScpResult:
         partial_compiles: linearizations after the first whose solve compiled only the rows that
             hold the linearization (:class:`planner.stages.recompile.PartialRecompile`).
         full_compile_reason: why they compiled the whole problem instead ("" when they did not).
+        polish_attempts: force polishes tried (each after a linearization).
     """
 
     status: str
@@ -66,6 +75,7 @@ class ScpResult:
     polished: dict[str, Any] | None = None
     partial_compiles: int = 0
     full_compile_reason: str = ""
+    polish_attempts: int = 0
 
 
 @dataclass(frozen=True)
@@ -103,7 +113,7 @@ def add_stats(stats: dict[str, Any], stage: ConicStage) -> None:
         stats[key] = stats.get(key, 0.0) + value
     stats.update(scp_iterations=stage.scp.iterations, angular_residual_max_nm=stage.scp.residual_nm,
                  force_polish=stage.scp.polished is not None,
-                 scp_partial_compiles=stage.scp.partial_compiles)
+                 scp_partial_compiles=stage.scp.partial_compiles, force_polish_attempts=stage.scp.polish_attempts)
     if stage.scp.full_compile_reason:
         stats["scp_full_compile_reason"] = stage.scp.full_compile_reason
     if stage.ok:
@@ -125,7 +135,8 @@ def normals_friction(ctx: ModelContext) -> tuple[np.ndarray, np.ndarray]:
 def run_scp(model: Model, fixed: Fixed, problem: Problem) -> ScpResult:
     """Sequential linearization of the angular dynamics on Clarabel, then a force polish.
 
-    Once the residual is within ``POLISH_BELOW`` tolerances, the motion is
+    Once the residual is within ``POLISH_BELOW`` tolerances (``LINE_SUPPORT_POLISH_BELOW`` when a
+    knot has two stance feet or fewer), or at the last linearization, the motion is
     fixed and the forces are re-solved with the then linear, exact angular dynamics
     (:func:`planner.model.dynamics.polish_forces`); when that succeeds the residual is the
     solver's precision.
@@ -152,13 +163,14 @@ def run_scp(model: Model, fixed: Fixed, problem: Problem) -> ScpResult:
     worst = math.inf
     best_worst = math.inf
     it = 0
+    polish_attempts = 0
     compiled = PartialRecompile(model.problem, SCP_CLARABEL_SETTINGS)
 
     def done(status: str, iterations: int, residual_nm: float, seconds: float, message: str = "",
              polished: dict[str, Any] | None = None) -> ScpResult:
         return ScpResult(status, iterations, residual_nm, seconds, message, polished,
                          partial_compiles=compiled.partial_solves,
-                         full_compile_reason=compiled.full_compile_reason)
+                         full_compile_reason=compiled.full_compile_reason, polish_attempts=polish_attempts)
 
     for it in range(1, o.scp_iterations + 1):
         t0 = time.perf_counter()
@@ -184,8 +196,9 @@ def run_scp(model: Model, fixed: Fixed, problem: Problem) -> ScpResult:
         # a residual there, however small, leaves the motion without any equilibrium force: polish
         if worst < tol and not line_support:
             return done("optimal", it, worst, solve_s)
-        if worst < POLISH_BELOW * tol or it == o.scp_iterations:
+        if worst < (LINE_SUPPORT_POLISH_BELOW if line_support else POLISH_BELOW) * tol or it == o.scp_iterations:
             t0 = time.perf_counter()
+            polish_attempts += 1
             orientation = {"yaw_deviation_nodes": vals["yaw_deviation_nodes"], "tilt": vals["tilt"],
                            "cos_nodes": np.asarray(ctx.cos_nodes.value), "sin_nodes": np.asarray(ctx.sin_nodes.value)}
             pol = dynamics.polish_forces(ctx, feet, vals["com"], vals["acc"], normals, mu, orientation,
