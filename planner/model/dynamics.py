@@ -262,9 +262,9 @@ def exact_rate(feet: list[np.ndarray], com: np.ndarray, forces: list[np.ndarray]
 # Clarabel settings of the force polish (the conic stage's linearization solves use these with a
 # looser duality gap, planner.stages.conic.SCP_CLARABEL_SETTINGS): no iterative refinement of
 # the KKT solves (about half of each interior-point iteration's time; the regularized steps
-# converge in as many iterations) and gap /
-# feasibility tolerances of 1e-6 / 1e-7 instead of 1e-8 (two to three iterations fewer), far below
-# the planner's own (the angular residual's 1e-3 m·g·h; every plan is verified independently).
+# converge in as many iterations) and gap / feasibility tolerances of 1e-6 / 1e-7 instead of
+# 1e-8 (two to three iterations fewer), far below the planner's own (the angular residual's
+# 1e-3 m·g·h; every plan is verified independently).
 # The polish keeps the 1e-6 gap: with 1e-4 it saved one to four of its ~18 iterations, but left
 # forces of ~3e-8 N on swing feet and a body-rotation error 2e-4 above its bound (Go1 trot on a
 # 12° ramp), where the tests hold these to 1e-8 N and 1e-5.

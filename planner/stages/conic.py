@@ -159,6 +159,7 @@ def run_scp(model: Model, fixed: Fixed, problem: Problem) -> ScpResult:
     rho.value = FIRST_TRUST_RADIUS_M
     normals, mu = normals_friction(ctx)
     line_support = bool(np.any(np.sum(contact > 0.5, axis=1) <= 2))
+    polish_below = (LINE_SUPPORT_POLISH_BELOW if line_support else POLISH_BELOW) * tol  # N·m
     solve_s = 0.0
     worst = math.inf
     best_worst = math.inf
@@ -196,7 +197,7 @@ def run_scp(model: Model, fixed: Fixed, problem: Problem) -> ScpResult:
         # a residual there, however small, leaves the motion without any equilibrium force: polish
         if worst < tol and not line_support:
             return done("optimal", it, worst, solve_s)
-        if worst < (LINE_SUPPORT_POLISH_BELOW if line_support else POLISH_BELOW) * tol or it == o.scp_iterations:
+        if worst < polish_below or it == o.scp_iterations:
             t0 = time.perf_counter()
             polish_attempts += 1
             orientation = {"yaw_deviation_nodes": vals["yaw_deviation_nodes"], "tilt": vals["tilt"],
