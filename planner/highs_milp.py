@@ -27,6 +27,7 @@ HiGHS keeps one scheduler per process: no ``threads`` option is ever set here.
 from __future__ import annotations
 
 import os
+import threading
 import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
@@ -62,7 +63,9 @@ Rounding = Callable[[Callable[[cp.Variable], np.ndarray]], dict[cp.Variable, np.
 class MilpResult:
     """Outcome of one MILP solve; times in seconds."""
 
-    status: str  # optimal | improve_limit | stalled | timeout_with_plan | timeout | no_start | infeasible | error: ...
+    # optimal | improve_limit | stalled | stopped_with_beside | timeout_with_plan | timeout | no_start |
+    # infeasible | error: ...
+    status: str
     objective: float
     mip_gap: float
     compile_s: float
@@ -388,7 +391,7 @@ def user_objective(prob: cp.Problem, inverse: list[Any], solver_objective: float
 def solve_milp(prob: cp.Problem, *, time_limit_s: float, mip_rel_gap: float, mip_abs_gap: float,
                rounding: Rounding | None = None, improve_limit_s: float | None = None,
                stall_s: float | None = None, search_without_start: bool = True,
-               beside_search: Callable[[], Any] | None = None) -> MilpResult:
+               beside_search: Callable[[], Any] | None = None, stop_with_beside: bool = False) -> MilpResult:
     """Solve the cvxpy MILP ``prob`` with HiGHS; variable values are set on success.
 
     With a MIP start, HiGHS gets at most ``improve_limit_s`` seconds to improve it or prove
@@ -412,7 +415,9 @@ def solve_milp(prob: cp.Problem, *, time_limit_s: float, mip_rel_gap: float, mip
     the GIL) and ``beside_search()`` runs on this one; its answer is in
     ``info["beside_search"]`` and ``info["beside_search_s"]`` its seconds. The variables then
     hold HiGHS's answer as usual: the caller compares what it used with them. ``solve_s`` is
-    HiGHS's own wall time.
+    HiGHS's own wall time. ``stop_with_beside``: the search also stops once ``beside_search()``
+    has returned (HiGHS's interrupt callback, which then finds a flag set); the status is then
+    ``stopped_with_beside`` with the incumbent (the start, or a better plan found by then).
 
     ``objective`` (= ``prob.value``), ``start_objective`` and ``bound`` (HiGHS's dual bound)
     are on one scale: cvxpy's constant part of the objective included.
@@ -478,6 +483,16 @@ def solve_milp(prob: cp.Problem, *, time_limit_s: float, mip_rel_gap: float, mip
         _unpack_start(prob, start_info, chain, inverse)  # the variables hold the start meanwhile
     else:
         beside_search = None
+    beside_done = threading.Event()
+
+    def stop_when_beside_done(event: Any) -> None:
+        if beside_done.is_set():
+            event.interrupt()
+
+    if beside_search is not None and stop_with_beside:
+        # from the start: subscribed once the stage 2 beside has ended, HiGHS did not see it
+        # inside its root (Exp. 4 trot searched on to milp_improve_s)
+        h.cbMipInterrupt.subscribe(stop_when_beside_done)
     t2 = time.perf_counter()
     t_done = [t2]
 
@@ -494,6 +509,7 @@ def solve_milp(prob: cp.Problem, *, time_limit_s: float, mip_rel_gap: float, mip
             beside["beside_search"] = beside_search()
             beside["beside_search_s"] = time.perf_counter() - t2
         finally:
+            beside_done.set()
             futures_wait([job])
     try:
         if job is not None:
@@ -525,7 +541,9 @@ def solve_milp(prob: cp.Problem, *, time_limit_s: float, mip_rel_gap: float, mip
         if has_solution:
             results["model_status"] = "kOptimal"  # unpack the incumbent
             prob.unpack_results(results, chain, inverse)
-            status_name = ("stalled" if stalled[0] and status == highspy.HighsModelStatus.kInterrupt
+            interrupted = status == highspy.HighsModelStatus.kInterrupt
+            status_name = ("stalled" if stalled[0] and interrupted
+                           else "stopped_with_beside" if interrupted and beside_done.is_set()
                            else "improve_limit" if capped else "timeout_with_plan")
             return MilpResult(status_name, float(prob.value), float(info.mip_gap), compile_s, start_s,
                               solve_s, start_obj, nodes, bound, beside)

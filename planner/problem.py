@@ -80,6 +80,19 @@ class Options:
             an improving solution after presolve). Off by default, for the plans' sake. When set,
             stage 2 does not run beside HiGHS's search (the stall check is a Python callback
             that needs the planner's thread; see :func:`planner.highs_milp.solve_milp`).
+        milp_stop_with_stage2: when stage 2 for the MIP start runs beside HiGHS's search
+            (two cores, no ``milp_stall_s``), the search stops once that stage 2 has ended
+            (within ``milp_improve_s`` still); when HiGHS has bettered the start by then, its
+            incumbent gets a stage 2 of its own and the plan is the one of the two with the
+            lower conic objective (``stats.milp_plan_from``: "start" or "search", with
+            ``objective_conic_start`` and ``objective_conic_search``). Measured over 154 plans
+            (the paper rows and the three sets of ``benchmarks/capability_sweep.py``, 2026-12-24):
+            in 60 HiGHS never bettered its start and the plan waited up to ``milp_improve_s``
+            for it; in 15 it did, and the two stage-2 plans (before any torque repair) compare:
+            HiGHS's worse in 6 (conic objective up to 2.2 higher), equal in 3, better in 6 (up
+            to 1.6 lower), 4 of which HiGHS found after the start's stage 2 had ended, the plans
+            this stop forgoes. False: the search runs for ``milp_improve_s`` and its
+            incumbent's plan is the plan.
         mip_gap: relative MIP gap at which HiGHS stops.
         mip_abs_gap: absolute MIP gap (objective units) at which HiGHS stops; the
             objective mixes rewards and costs and can be near zero, where a relative
@@ -130,6 +143,7 @@ class Options:
     time_limit_s: float = 30.0
     milp_improve_s: float | None = 2.0
     milp_stall_s: float | None = None
+    milp_stop_with_stage2: bool = True
     mip_gap: float = 1e-2
     mip_abs_gap: float = 0.1
     goal_tolerance_m: float = 0.03
@@ -313,6 +327,8 @@ def _check_options(o: Options, gait: str) -> None:
         bad("milp_improve_s", f"must be a positive number of seconds or None, got {o.milp_improve_s!r}")
     if o.milp_stall_s is not None and not (math.isfinite(o.milp_stall_s) and o.milp_stall_s > 0):
         bad("milp_stall_s", f"must be a positive number of seconds or None, got {o.milp_stall_s!r}")
+    if not isinstance(o.milp_stop_with_stage2, bool):
+        bad("milp_stop_with_stage2", f"must be true or false, got {o.milp_stop_with_stage2!r}")
     if o.milp_angular not in ("none", "mccormick"):
         bad("milp_angular", f"must be 'none' or 'mccormick', got {o.milp_angular!r}")
     if o.milp_angular == "mccormick" and gait == "free":

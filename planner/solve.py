@@ -39,6 +39,7 @@ from .stages.torque_repair import exact_torques, verify_with_repair
 
 FOOTSTEP_RETRIES = 2  # estimated footstep counts tried after the first when the MILP has no plan
 FOOTSTEP_RETRY_FACTOR = 1.35  # each retry plans this many times more footsteps (rounded up)
+PLAN_CHOICE_TOL = 1e-6  # the start's stage-2 plan replaces HiGHS's only when better by more than this (relative)
 
 
 def _durations(problem: Problem) -> tuple[float, float, float]:
@@ -315,6 +316,9 @@ def _plan_with(problem: Problem, footsteps: int, t_start: float,
         # stage 2 for the MIP start ran while HiGHS searched; HiGHS ended on that start
         sched2, stage2 = milp.beside if milp.beside is not None else stage2_for(fixed)
         conic.add_stats(stats, stage2)
+        if milp.beside_start is not None:
+            # HiGHS bettered its start: the plan is the better of the two stage-2 plans
+            fixed, sched2, stage2 = _better_stage2(stats, (fixed, sched2, stage2), milp.beside_start)
         if stage2.ok:
             break
         failed = (m1, stage2, fixed)
@@ -324,6 +328,13 @@ def _plan_with(problem: Problem, footsteps: int, t_start: float,
         return _stage2_failure(problem, failed, attempts, stats, t_start)
     status = "optimal" if milp.status == "optimal" else "feasible"
     message = _milp_message(problem, milp.status, milp.mip_gap)
+    if stats.get("milp_plan_from") == "start":
+        status = "feasible"
+        search = stats["objective_conic_search"]
+        message = (f"the MIP start's stage-2 plan (conic objective {stats['objective_conic_start']:.6g}) is better "
+                   "than that of the MILP's best plan ("
+                   + (f"{search:.6g}" if search is not None else "no stage-2 plan") + "); the plan is the start's"
+                   + (f" ({message})" if message else ""))
     t_extract = time.perf_counter()
     result = extract_plan(problem, stage2.model.ctx, status, message, stats, stage2.scp.polished)
     stats["extract_s"] = time.perf_counter() - t_extract
@@ -331,6 +342,29 @@ def _plan_with(problem: Problem, footsteps: int, t_start: float,
     if o.verify:
         result = _verified(problem, result, stage2, sched2, fixed, stats)
     return replace(result, stats=_timed(stats, t_start))
+
+
+def _better_stage2(stats: dict[str, Any], searched: tuple[Fixed, Any, conic.ConicStage],
+                   beside_start: tuple[Fixed, Any]) -> tuple[Fixed, Any, conic.ConicStage]:
+    """The better of two stage-2 plans: ``searched`` for HiGHS's incumbent (decisions, fine
+    schedule, stage 2) and ``beside_start``'s for the MIP start it bettered (decisions, and the
+    (schedule, stage 2) that ran beside the search). Lower conic objective wins; a failed stage 2
+    loses; within :data:`PLAN_CHOICE_TOL` (relative) of each other, HiGHS's plan is kept (the
+    same plan by other integers, as in Go1's 6 cm stairs trot). ``stats.milp_plan_from`` says
+    which ("search" or "start"), with both objectives."""
+    start_fixed, (start_sched, start_stage) = beside_start
+    stats["objective_conic_search"] = searched[2].objective if searched[2].ok else None
+    stats["objective_conic_start"] = start_stage.objective if start_stage.ok else None
+    if start_stage.ok and (not searched[2].ok or start_stage.objective < searched[2].objective
+                           - PLAN_CHOICE_TOL * max(1.0, abs(searched[2].objective))):
+        stats["milp_plan_from"] = "start"
+        conic.add_stats(stats, start_stage)  # its seconds too: they ran beside HiGHS, milp_s has them
+        stats["conic_beside_milp"] = "used"
+        stats["conic_beside_milp_s"] = min(float(stats.get("milp_solve_s", 0.0)),
+                                           float(stats.pop("conic_beside_discarded_s", 0.0)))
+        return start_fixed, start_sched, start_stage
+    stats["milp_plan_from"] = "search"
+    return searched
 
 
 def _timed(stats: dict[str, Any], t_start: float) -> dict[str, Any]:
@@ -394,6 +428,9 @@ def _milp_message(problem: Problem, milp_status: str, gap: float) -> str:
     if milp_status == "improve_limit":
         return (f"MILP stopped {problem.options.milp_improve_s:g} s after its first plan (milp_improve_s) with a "
                 f"relative gap of {gap:.3g}: feasible, possibly not optimal")
+    if milp_status == "stopped_with_beside":
+        return ("MILP stopped when stage 2 for its MIP start had ended (milp_stop_with_stage2) with a relative "
+                f"gap of {gap:.3g}: feasible, possibly not optimal")
     if milp_status == "stalled":
         return (f"MILP stopped when no better plan had come for {problem.options.milp_stall_s:g} s "
                 f"(milp_stall_s) with a relative gap of {gap:.3g}: feasible, possibly not optimal")

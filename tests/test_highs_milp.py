@@ -8,6 +8,8 @@ within the gaps of its bound, a capped one never worse than its start).
 
 from __future__ import annotations
 
+import time
+
 import cvxpy as cp
 import numpy as np
 import pytest
@@ -464,3 +466,32 @@ def _child_uses_side_pool():
 
     fresh = hm._SIDE_POOL is None
     return fresh, hm._side_pool().submit(lambda: 2).result(timeout=30)
+
+
+@pytest.mark.parametrize("stop", [True, False])
+def test_the_search_stops_when_the_work_beside_it_ends(monkeypatch, stop):
+    """Exp. 4 walk: HiGHS cannot prove its start within a 20 s improvement cap. With
+    ``stop_with_beside`` the search ends once ``beside_search`` has returned (0.3 s of work), with
+    the incumbent; without it, it runs to the cap (here 1 s, to keep the test short)."""
+    import planner.highs_milp as hm
+
+    monkeypatch.setattr(hm, "_usable_cores", lambda: 2)
+    problem, model = _milp("exp4_uneven", "walk")
+    ended = []
+
+    def work():
+        time.sleep(0.3)
+        ended.append(time.perf_counter())
+        return "stage 2"
+
+    res = solve_milp(model.problem, time_limit_s=30.0, mip_rel_gap=0.0, mip_abs_gap=0.0,
+                     rounding=mip_start(model.ctx), improve_limit_s=20.0 if stop else 1.0,
+                     beside_search=work, stop_with_beside=stop)
+    assert res.info["beside_search"] == "stage 2" and len(ended) == 1
+    assert res.status == ("stopped_with_beside" if stop else "improve_limit"), res
+    if stop:
+        assert res.solve_s < 10.0  # stopped, far below the 20 s cap
+    else:
+        assert res.solve_s >= 1.0 - 0.05  # the cap, not the work beside, ended it
+    assert np.isfinite(res.start_objective) and res.objective <= res.start_objective + 1e-6
+    assert res.objective == pytest.approx(float(model.problem.value), abs=1e-9)

@@ -319,7 +319,9 @@ def test_stage2_beside_the_milp_search_gives_the_plan_stage2_after_it_gives(monk
     plans = {}
     for cores in (2, 1):
         monkeypatch.setattr(hm, "_usable_cores", lambda cores=cores: cores)
-        plans[cores] = plan(make_problem("exp4_uneven", "hyq", gait="trot", milp_improve_s=1.0))
+        # the search for milp_improve_s either way (not stopped when the stage 2 beside it ends)
+        plans[cores] = plan(make_problem("exp4_uneven", "hyq", gait="trot", milp_improve_s=1.0,
+                                         milp_stop_with_stage2=False))
     beside, after = plans[2], plans[1]
     assert beside.stats["conic_beside_milp"] == "used" and beside.stats["conic_beside_milp_s"] > 0.0
     assert "conic_beside_milp" not in after.stats
@@ -348,3 +350,43 @@ def test_same_decisions_compares_every_input_of_stage2():
     assert not same_decisions(a, replace(a, com=nudged))
     assert not same_decisions(a, replace(a, surfaces=np.array([0, 1, 1])))
     assert not same_decisions(a, replace(a, yaw_segments=np.zeros(3, int)))
+
+
+def test_when_highs_betters_its_start_the_plan_is_the_better_of_the_two_stage2_plans(monkeypatch):
+    """HyQ trotting over a 50 cm gap: HiGHS betters its MIP start. The stage 2 for the start,
+    beside the search, is held back until HiGHS has closed its gap (``milp_improve_s=None``), so
+    both stage-2 plans exist; the plan is the one with the lower conic objective, and a plan from
+    the start says so in its status and message."""
+    import planner.highs_milp as hm
+    from planner import courses
+    from planner.stages import conic
+
+    monkeypatch.setattr(hm, "_usable_cores", lambda: 2)
+    real = conic.solve_conic_stage
+    calls = []
+
+    def held_back_first(problem, schedule, fixed):
+        calls.append(fixed)
+        if len(calls) == 1:  # the stage 2 beside the search: HiGHS ends first
+            time.sleep(6.0)
+        return real(problem, schedule, fixed)
+
+    monkeypatch.setattr(conic, "solve_conic_stage", held_back_first)
+    terrain = terrain_from_dict(courses.gap(0.5, "hyq", "trot"))
+    p = plan(make_problem(terrain, "hyq", gait="trot", milp_improve_s=None))
+    s = p.stats
+    assert s["milp_status"] == "optimal" and "milp_plan_from" in s, s  # the premise: HiGHS bettered its start
+    assert s["objective_milp"] < s["objective_mip_start"] - 1e-6
+    assert p.verification is not None and p.verification.passed, p.verification.failed
+    start, search = s["objective_conic_start"], s["objective_conic_search"]
+    if s["milp_plan_from"] == "start":
+        assert start < search
+        assert p.status == "feasible" and "the MIP start's stage-2 plan" in p.message
+        assert "the plan is the start's" in p.message
+        assert s["conic_beside_milp"] == "used"
+    else:
+        assert search <= start
+        assert p.status == "optimal"
+    # the plan's own objective is the chosen stage 2's (no torque repair re-solved it here)
+    if not s.get("torque_repairs"):
+        assert s["objective"] == pytest.approx(min(start, search), abs=1e-9)

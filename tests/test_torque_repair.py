@@ -4,9 +4,10 @@ HyQ trotting over a 45 cm gap: the nominal Jacobians of the approximate torque l
 the exact torques of its first motion, so the verifier's torque check sends it back to stage 2 with
 the Jacobians at the plan's IK configurations (:mod:`planner.stages.torque_repair`).
 
-The fixture lets HiGHS search to optimality (``milp_improve_s=None``): with the default 2 s after
-the first incumbent, a slower machine stops on the MIP start, a different motion whose torques the
-nominal Jacobians happen to bound, and the plan under test would depend on the machine's speed.
+The fixture lets HiGHS search to optimality (``milp_improve_s=None``, and not stopped when the
+stage 2 beside it ends): with the default stops a slower machine ends on the MIP start, a
+different motion whose torques the nominal Jacobians happen to bound, and the plan under test
+would depend on the machine's speed.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from planner.terrain import terrain_from_dict
 @pytest.fixture(scope="module")
 def gap_trot():
     terrain = terrain_from_dict(courses.gap(0.45, "hyq", "trot"))
-    problem = make_problem(terrain, "hyq", gait="trot", milp_improve_s=None)
+    problem = make_problem(terrain, "hyq", gait="trot", milp_improve_s=None, milp_stop_with_stage2=False)
     result = plan(problem)
     assert result.status == "optimal" and result.verification.passed, result.message
     assert result.stats.get("torque_repairs", 0) >= 1, "this plan is meant to need a torque repair"
@@ -121,7 +122,7 @@ def test_a_repair_linearizes_about_the_motion_it_repairs(monkeypatch):
 
     monkeypatch.setattr(conic, "solve_conic_stage", recording)
     problem = make_problem(terrain_from_dict(courses.gap(0.45, "hyq", "trot")), "hyq", gait="trot",
-                           milp_improve_s=None)  # the optimum, on any machine (module docstring)
+                           milp_improve_s=None, milp_stop_with_stage2=False)  # the optimum (module docstring)
     result = plan(problem)
     assert result.status == "optimal"
     assert result.verification is not None and result.verification.passed

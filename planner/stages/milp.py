@@ -27,7 +27,8 @@ class MilpStage:
     """Outcome of stage 1.
 
     Attributes:
-        status: optimal | improve_limit | stalled | timeout_with_plan | timeout | no_start | infeasible | error: ...
+        status: optimal | improve_limit | stalled | stopped_with_beside | timeout_with_plan | timeout | no_start |
+            infeasible | error: ...
         objective: MILP objective (nan without a plan).
         mip_gap: relative gap HiGHS reports.
         seconds: compile + MIP start + branch and bound, s.
@@ -38,6 +39,9 @@ class MilpStage:
         beside: what ``conic_beside`` returned for the MIP start, when HiGHS's answer is that
             start (the same integers and the same motion): the caller's stage 2, done while
             HiGHS searched (None otherwise).
+        beside_start: when HiGHS's answer is not the start: the start's decisions and what
+            ``conic_beside`` returned for them (None otherwise), for the caller to compare with
+            the stage 2 of HiGHS's answer.
     """
 
     status: str
@@ -47,6 +51,7 @@ class MilpStage:
     profile: dict[str, Any] = field(default_factory=dict)
     fixed: Fixed | None = None
     beside: Any = None
+    beside_start: tuple[Fixed, Any] | None = None
 
     @property
     def has_plan(self) -> bool:
@@ -86,7 +91,8 @@ def solve_milp_stage(model: Model, problem: Problem, seed_surfaces: dict[int, li
                      mip_abs_gap=float(o.mip_abs_gap), rounding=mip_start(ctx, seed),
                      improve_limit_s=o.milp_improve_s, stall_s=o.milp_stall_s,
                      search_without_start=search_without_start,
-                     beside_search=beside if conic_beside is not None else None)
+                     beside_search=beside if conic_beside is not None else None,
+                     stop_with_beside=o.milp_stop_with_stage2)
     profile: dict[str, Any] = {"milp_compile_s": res.compile_s, "milp_start_s": res.start_s,
                                "milp_solve_s": res.solve_s, "milp_nodes": res.nodes,
                                "objective_mip_start": res.start_objective}
@@ -94,9 +100,10 @@ def solve_milp_stage(model: Model, problem: Problem, seed_surfaces: dict[int, li
         profile["milp_closed_at_start"] = True
     if seed is not None:
         profile["milp_seeded_footsteps"] = len(seed)
-    has_plan = res.status in ("optimal", "improve_limit", "stalled", "timeout_with_plan")
+    has_plan = res.status in ("optimal", "improve_limit", "stalled", "stopped_with_beside", "timeout_with_plan")
     fixed = fixed_from_milp(ctx) if has_plan else None
     used = None
+    other = None
     if "beside_search" in res.info:
         start, answer = res.info["beside_search"]
         if fixed is not None and same_decisions(start, fixed):
@@ -104,10 +111,11 @@ def solve_milp_stage(model: Model, problem: Problem, seed_surfaces: dict[int, li
             profile.update(conic_beside_milp="used",
                            conic_beside_milp_s=min(res.solve_s, res.info["beside_search_s"]))
         else:
+            other = (start, answer)
             profile.update(conic_beside_milp="discarded", conic_beside_discarded_s=res.info["beside_search_s"])
     return MilpStage(status=res.status, objective=res.objective, mip_gap=res.mip_gap,
                      seconds=res.compile_s + res.start_s + res.solve_s, profile=profile,
-                     fixed=fixed, beside=used)
+                     fixed=fixed, beside=used, beside_start=other if o.milp_stop_with_stage2 else None)
 
 
 def same_decisions(a: Fixed, b: Fixed) -> bool:
