@@ -34,7 +34,7 @@ from .plan import LEGS, Plan
 from .problem import Problem
 from .stages import conic
 from .stages.extract import extract_plan, stage1_motion_plan
-from .stages.milp import solve_milp_stage
+from .stages.milp import BesideStart, solve_milp_stage
 from .stages.torque_repair import exact_torques, verify_with_repair
 
 FOOTSTEP_RETRIES = 2  # estimated footstep counts tried after the first when the MILP has no plan
@@ -345,24 +345,23 @@ def _plan_with(problem: Problem, footsteps: int, t_start: float,
 
 
 def _better_stage2(stats: dict[str, Any], searched: tuple[Fixed, Any, conic.ConicStage],
-                   beside_start: tuple[Fixed, Any]) -> tuple[Fixed, Any, conic.ConicStage]:
+                   beside_start: BesideStart) -> tuple[Fixed, Any, conic.ConicStage]:
     """The better of two stage-2 plans: ``searched`` for HiGHS's incumbent (decisions, fine
-    schedule, stage 2) and ``beside_start``'s for the MIP start it bettered (decisions, and the
+    schedule, stage 2) and ``beside_start``'s for the MIP start it bettered (its answer is the
     (schedule, stage 2) that ran beside the search). Lower conic objective wins; a failed stage 2
     loses; within :data:`PLAN_CHOICE_TOL` (relative) of each other, HiGHS's plan is kept (the
     same plan by other integers, as in Go1's 6 cm stairs trot). ``stats.milp_plan_from`` says
     which ("search" or "start"), with both objectives."""
-    start_fixed, (start_sched, start_stage) = beside_start
+    start_sched, start_stage = beside_start.answer
     stats["objective_conic_search"] = searched[2].objective if searched[2].ok else None
     stats["objective_conic_start"] = start_stage.objective if start_stage.ok else None
     if start_stage.ok and (not searched[2].ok or start_stage.objective < searched[2].objective
                            - PLAN_CHOICE_TOL * max(1.0, abs(searched[2].objective))):
         stats["milp_plan_from"] = "start"
         conic.add_stats(stats, start_stage)  # its seconds too: they ran beside HiGHS, milp_s has them
-        stats["conic_beside_milp"] = "used"
-        stats["conic_beside_milp_s"] = min(float(stats.get("milp_solve_s", 0.0)),
-                                           float(stats.pop("conic_beside_discarded_s", 0.0)))
-        return start_fixed, start_sched, start_stage
+        stats.pop("conic_beside_discarded_s", None)
+        stats.update(conic_beside_milp="used", conic_beside_milp_s=beside_start.overlap_s)
+        return beside_start.fixed, start_sched, start_stage
     stats["milp_plan_from"] = "search"
     return searched
 

@@ -23,6 +23,21 @@ from ..problem import Problem
 
 
 @dataclass(frozen=True)
+class BesideStart:
+    """Stage 2 for the MIP start, run beside HiGHS's search, when HiGHS then bettered the start.
+
+    Attributes:
+        fixed: the start's integer decisions (and motion).
+        answer: what ``conic_beside`` returned for them.
+        overlap_s: the seconds it ran while HiGHS searched (in both the MILP's and its own time).
+    """
+
+    fixed: Fixed
+    answer: Any
+    overlap_s: float
+
+
+@dataclass(frozen=True)
 class MilpStage:
     """Outcome of stage 1.
 
@@ -39,9 +54,9 @@ class MilpStage:
         beside: what ``conic_beside`` returned for the MIP start, when HiGHS's answer is that
             start (the same integers and the same motion): the caller's stage 2, done while
             HiGHS searched (None otherwise).
-        beside_start: when HiGHS's answer is not the start: the start's decisions and what
-            ``conic_beside`` returned for them (None otherwise), for the caller to compare with
-            the stage 2 of HiGHS's answer.
+        beside_start: when HiGHS's answer is not the start, what ran beside the search for the
+            start (:class:`BesideStart`; None otherwise), for the caller to compare with the
+            stage 2 of HiGHS's answer.
     """
 
     status: str
@@ -51,7 +66,7 @@ class MilpStage:
     profile: dict[str, Any] = field(default_factory=dict)
     fixed: Fixed | None = None
     beside: Any = None
-    beside_start: tuple[Fixed, Any] | None = None
+    beside_start: BesideStart | None = None
 
     @property
     def has_plan(self) -> bool:
@@ -106,12 +121,12 @@ def solve_milp_stage(model: Model, problem: Problem, seed_surfaces: dict[int, li
     other = None
     if "beside_search" in res.info:
         start, answer = res.info["beside_search"]
+        overlap_s = min(res.solve_s, res.info["beside_search_s"])
         if fixed is not None and same_decisions(start, fixed):
             used = answer
-            profile.update(conic_beside_milp="used",
-                           conic_beside_milp_s=min(res.solve_s, res.info["beside_search_s"]))
+            profile.update(conic_beside_milp="used", conic_beside_milp_s=overlap_s)
         else:
-            other = (start, answer)
+            other = BesideStart(start, answer, overlap_s)
             profile.update(conic_beside_milp="discarded", conic_beside_discarded_s=res.info["beside_search_s"])
     return MilpStage(status=res.status, objective=res.objective, mip_gap=res.mip_gap,
                      seconds=res.compile_s + res.start_s + res.solve_s, profile=profile,
