@@ -212,6 +212,10 @@ class TrajectoryOut(BaseModel):
     base_position: list[Point3] | None = Field(default=None, description="per knot, [x, y, z] (m) of the "
                                                "URDF base frame's origin: com − R·(the robot's CoM offset "
                                                "in the base frame); absent: at the CoM")
+    reference_rpy: list[Point3] | None = Field(default=None, description="per knot, [roll, pitch, yaw] (rad) "
+                                               "of the reference frame the body's orientation was planned "
+                                               "about (the orientation is it times a small deviation); a "
+                                               "replan with the same goal continues it; absent: not recorded")
     angular_momentum: list[list[float]]
     angular_momentum_rate: list[list[float]] | None = None
     feet: LegSeries

@@ -32,7 +32,8 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     rows = []
     curves: dict[str, dict[str, np.ndarray]] = {}
-    print("| terrain | gait | status | footsteps | pattern (first 8 slots) | mean α/mg | min α/mg | plan s | verified |")
+    print("| terrain | gait | status | footsteps | pattern (first 8 slots) | mean α/mg | min α/mg | plan s "
+          "| verified |")
     print("|---|---|---|---|---|---|---|---|---|")
     for name in args.terrains:
         walk_steps = None

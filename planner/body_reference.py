@@ -312,6 +312,34 @@ def reference_from_trajectory(time_s: np.ndarray, com_m: np.ndarray, yaw_rad: np
 
 
 @dataclass(frozen=True)
+class ContinuedReference:
+    """The reference of the plan a start state was taken from, from that state on (time 0).
+
+    The state's orientation is then this reference's at time 0 times the deviation the plan
+    had there, within its bounds. A plan from that state starts at that deviation and writes the
+    body's orientation about the same frames as the plan it continues (the reach polytopes'
+    rows are linearized about them, so the rest of that plan is a motion within them), instead
+    of moving the reference to the state's orientation over the first slot
+    (:func:`start_at_orientation`, the fallback when the deviation is outside the bounds).
+    """
+
+    poses: BodyReference
+
+    def reference(self, times_s: np.ndarray, motion_end_s: float | None = None) -> BodyReference:
+        """The poses at ``times_s`` (held after their end; ``motion_end_s`` is not used)."""
+        return sample_reference(self.poses, times_s)
+
+
+def deviation_from(ref_rpy_rad: np.ndarray, rpy_rad: np.ndarray) -> np.ndarray:
+    """(roll, pitch, yaw) rad of the deviation D = R_refᵀ R, R = R_ref Rz(δψ) Ry(δθ) Rx(δφ), of the
+    orientation ``rpy_rad`` from the reference ``ref_rpy_rad`` (both roll, pitch, yaw, rad)."""
+    a, b = np.asarray(ref_rpy_rad, float), np.asarray(rpy_rad, float)
+    d = np.swapaxes(rotation_zyx(a[2], a[1], a[0]), 1, 2) @ rotation_zyx(b[2], b[1], b[0])
+    yaw, pitch, roll = euler_zyx(d)
+    return np.array([float(roll[0]), float(pitch[0]), float(yaw[0])])
+
+
+@dataclass(frozen=True)
 class BlendedReference:
     """A reference whose yaw starts on ``head`` and hands over to ``tail`` within ``blend_s`` seconds.
 

@@ -342,6 +342,8 @@ def stitch(problem: Problem, pieces: list[tuple[Plan, float]]) -> Plan:
                 "base_position": tr.base_position if tr.base_position is not None else tr.com,
                 "angular_momentum": tr.angular_momentum, "angular_momentum_rate": tr.angular_momentum_rate,
                 "margin": tr.margin}
+        if tr.reference_rpy is not None:
+            cols["reference_rpy"] = tr.reference_rpy
         for key, v in cols.items():
             arrays.setdefault(key, []).append(np.asarray(v)[keep])
         for leg in LEGS:
@@ -374,7 +376,9 @@ def stitch(problem: Problem, pieces: list[tuple[Plan, float]]) -> Plan:
         angular_momentum=np.vstack(arrays["angular_momentum"]),
         angular_momentum_rate=np.vstack(arrays["angular_momentum_rate"]),
         feet={leg: np.vstack(feet[leg]) for leg in LEGS}, contact={leg: np.concatenate(contact[leg]) for leg in LEGS},
-        forces={leg: np.vstack(forces[leg]) for leg in LEGS}, margin=np.concatenate(arrays["margin"]))
+        forces={leg: np.vstack(forces[leg]) for leg in LEGS}, margin=np.concatenate(arrays["margin"]),
+        reference_rpy=(np.vstack(arrays["reference_rpy"]) if len(arrays.get("reference_rpy", [])) == len(pieces)
+                       else None))
     all_steps = tuple(s for leg in LEGS for s in steps[leg])
     return Plan(status="feasible", message="", robot_name=problem.robot.name,
                 robot_mass_kg=float(problem.robot.mass_kg), payload_kg=float(problem.options.payload_kg),

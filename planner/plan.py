@@ -80,6 +80,10 @@ class Trajectory:
     roll: np.ndarray | None = None  # (K,) rad, body roll (None: 0, plans written before it existed)
     pitch: np.ndarray | None = None  # (K,) rad, body pitch (None: 0)
     base_position: np.ndarray | None = None  # (K,3) m, base frame origin: com − R(rpy)·robot CoM offset
+    # (K,3) rad, roll, pitch, yaw of the reference frame R_ref the model wrote the body's orientation
+    # about (the orientation is R_ref times a deviation within the plan's bounds); a replan from this
+    # plan linearizes about the same frames. None: not recorded (plans written before it existed).
+    reference_rpy: np.ndarray | None = None
 
     def orientation_rpy(self) -> np.ndarray:
         """(K,3) roll, pitch, yaw per knot, rad (ZYX: R = Rz(yaw) Ry(pitch) Rx(roll))."""
@@ -214,6 +218,8 @@ class Plan:
             }
             if traj.base_position is not None:
                 out["trajectory"]["base_position"] = _round(traj.base_position)
+            if traj.reference_rpy is not None:
+                out["trajectory"]["reference_rpy"] = _round(traj.reference_rpy)
         if self.verification is not None:
             out["verification"] = {
                 "passed": self.verification.passed,
@@ -374,6 +380,8 @@ def plan_from_dict(data: Any, source: str = "<dict>") -> Plan:
             pitch=_arr(src, traj_in, "pitch", (), k) if "pitch" in traj_in else None,
             base_position=(_arr(src, traj_in, "base_position", (3,), k)
                            if "base_position" in traj_in else None),
+            reference_rpy=(_arr(src, traj_in, "reference_rpy", (3,), k)
+                           if "reference_rpy" in traj_in else None),
         )
     ver_in = data.get("verification")
     ver = None

@@ -16,7 +16,7 @@ from .robot import Robot, load_robot
 from .terrain import Pose2D, Terrain, load_terrain
 
 if TYPE_CHECKING:
-    from .body_reference import BodyReference
+    from .body_reference import BodyReference, ContinuedReference
     from .guide import Guide
     from .state import StartState
 
@@ -179,7 +179,9 @@ class Problem:
         reference: the body's reference pose over time (a
             :class:`planner.body_reference.BodyReference` whose ``time_s`` starts at 0; None:
             computed from the terrain, the start and the goal). Replanning passes the previous
-            plan's orientation. A :class:`planner.guide.Guide` (anything with a
+            plan's reference from the cut on (a :class:`planner.body_reference.ContinuedReference`,
+            which the plan starts at the state's deviation from), or its orientation for a plan
+            file without one. A :class:`planner.guide.Guide` (anything with a
             ``reference(times_s, motion_end_s)`` method) is stretched to the plan's motion.
         surface_ids: the surfaces the footsteps may use (None: every surface); a guide path
             prunes the candidates to the surfaces its legs reach near the route.
@@ -192,7 +194,7 @@ class Problem:
     gait: str
     options: Options
     start_state: StartState | None = None
-    reference: BodyReference | Guide | None = None
+    reference: BodyReference | Guide | ContinuedReference | None = None
     surface_ids: frozenset[str] | None = None
 
     def start_record(self) -> dict[str, Any]:

@@ -480,7 +480,7 @@ def replan(previous: Plan, at_time_s: float, goal: Any = None, terrain: Any = No
     ``stats.replan_path`` says which: ``fixed_integers`` or ``milp`` (with
     ``stats.replan_reason``).
     """
-    from .body_reference import reference_from_trajectory, reference_pose
+    from .body_reference import ContinuedReference, reference_from_trajectory, reference_pose
     from .errors import InvalidInputError
     from .problem import make_problem
     from .state import state_at
@@ -518,7 +518,14 @@ def replan(previous: Plan, at_time_s: float, goal: Any = None, terrain: Any = No
                  and abs(_wrap(base.goal.yaw - float(previous.goal.get("yaw", base.goal.yaw))))
                  < REPLAN_SAME_GOAL_YAW_RAD)
     problem = base
-    if same_goal:  # follow the previous plan's heading (a turn under way keeps its rate at the cut)
+    if same_goal and tr.reference_rpy is not None:
+        # the previous plan's own reference from the cut on, the state at its deviation from it:
+        # the rows are linearized about the frames the rest of the previous motion was planned in
+        ref_rpy = np.asarray(tr.reference_rpy, float)[k_cut:]
+        problem = replace(base, reference=ContinuedReference(reference_from_trajectory(
+            np.asarray(tr.time)[k_cut:] - t_cut, np.asarray(tr.com)[k_cut:], ref_rpy[:, 2], ref_rpy[:, 1],
+            ref_rpy[:, 0])))
+    elif same_goal:  # follow the previous plan's heading (a turn under way keeps its rate at the cut)
         rpy = tr.orientation_rpy()
         t = np.asarray(tr.time)[k_cut:] - t_cut
         last_touchdown = max((s.touchdown for s in remaining), default=t_cut) - t_cut

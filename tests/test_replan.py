@@ -246,3 +246,85 @@ def test_the_start_rate_is_measured_against_the_next_time_even_with_repeated_tim
                         com_height_m=0 * t + 0.5)
     out = start_at_orientation(ref, np.zeros(3), 0.78, np.array([0.0, 0.0, 0.3]))
     assert np.allclose(out.yaw_rad, yaw, atol=1e-12)  # the state turns as the reference does: nothing to add
+
+
+@pytest.fixture(scope="module")
+def go1_ramp_walk():
+    from planner import courses
+    from planner.terrain import terrain_from_dict
+
+    terrain = terrain_from_dict(courses.ramp(12, 1.0, robot="go1", gait="walk"))
+    p = plan(make_problem(terrain, "go1", gait="walk"))
+    assert p.status in ("optimal", "feasible") and p.verification.passed, p.message
+    assert p.trajectory.reference_rpy is not None
+    return terrain, p
+
+
+def test_a_replan_on_a_ramp_continues_the_previous_plans_reference(go1_ramp_walk):
+    # Halfway up a 12° ramp the body sways about a pitched reference. A replan that moved the
+    # reference to the state's orientation linearized the reach rows about other frames than the
+    # previous plan's and found the previous contacts infeasible, and the MILP found nothing.
+    from planner.body_reference import deviation_from
+
+    terrain, first = go1_ramp_walk
+    at = 0.5 * float(first.trajectory.time[-1])
+    state, t_cut = state_at(first, at)
+    goal = (first.goal["xy"][0] + 0.05, first.goal["xy"][1])
+    new = replan(first, at, goal=goal, terrain=terrain)
+    assert new.status in ("optimal", "feasible") and new.verification.passed, new.message
+    assert new.stats["replan_path"] == "fixed_integers", new.stats.get("replan_reason")
+    _assert_starts_at(new, state)
+    k_cut = int(np.argmin(np.abs(first.trajectory.time - t_cut)))
+    old_ref, new_ref = first.trajectory.reference_rpy[k_cut:], new.trajectory.reference_rpy
+    n = min(len(old_ref), len(new_ref))
+    assert np.allclose(new_ref[:n], old_ref[:n], atol=1e-9)  # the same frames from the cut on
+    assert abs(old_ref[0, 1]) > 0.1  # pitched with the ramp, not level
+    d_old = deviation_from(old_ref[0], first.trajectory.orientation_rpy()[k_cut])
+    d_new = deviation_from(new_ref[0], new.trajectory.orientation_rpy()[0])
+    assert np.linalg.norm(d_old) > 1e-3  # the body was off its reference at the cut ...
+    assert np.allclose(d_new, d_old, atol=1e-6)  # ... and the replan starts at that deviation
+
+
+def test_a_continued_reference_is_kept_only_while_the_states_deviation_is_within_the_bounds(trot):
+    from planner.body_reference import ContinuedReference, reference_from_trajectory
+    from planner.model.assemble import stage_reference
+    from planner.model.gait import build_schedule, make_timing
+
+    state, t_cut = state_at(trot, 1.0)
+    tr = trot.trajectory
+    k = int(np.argmin(np.abs(tr.time - t_cut)))
+    ref_rpy = np.asarray(tr.reference_rpy)[k:]
+    continued = ContinuedReference(reference_from_trajectory(tr.time[k:] - t_cut, tr.com[k:], ref_rpy[:, 2],
+                                                             ref_rpy[:, 1], ref_rpy[:, 0]))
+    schedule = build_schedule("trot", 4, make_timing(0.3, 0.1, 0.2, 0.05, None))
+    bound = make_problem("flat", "hyq", gait="trot").options.max_tilt_deviation_rad
+
+    def at(rpy):
+        s = dataclasses.replace(state, rpy_rad=tuple(float(v) for v in rpy))
+        problem = dataclasses.replace(make_problem("flat", "hyq", gait="trot", start_state=s), reference=continued)
+        ref, _, dev = stage_reference(problem, schedule)
+        return np.array([ref.roll_rad[0], ref.pitch_rad[0], ref.yaw_rad[0]]), dev
+
+    inside = ref_rpy[0] + np.array([0.5 * bound, 0.0, 0.0])
+    ref0, dev = at(inside)
+    assert np.allclose(ref0, ref_rpy[0], atol=1e-12)  # the reference is the previous plan's ...
+    assert np.allclose(dev, [0.5 * bound, 0.0, 0.0], atol=1e-9)  # ... the state off it by its deviation
+    outside = ref_rpy[0] + np.array([0.0, 2.0 * bound, 0.0])
+    ref0, dev = at(outside)
+    assert np.allclose(ref0, outside, atol=1e-12)  # moved to the state's orientation instead
+    assert np.allclose(dev, 0.0)
+
+
+def test_the_reference_travels_with_the_plan_file_and_an_older_file_still_replans(trot):
+    again = plan_from_dict(json.loads(trot.to_json()))
+    assert np.allclose(again.trajectory.reference_rpy, trot.trajectory.reference_rpy, atol=1e-6)
+    # a plan written before the reference was recorded: replanned about a reference moved to the
+    # state's orientation, still from the state and verified
+    data = json.loads(trot.to_json())
+    del data["trajectory"]["reference_rpy"]
+    older = plan_from_dict(data)
+    assert older.trajectory.reference_rpy is None
+    state, _ = state_at(older, 1.0)
+    new = replan(older, 1.0, goal=(trot.goal["xy"][0] + 0.05, trot.goal["xy"][1]))
+    assert new.status in ("optimal", "feasible") and new.verification.passed, new.message
+    _assert_starts_at(new, state)

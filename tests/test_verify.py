@@ -747,6 +747,8 @@ def test_time_grid(walk, hyq, flat):
     (lambda d: {**d, "trajectory": {**d["trajectory"],
                                     "margin": [float("nan")] * len(d["trajectory"]["time"])}},
      "trajectory.margin"),
+    (lambda d: {**d, "trajectory": {**d["trajectory"], "reference_rpy": [[0.0, 0.0]] * len(d["trajectory"]["time"])}},
+     "trajectory.reference_rpy"),
 ])
 def test_bad_plan_files_raise(walk, tmp_path, edit, field):
     data = edit(walk.to_dict())

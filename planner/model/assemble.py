@@ -25,11 +25,21 @@ from dataclasses import dataclass
 import cvxpy as cp
 import numpy as np
 
-from ..body_reference import BodyReference, goal_yaw_unwrapped, reference_pose, sample_reference, start_at_orientation
+from ..body_reference import (
+    BodyReference,
+    ContinuedReference,
+    deviation_from,
+    goal_yaw_unwrapped,
+    reference_pose,
+    sample_reference,
+    start_at_orientation,
+)
 from ..problem import Problem
 from . import costs, dynamics, friction, gait, kinematics, regions, swing, torque, yaw
 from .context import Fixed, ModelContext
 from .gait import Schedule
+
+START_DEVIATION_TOL_RAD = 1e-6  # a continued plan's deviation this far outside its bounds is rounding: clipped
 
 
 @dataclass
@@ -39,12 +49,16 @@ class Model:
     build_s: float
 
 
-def stage_reference(problem: Problem, schedule: Schedule) -> tuple[BodyReference, BodyReference]:
-    """The reference base pose at the knots and at the slot boundaries (yaw nodes) of a stage.
+def stage_reference(problem: Problem, schedule: Schedule) -> tuple[BodyReference, BodyReference, np.ndarray]:
+    """The reference base pose at the knots and at the slot boundaries (yaw nodes) of a stage,
+    and the body's deviation from it at time 0, (roll, pitch, yaw) rad.
 
     ``problem.reference`` when given (interpolated, held at its ends), else
-    :func:`planner.body_reference.reference_pose`; a plan from a state starts at the
-    state's orientation (:func:`planner.body_reference.start_at_orientation`).
+    :func:`planner.body_reference.reference_pose`. A plan from a state starts at the state's
+    orientation: the reference of the plan it continues (a
+    :class:`planner.body_reference.ContinuedReference`) at the state's deviation from it, when
+    that is within the deviation bounds; any other reference is moved to start at the state's
+    orientation (:func:`planner.body_reference.start_at_orientation`), deviation 0.
     """
     t = schedule.timing
     slot_s = t.shift_s + t.swing_s
@@ -58,10 +72,23 @@ def stage_reference(problem: Problem, schedule: Schedule) -> tuple[BodyReference
     else:
         ref = reference_pose(problem.terrain, problem.robot, np.asarray(problem.start.xy), problem.start.yaw,
                              np.asarray(problem.goal.xy), problem.goal.yaw, times, motion_end, slot_s)
+    start_dev = np.zeros(3)
     if problem.start_state is not None:
-        omega = problem.start_state.angular_velocity_rad_s
-        ref = start_at_orientation(ref, np.asarray(problem.start_state.rpy_rad, float), slot_s,
-                                   None if omega is None else np.asarray(omega, float))
+        rpy = np.asarray(problem.start_state.rpy_rad, float)
+        i0 = int(np.argmin(ref.time_s))
+        if isinstance(problem.reference, ContinuedReference):
+            start_dev = deviation_from(np.array([ref.roll_rad[i0], ref.pitch_rad[i0], ref.yaw_rad[i0]]), rpy)
+        o = problem.options
+        within = (isinstance(problem.reference, ContinuedReference)
+                  and max(abs(start_dev[0]), abs(start_dev[1])) <= o.max_tilt_deviation_rad + START_DEVIATION_TOL_RAD
+                  and abs(start_dev[2]) <= o.max_yaw_deviation_rad + START_DEVIATION_TOL_RAD)
+        if within:
+            start_dev = np.clip(start_dev, -np.array([o.max_tilt_deviation_rad] * 2 + [o.max_yaw_deviation_rad]),
+                                np.array([o.max_tilt_deviation_rad] * 2 + [o.max_yaw_deviation_rad]))
+        else:
+            start_dev = np.zeros(3)
+            omega = problem.start_state.angular_velocity_rad_s
+            ref = start_at_orientation(ref, rpy, slot_s, None if omega is None else np.asarray(omega, float))
     k = schedule.n_knots
 
     def part(sl: slice) -> BodyReference:
@@ -69,7 +96,7 @@ def stage_reference(problem: Problem, schedule: Schedule) -> tuple[BodyReference
                              pitch_rad=ref.pitch_rad[sl], roll_rad=ref.roll_rad[sl],
                              com_height_m=ref.com_height_m[sl])
 
-    return part(slice(0, k)), part(slice(k, None))
+    return part(slice(0, k)), part(slice(k, None)), start_dev
 
 
 def setup(ctx: ModelContext) -> None:
@@ -102,7 +129,7 @@ def setup(ctx: ModelContext) -> None:
     goal = np.asarray(p.goal.xy)
     gf = goal[None, :] + nom @ kinematics.rot2(goal_yaw).T
     ctx.goal_feet = np.column_stack([gf, np.zeros(4)])
-    ctx.ref, ctx.ref_nodes = stage_reference(p, ctx.schedule)
+    ctx.ref, ctx.ref_nodes, ctx.start_deviation = stage_reference(p, ctx.schedule)
     ctx.extra["goal_yaw"] = goal_yaw
 
 

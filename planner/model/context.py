@@ -96,6 +96,9 @@ class ModelContext:
     goal_feet: np.ndarray | None = None  # (4,3) nominal stance at the goal
     ref: Any = None  # BodyReference at the knots of this stage
     ref_nodes: Any = None  # BodyReference at the slot boundaries (yaw nodes)
+    # (3,) (δφ, δθ, δψ) rad, the body's deviation from ``ref`` at knot 0: 0 but for a plan that
+    # continues another's reference from its state (see planner.model.assemble.stage_reference)
+    start_deviation: Any = None
     swing: Any = None  # (N_t,4) ndarray or Variable
     contact: Any = None  # (K,4) ndarray or Expression
     foothold_var: Any = None  # (n_var,3) Variable
@@ -104,7 +107,7 @@ class ModelContext:
     cone_classes: list[Any] = field(default_factory=list)  # (normal, friction) per class
     region_choice: Any = None  # Variable (n_var, R) or None
     yaw_nodes: Any = None  # (N_t+1,) expression: reference yaw + deviation at the slot boundaries
-    yaw_deviation_nodes: Any = None  # (N_t+1,) expression, δψ (0 at the start)
+    yaw_deviation_nodes: Any = None  # (N_t+1,) expression, δψ (start_deviation[2] at the start)
     tilt_deviation: Any = None  # (K,2) Variable (δφ, δθ) roll and pitch deviation, conic stage; None: 0
     cos_nodes: Any = None
     sin_nodes: Any = None

@@ -322,7 +322,8 @@ def polish_forces(ctx: ModelContext, feet: list[np.ndarray], com: np.ndarray, ac
         from . import kinematics, yaw
 
         tilt = cp.Variable((k, 2), name="polish_tilt")
-        cons += [tilt[0] == 0] + abs_le(tilt, float(ctx.problem.options.max_tilt_deviation_rad))
+        start = np.zeros(3) if ctx.start_deviation is None else np.asarray(ctx.start_deviation, float)
+        cons += [tilt[0] == start[:2]] + abs_le(tilt, float(ctx.problem.options.max_tilt_deviation_rad))
         cons += yaw.tilt_acceleration_bound(tilt, sch.time, ctx.problem.options.tilt_acceleration_rad_s2)
         # forward differences: a central-difference bound leaves knot-to-knot zig-zag free
         cons += abs_le(cp.multiply(1.0 / sch.dt[:, None], cp.diff(tilt, axis=0)), yaw.TILT_RATE_BOUND_RAD_S)

@@ -378,10 +378,11 @@ def early_relief_m(ctx: ModelContext, leg: int, rows: np.ndarray) -> np.ndarray 
     """(n·m,) the part of the deviation shrink that knots ``rows`` of a plan from a state do not need, m.
 
     The shrink of :func:`constraint_polytopes` covers the largest yaw and tilt deviation; at the
-    start of a plan from a state both deviations are 0 (the reference starts at the state's
-    orientation) and grow at a bounded rate (yaw: linearly to the first slot boundary node;
-    tilt: :data:`planner.model.yaw.TILT_RATE_BOUND_RAD_S`), so the first knots need less, and
-    knot 0 none but the chord error: the measured stance is then not refused for a margin it
+    start of a plan from a state both deviations are the state's (0 when the reference starts
+    at the state's orientation; see :attr:`ModelContext.start_deviation`) and move at a bounded
+    rate (yaw: linearly to the first slot boundary node; tilt:
+    :data:`planner.model.yaw.TILT_RATE_BOUND_RAD_S`), so the first knots need less, and knot 0
+    only the error of its own deviation: the measured stance is then not refused for a margin it
     cannot use. None for a plan from rest.
     """
     if ctx.problem.start_state is None or len(rows) == 0:
@@ -395,8 +396,11 @@ def early_relief_m(ctx: ModelContext, leg: int, rows: np.ndarray) -> np.ndarray 
     t = sch.time[rows] - sch.slot_start[0]
     first = float(sch.slot_start[1] - sch.slot_start[0]) if sch.n_slots else 1.0
     lo, hi = deviation_range(ctx)
-    d_psi = max(abs(lo), abs(hi)) * np.clip(t / max(first, 1e-9), 0.0, 1.0)
-    d_tilt = np.minimum(float(ctx.problem.options.max_tilt_deviation_rad), TILT_RATE_BOUND_RAD_S * t)
+    start = np.zeros(3) if ctx.start_deviation is None else np.abs(np.asarray(ctx.start_deviation, float))
+    u = np.clip(t / max(first, 1e-9), 0.0, 1.0)
+    d_psi = start[2] * (1.0 - u) + max(abs(lo), abs(hi)) * u
+    d_tilt = np.minimum(float(ctx.problem.options.max_tilt_deviation_rad),
+                        float(max(start[0], start[1])) + TILT_RATE_BOUND_RAD_S * t)
     axy = np.linalg.norm(a[:, :2], axis=1)
     early = (axy[None, :] * (2 * rho * np.sin(d_psi / 2) + math.sqrt(2) * max_chord_error(ctx)
                              * float(np.linalg.norm(c[:2])))[:, None]

@@ -2,7 +2,8 @@
 
 The reference yaw ψ_ref (:mod:`planner.body_reference`) is data; the model
 chooses a deviation δψ about the body's z axis at each slot boundary (node 0,
-the start, has δψ = 0), within ±``max_yaw_deviation_rad``. cos δψ and sin δψ
+the start, has δψ = 0, or the start state's deviation when the plan continues
+another's reference), within ±``max_yaw_deviation_rad``. cos δψ and sin δψ
 are replaced by chords of segments of width at most ``SEGMENT_WIDTH_RAD`` of
 that range; with more than one segment a binary per node selects the chord
 (Deits & Tedrake 2014), with the per-segment big-M
@@ -72,7 +73,8 @@ def add_yaw(ctx: ModelContext) -> None:
     dev = cp.Variable(n_nodes, name="yaw_deviation")
     cons = ctx.constraints
     cons += [dev >= lo, dev <= hi]
-    dev_nodes = cp.hstack([np.zeros(1), dev])
+    start = np.zeros(3) if ctx.start_deviation is None else np.asarray(ctx.start_deviation, float)
+    dev_nodes = cp.hstack([np.full(1, start[2]), dev])
     cons += abs_le(cp.diff(dev_nodes), p.options.max_yaw_step_rad)
     n_seg = len(cs)
     if n_seg == 1:
@@ -101,15 +103,15 @@ def add_yaw(ctx: ModelContext) -> None:
     if ctx.stage == "conic":  # roll and pitch sway about the reference (see planner.model.kinematics)
         tilt = cp.Variable((sch.n_knots, 2), name="tilt_deviation")
         bound = float(p.options.max_tilt_deviation_rad)
-        cons += [tilt[0] == 0] + abs_le(tilt, bound)
+        cons += [tilt[0] == start[:2]] + abs_le(tilt, bound)
         cons += tilt_acceleration_bound(tilt, sch.time, p.options.tilt_acceleration_rad_s2)
         # forward differences: a central-difference bound leaves knot-to-knot zig-zag free
         cons += abs_le(cp.multiply(1.0 / sch.dt[:, None], cp.diff(tilt, axis=0)), TILT_RATE_BOUND_RAD_S)
         ctx.tilt_deviation = tilt
     ctx.yaw_deviation_nodes = dev_nodes
     ctx.yaw_nodes = ctx.ref_nodes.yaw_rad + dev_nodes
-    ctx.cos_nodes = cp.hstack([np.ones(1), c])
-    ctx.sin_nodes = cp.hstack([np.zeros(1), s])
+    ctx.cos_nodes = cp.hstack([np.full(1, math.cos(start[2])), c])
+    ctx.sin_nodes = cp.hstack([np.full(1, math.sin(start[2])), s])
     ctx.extra["yaw_breaks"] = breaks
     ctx.extra["yaw_var"] = dev
     ctx.extra["yaw_interp"] = interpolation_matrix(ctx)

@@ -115,6 +115,7 @@ def extract_plan(problem: Problem, ctx: ModelContext, status: str, message: str,
         contact={LEGS[leg]: contact[:, leg].copy() for leg in range(4)},
         forces={LEGS[leg]: forces[leg] for leg in range(4)},
         margin=margin,
+        reference_rpy=np.column_stack([ctx.ref.roll_rad, ctx.ref.pitch_rad, ctx.ref.yaw_rad]),
     )
     swing = np.asarray(ctx.swing)
     return Plan(status=status, message=message, robot_name=problem.robot.name,
