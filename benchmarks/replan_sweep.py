@@ -7,7 +7,8 @@ Each terrain (from :mod:`planner.courses`, with its own task) is planned once, t
 :func:`planner.solve.replan` from that plan's state at t = 1 s and at half its duration, with the
 goal moved 5 cm along x (the ``replan`` suite of ``gaitplan bench`` does the same on bundled
 terrains). A replan counts as done only when it is optimal or feasible and passes the verifier;
-the line gives its wall time (verification included), the path it took and its torque repairs.
+the line gives its wall time (verification included), the path it took, the reference its
+orientation was planned about and its torque repairs.
 """
 
 from __future__ import annotations
@@ -59,6 +60,7 @@ def main(argv: list[str]) -> int:
                   and again.verification.passed)
             print(f"{name:28s} at {at:5.2f} of {duration:5.2f} s {'replanned' if ok else 'NO PLAN':9s} "
                   f"{time.perf_counter() - t0:5.2f} s path {again.stats.get('replan_path')} "
+                  f"reference {again.stats.get('replan_reference')} "
                   f"repairs {again.stats.get('torque_repairs', 0)} (first plan {first.stats.get('torque_repairs', 0)})"
                   f"{'' if ok else ' ' + again.message[:160]}", flush=True)
     return 0

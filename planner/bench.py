@@ -438,6 +438,7 @@ def run_replan(sc: Scenario, replans: int = 5, time_limit_s: float | None = None
             rec["cold"] = False
             rec["replan_path"] = result.stats.get("replan_path")
             rec["replan_reason"] = result.stats.get("replan_reason")
+            rec["replan_reference"] = result.stats.get("replan_reference")
             rec["replan_from_s"] = result.stats.get("replan_from_s")
             rec["start_xy"] = list(map(float, result.start["xy"]))
             rec["goal_xy"] = list(map(float, goal[:2]))

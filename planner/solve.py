@@ -478,7 +478,12 @@ def replan(previous: Plan, at_time_s: float, goal: Any = None, terrain: Any = No
     are tried first with the integers fixed (only the conic stage runs); the MILP runs when
     that candidate is not a verified plan (or the footstep count or terrain differs).
     ``stats.replan_path`` says which: ``fixed_integers`` or ``milp`` (with
-    ``stats.replan_reason``).
+    ``stats.replan_reason``). With the same goal (within ``REPLAN_SAME_GOAL_M`` and
+    ``REPLAN_SAME_GOAL_YAW_RAD``) the body's orientation is planned about the previous plan's
+    reference from the cut on, starting at the state's deviation from it (``continued``), and
+    when that gives no plan, about a reference moved to the state's orientation
+    (``moved_to_state``, also the only one for a new goal or a plan file without
+    ``trajectory.reference_rpy``); ``stats.replan_reference`` says which.
     """
     from .body_reference import ContinuedReference, reference_from_trajectory, reference_pose
     from .errors import InvalidInputError
@@ -517,15 +522,18 @@ def replan(previous: Plan, at_time_s: float, goal: Any = None, terrain: Any = No
     same_goal = (float(np.linalg.norm(np.asarray(base.goal.xy) - old_goal)) < REPLAN_SAME_GOAL_M
                  and abs(_wrap(base.goal.yaw - float(previous.goal.get("yaw", base.goal.yaw))))
                  < REPLAN_SAME_GOAL_YAW_RAD)
-    problem = base
+    # the references to plan about, in the order tried: the previous plan's own (its rows were
+    # linearized about it) and one moved to the state's orientation. The first may leave the
+    # start without a motion: its knot 0 has the state's deviation, and its forward difference to
+    # knot 1 must give the state's angular velocity (a central difference in the previous plan)
+    # within the deviation bounds, which a deviation near its bound can refuse.
+    candidates: list[tuple[str, Problem]] = []
     if same_goal and tr.reference_rpy is not None:
-        # the previous plan's own reference from the cut on, the state at its deviation from it:
-        # the rows are linearized about the frames the rest of the previous motion was planned in
         ref_rpy = np.asarray(tr.reference_rpy, float)[k_cut:]
-        problem = replace(base, reference=ContinuedReference(reference_from_trajectory(
+        candidates.append(("continued", replace(base, reference=ContinuedReference(reference_from_trajectory(
             np.asarray(tr.time)[k_cut:] - t_cut, np.asarray(tr.com)[k_cut:], ref_rpy[:, 2], ref_rpy[:, 1],
-            ref_rpy[:, 0])))
-    elif same_goal:  # follow the previous plan's heading (a turn under way keeps its rate at the cut)
+            ref_rpy[:, 0])))))
+    if same_goal:  # follow the previous plan's heading (a turn under way keeps its rate at the cut)
         rpy = tr.orientation_rpy()
         t = np.asarray(tr.time)[k_cut:] - t_cut
         last_touchdown = max((s.touchdown for s in remaining), default=t_cut) - t_cut
@@ -535,22 +543,36 @@ def replan(previous: Plan, at_time_s: float, goal: Any = None, terrain: Any = No
         terrain_ref = reference_pose(base.terrain, base.robot, np.asarray(base.start.xy), base.start.yaw,
                                      np.asarray(base.goal.xy), base.goal.yaw, t, max(last_touchdown, swing_s),
                                      swing_s + shift_s)
-        problem = replace(base, reference=reference_from_trajectory(
-            t, np.asarray(tr.com)[k_cut:], rpy[k_cut:, 2], terrain_ref.pitch_rad, terrain_ref.roll_rad))
+        candidates.append(("moved_to_state", replace(base, reference=reference_from_trajectory(
+            t, np.asarray(tr.com)[k_cut:], rpy[k_cut:, 2], terrain_ref.pitch_rad, terrain_ref.roll_rad))))
+    else:
+        candidates.append(("moved_to_state", base))
     info: dict[str, Any] = {"replan_from_s": t_cut, "replan_previous_footsteps_left": len(remaining)}
-    if (isinstance(bounds, dict) and problem.options.max_yaw_deviation_rad == bounds["yaw_rad"]
-            and problem.options.max_tilt_deviation_rad == bounds["tilt_rad"]
-            and problem.options.long_stride == bool(bounds.get("long_stride", False))):
+    if (isinstance(bounds, dict) and base.options.max_yaw_deviation_rad == bounds["yaw_rad"]
+            and base.options.max_tilt_deviation_rad == bounds["tilt_rad"]
+            and base.options.long_stride == bool(bounds.get("long_stride", False))):
         info["deviation_bounds"] = bounds  # kept by the replans of this replan too
-    reason = _fixed_integer_replan_blocker(problem, previous, remaining)
+    reason = _fixed_integer_replan_blocker(base, previous, remaining)
+    milp_candidates = candidates
     if reason is None:
-        result = _replan_fixed(problem, previous, k_cut, remaining, t_start)
-        if result.status in ("optimal", "feasible"):
-            return replace(result, stats=_timed({**result.stats, **info, "replan_path": "fixed_integers"}, t_start))
-        reason = f"the previous contacts, shifted, give no verified plan: {result.message}"
+        failures = []
+        for name, problem in candidates:
+            result = _replan_fixed(problem, previous, k_cut, remaining, t_start)
+            if result.status in ("optimal", "feasible"):
+                return replace(result, stats=_timed({**result.stats, **info, "replan_path": "fixed_integers",
+                                                     "replan_reference": name}, t_start))
+            failures.append(f"{name}: {result.message}")
+        reason = f"the previous contacts, shifted, give no verified plan ({'; '.join(failures)})"
+        # the continued reference's start does not depend on the integers: when it failed here,
+        # the MILP's contacts would meet it again
+        milp_candidates = candidates[-1:]
     # the MILP's start from the previous contacts, each leg's surfaces in order
     seed: dict[int, list[str]] = {leg: [s.surface for s in remaining if s.leg == name] for leg, name in enumerate(LEGS)}
-    result = _plan_with(problem, int(problem.options.footsteps or default_steps), t_start, seed)
+    for ref_name, problem in milp_candidates:
+        result = _plan_with(problem, int(problem.options.footsteps or default_steps), t_start, seed)
+        result = replace(result, stats={**result.stats, "replan_reference": ref_name})
+        if result.status in ("optimal", "feasible"):
+            break
     return replace(result, stats=_timed({**result.stats, **info, "replan_path": "milp", "replan_reason": reason},
                                         t_start))
 

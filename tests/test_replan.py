@@ -273,6 +273,7 @@ def test_a_replan_on_a_ramp_continues_the_previous_plans_reference(go1_ramp_walk
     new = replan(first, at, goal=goal, terrain=terrain)
     assert new.status in ("optimal", "feasible") and new.verification.passed, new.message
     assert new.stats["replan_path"] == "fixed_integers", new.stats.get("replan_reason")
+    assert new.stats["replan_reference"] == "continued"
     _assert_starts_at(new, state)
     k_cut = int(np.argmin(np.abs(first.trajectory.time - t_cut)))
     old_ref, new_ref = first.trajectory.reference_rpy[k_cut:], new.trajectory.reference_rpy
@@ -283,6 +284,28 @@ def test_a_replan_on_a_ramp_continues_the_previous_plans_reference(go1_ramp_walk
     d_new = deviation_from(new_ref[0], new.trajectory.orientation_rpy()[0])
     assert np.linalg.norm(d_old) > 1e-3  # the body was off its reference at the cut ...
     assert np.allclose(d_new, d_old, atol=1e-6)  # ... and the replan starts at that deviation
+
+
+def test_a_replan_whose_continued_reference_leaves_no_start_motion_plans_about_the_states_orientation():
+    # Go1 trotting up 7 cm stairs, cut at 1 s: the pitch deviation is 0.044 of its 0.05 rad bound and
+    # rising at 0.16 rad/s by the previous plan's central difference, which the replan's forward
+    # difference from knot 0 cannot reach within the bound: about the continued reference the
+    # conic stage is infeasible whatever the contacts. The reference moved to the state's
+    # orientation has the state's rate in it and plans with the previous contacts.
+    from planner import courses
+    from planner.terrain import terrain_from_dict
+
+    tdict = courses.stairs(0.07, 0.25, 3, robot="go1", gait="trot")
+    terrain = terrain_from_dict(tdict)
+    first = plan(make_problem(terrain, "go1", gait="trot"))
+    assert first.status in ("optimal", "feasible") and first.verification.passed, first.message
+    state, _ = state_at(first, 1.0)
+    goal = tdict["task"]["goal"]
+    new = replan(first, 1.0, goal=(goal["xy"][0] + 0.05, goal["xy"][1], goal.get("yaw", 0.0)), terrain=terrain)
+    assert new.status in ("optimal", "feasible") and new.verification.passed, new.message
+    assert new.stats["replan_path"] == "fixed_integers", new.stats.get("replan_reason")
+    assert new.stats["replan_reference"] == "moved_to_state"
+    _assert_starts_at(new, state)
 
 
 def test_a_continued_reference_is_kept_only_while_the_states_deviation_is_within_the_bounds(trot):
