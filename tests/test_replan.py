@@ -286,12 +286,12 @@ def test_a_replan_on_a_ramp_continues_the_previous_plans_reference(go1_ramp_walk
     assert np.allclose(d_new, d_old, atol=1e-6)  # ... and the replan starts at that deviation
 
 
-def test_a_replan_whose_continued_reference_leaves_no_start_motion_plans_about_the_states_orientation():
-    # Go1 trotting up 7 cm stairs, cut at 1 s: the pitch deviation is 0.044 of its 0.05 rad bound and
-    # rising at 0.16 rad/s by the previous plan's central difference, which the replan's forward
-    # difference from knot 0 cannot reach within the bound: about the continued reference the
-    # conic stage is infeasible whatever the contacts. The reference moved to the state's
-    # orientation has the state's rate in it and plans with the previous contacts.
+def test_a_replan_near_the_tilt_bound_continues_the_reference_with_the_states_rate():
+    # Go1 trotting up 7 cm stairs, cut at 1 s: the pitch deviation is 0.044 of its 0.05 rad bound,
+    # rising at 0.16 rad/s by the previous plan's central difference (the state's rate) and at
+    # 0.12 rad/s after the cut. Knot 0's I ω takes the forward difference to knot 1, which
+    # cannot reach the state's rate within the bound: with the interior knots' tolerance at knot
+    # 0 the continued reference was infeasible whatever the contacts.
     from planner import courses
     from planner.terrain import terrain_from_dict
 
@@ -302,6 +302,43 @@ def test_a_replan_whose_continued_reference_leaves_no_start_motion_plans_about_t
     state, _ = state_at(first, 1.0)
     goal = tdict["task"]["goal"]
     new = replan(first, 1.0, goal=(goal["xy"][0] + 0.05, goal["xy"][1], goal.get("yaw", 0.0)), terrain=terrain)
+    assert new.status in ("optimal", "feasible") and new.verification.passed, new.message
+    assert new.stats["replan_path"] == "fixed_integers", new.stats.get("replan_reason")
+    assert new.stats["replan_reference"] == "continued"
+    _assert_starts_at(new, state)
+    s = new.stats
+    assert s["body_rotation_start_error_nms"] <= s["body_rotation_start_tolerance_nms"] * (1 + 1e-5)
+    assert s["body_rotation_error_max_nms"] <= s["body_rotation_tolerance_nms"] * (1 + 1e-5)
+    assert s["body_rotation_start_tolerance_nms"] == pytest.approx(2 * s["body_rotation_tolerance_nms"])
+
+
+def test_a_replan_at_a_slot_boundary_with_the_yaw_deviation_at_its_bound_keeps_the_previous_contacts(go1_ramp_walk):
+    # 0.7 of the way up the ramp the cut is at a slot boundary where the yaw deviation sits at its
+    # 0.1 rad bound and its rate steps from -0.11 to +0.04 rad/s: the state's (central) rate points
+    # out of the bound. Both references used to be infeasible with the previous contacts, and the
+    # MILP found no plan; replanning a plan from its own state with its own goal must succeed.
+    terrain, first = go1_ramp_walk
+    at = round(0.7 * float(first.trajectory.time[-1]), 2)
+    state, _ = state_at(first, at)
+    new = replan(first, at, terrain=terrain)
+    assert new.status in ("optimal", "feasible") and new.verification.passed, new.message
+    assert new.stats["replan_path"] == "fixed_integers", new.stats.get("replan_reason")
+    _assert_starts_at(new, state)
+
+
+def test_a_reference_the_replan_cannot_follow_falls_back_to_one_moved_to_the_state(trot):
+    # a plan file whose recorded reference turns 0.6 rad away shortly after the cut (six times the
+    # yaw deviation bound): about it no motion exists, whatever the contacts; about the reference
+    # moved to the state's orientation (with the previous plan's heading) the contacts still plan
+    data = json.loads(trot.to_json())
+    tr = trot.trajectory
+    k_cut = int(np.argmin(np.abs(tr.time - 1.0)))
+    ref = np.asarray(data["trajectory"]["reference_rpy"], float)
+    ref[k_cut + 6:, 2] += 0.6
+    data["trajectory"]["reference_rpy"] = ref.tolist()
+    odd = plan_from_dict(data)
+    state, _ = state_at(odd, 1.0)
+    new = replan(odd, 1.0, goal=(trot.goal["xy"][0] + 0.05, trot.goal["xy"][1]))
     assert new.status in ("optimal", "feasible") and new.verification.passed, new.message
     assert new.stats["replan_path"] == "fixed_integers", new.stats.get("replan_reason")
     assert new.stats["replan_reference"] == "moved_to_state"

@@ -8,7 +8,8 @@ within ``goal_tolerance_m`` of the goal.
 
 Angular part (conic stage): angular momentum k about the CoM with
 k⁺ = k + Δt k̇, k(0) = 0, k(T) = 0, |k| bounded, and k consistent with the
-body's rotation: |k − I ω| ≤ :func:`rotation_tolerance` at every knot, with
+body's rotation: |k − I ω| ≤ :func:`rotation_tolerance` at every knot (wider at knot 0 of a
+plan from a state, :data:`START_ROTATION_CONSISTENCY_RAD_S`), with
 I ω the composite rigid body's angular momentum for the plan's orientation
 trajectory (linear in the yaw, roll and pitch deviations from the reference,
 :func:`body_angular_momentum`): the body sways about its reference as its
@@ -116,6 +117,16 @@ def initial_angular_momentum(ctx: ModelContext) -> np.ndarray:
 
 
 ROTATION_CONSISTENCY_RAD_S = 0.03  # |k − I ω| ≤ this × the largest principal inertia (N·m·s)
+# ... at knot 0 of a plan from a state. There the orientation and the angular momentum are the
+# state's, and the state's angular velocity is the rate it has at that instant: a state taken from
+# a plan has its central difference, the average of the rates before and after it, while knot 0's
+# I ω takes the forward difference to knot 1. Continuing that plan differs from the state's rate
+# by half the rate's change at the cut (the yaw deviation is linear per slot, so its rate steps at
+# a slot boundary; the sway's changes by up to its acceleration bound × the knot spacing), which
+# 0.03 refuses near the deviation bounds. Still within the verifier's 0.075 (its body_rotation
+# check): knot 0's deviation is data, so the first-order rate model the gap covers elsewhere errs
+# there only through the step to knot 1.
+START_ROTATION_CONSISTENCY_RAD_S = 0.06
 
 
 def _skew(v: np.ndarray) -> np.ndarray:
@@ -191,6 +202,17 @@ def rotation_tolerance(robot) -> float:  # type: ignore[no-untyped-def]
     return float(ROTATION_CONSISTENCY_RAD_S * np.max(np.linalg.eigvalsh(np.asarray(robot.inertia_kgm2, float))))
 
 
+def rotation_tolerances(ctx: ModelContext) -> np.ndarray:
+    """(K,3) |k − I ω| allowed at each knot and component, N·m·s: :func:`rotation_tolerance`, and at knot 0 of a
+    plan from a state :data:`START_ROTATION_CONSISTENCY_RAD_S` × the largest principal inertia."""
+    robot = ctx.problem.robot
+    tol = np.full((ctx.n_knots, 3), rotation_tolerance(robot))
+    if ctx.problem.start_state is not None:
+        tol[0] = START_ROTATION_CONSISTENCY_RAD_S * float(np.max(np.linalg.eigvalsh(
+            np.asarray(robot.inertia_kgm2, float))))
+    return tol
+
+
 def angular_momentum_bound(ctx: ModelContext) -> float:
     """|k| bound in N·m·s: the body's inertia times 0.5 rad/s, plus the reference rotation's I ω."""
     inertia = np.asarray(ctx.problem.robot.inertia_kgm2)
@@ -213,7 +235,7 @@ def add_angular_dynamics(ctx: ModelContext, trust_region_m: float = 0.05) -> Non
     cons += [ang[0] == initial_angular_momentum(ctx), ang[k - 1] == 0] + abs_le(ang, bound)
     body = body_angular_momentum(ctx)
     ctx.extra["body_angular_momentum"] = body
-    cons += abs_le(ang - body, rotation_tolerance(ctx.problem.robot))
+    cons += abs_le(ang - body, rotation_tolerances(ctx))
     lin = 0
     d0s, l0s = [], []
     for leg in range(4):
@@ -337,7 +359,7 @@ def polish_forces(ctx: ModelContext, feet: list[np.ndarray], com: np.ndarray, ac
                     cons.append(lhs <= rhs)
     body_momentum = body_angular_momentum(ctx, orientation["yaw_deviation_nodes"],
                                           tilt if tilt is not None else orientation["tilt"])
-    cons += abs_le(ang, bound) + abs_le(ang - body_momentum, rotation_tolerance(ctx.problem.robot))
+    cons += abs_le(ang, bound) + abs_le(ang - body_momentum, rotation_tolerances(ctx))
     for leg in range(4):
         f = forces[leg]
         swing = np.nonzero(~contact[:, leg])[0]
@@ -443,5 +465,5 @@ def add_angular_mccormick(ctx: ModelContext) -> None:
     cons += [ang[0] == initial_angular_momentum(ctx), ang[k - 1] == 0] + abs_le(ang, angular_momentum_bound(ctx))
     body = body_angular_momentum(ctx)
     ctx.extra["body_angular_momentum"] = body
-    cons += abs_le(ang - body, rotation_tolerance(ctx.problem.robot))
+    cons += abs_le(ang - body, rotation_tolerances(ctx))
     ctx.extra["milp_angular_momentum"] = ang

@@ -103,8 +103,14 @@ def extract_plan(problem: Problem, ctx: ModelContext, status: str, message: str,
     stats["angular_momentum_max_nms"] = float(np.max(np.abs(ang)))
     stats["angular_momentum_bound_nms"] = dynamics.angular_momentum_bound(ctx)
     body = dynamics.body_angular_momentum(ctx, v["yaw_deviation_nodes"], v["tilt"])
-    stats["body_rotation_error_max_nms"] = float(np.max(np.abs(ang - body)))  # per component, N·m·s
+    err = np.abs(ang - body)  # per component, N·m·s
     stats["body_rotation_tolerance_nms"] = dynamics.rotation_tolerance(problem.robot)
+    if problem.start_state is not None and len(err) > 1:  # knot 0 is the state's, with its own bound
+        stats["body_rotation_error_max_nms"] = float(np.max(err[1:]))
+        stats["body_rotation_start_error_nms"] = float(np.max(err[0]))
+        stats["body_rotation_start_tolerance_nms"] = float(dynamics.rotation_tolerances(ctx)[0, 0])
+    else:
+        stats["body_rotation_error_max_nms"] = float(np.max(err))
     traj = Trajectory(
         time=t.copy(), com=v["com"], com_velocity=v["vel"], com_acceleration=v["acc"], yaw=yaw_k,
         roll=rpy[:, 0], pitch=rpy[:, 1],
