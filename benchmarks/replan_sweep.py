@@ -2,6 +2,7 @@
 
     python benchmarks/replan_sweep.py            # 16 terrains x 2 cut times (about 5 minutes on 2 cores)
     python benchmarks/replan_sweep.py gap_       # the cases whose name contains "gap_"
+    python benchmarks/replan_sweep.py --cuts 0.1 0.3 0.7 0.85   # cut at these fractions of each plan
 
 Each terrain (from :mod:`planner.courses`, with its own task) is planned once, then replanned with
 :func:`planner.solve.replan` from that plan's state at t = 1 s and at half its duration, with the
@@ -41,7 +42,14 @@ def cases() -> list[tuple[str, dict[str, Any], str, str]]:
 
 
 def main(argv: list[str]) -> int:
-    pick = argv[0] if argv else ""
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("pick", nargs="?", default="", help="only the cases whose name contains this")
+    parser.add_argument("--cuts", type=float, nargs="+", default=None,
+                        help="cut times as fractions of each plan's duration (default: t = 1 s and 0.5)")
+    args = parser.parse_args(argv)
+    pick = args.pick
     for name, tdict, robot, gait in cases():
         if pick not in name:
             continue
@@ -53,7 +61,9 @@ def main(argv: list[str]) -> int:
         duration = float(first.trajectory.time[-1])
         goal = tdict["task"]["goal"]
         new_goal = (goal["xy"][0] + GOAL_SHIFT_M, goal["xy"][1], goal.get("yaw", 0.0))
-        for at in (1.0, round(0.5 * duration, 2)):
+        cuts = ([1.0, round(0.5 * duration, 2)] if args.cuts is None
+                else [round(f * duration, 2) for f in args.cuts])
+        for at in cuts:
             t0 = time.perf_counter()
             again = replan(first, at, goal=new_goal, terrain=terrain)
             ok = (again.status in ("optimal", "feasible") and again.verification is not None
