@@ -485,7 +485,6 @@ def replan(previous: Plan, at_time_s: float, goal: Any = None, terrain: Any = No
     (``moved_to_state``, also the only one for a new goal or a plan file without
     ``trajectory.reference_rpy``); ``stats.replan_reference`` says which.
     """
-    from .body_reference import ContinuedReference, reference_from_trajectory, reference_pose
     from .errors import InvalidInputError
     from .problem import make_problem
     from .state import state_at
@@ -522,31 +521,7 @@ def replan(previous: Plan, at_time_s: float, goal: Any = None, terrain: Any = No
     same_goal = (float(np.linalg.norm(np.asarray(base.goal.xy) - old_goal)) < REPLAN_SAME_GOAL_M
                  and abs(_wrap(base.goal.yaw - float(previous.goal.get("yaw", base.goal.yaw))))
                  < REPLAN_SAME_GOAL_YAW_RAD)
-    # the references to plan about, in the order tried: the previous plan's own (its rows were
-    # linearized about it) and one moved to the state's orientation. The first may leave the
-    # start without a motion: its knot 0 has the state's deviation, and its forward difference to
-    # knot 1 must give the state's angular velocity (a central difference in the previous plan)
-    # within the deviation bounds, which a deviation near its bound can refuse.
-    candidates: list[tuple[str, Problem]] = []
-    if same_goal and tr.reference_rpy is not None:
-        ref_rpy = np.asarray(tr.reference_rpy, float)[k_cut:]
-        candidates.append(("continued", replace(base, reference=ContinuedReference(reference_from_trajectory(
-            np.asarray(tr.time)[k_cut:] - t_cut, np.asarray(tr.com)[k_cut:], ref_rpy[:, 2], ref_rpy[:, 1],
-            ref_rpy[:, 0])))))
-    if same_goal:  # follow the previous plan's heading (a turn under way keeps its rate at the cut)
-        rpy = tr.orientation_rpy()
-        t = np.asarray(tr.time)[k_cut:] - t_cut
-        last_touchdown = max((s.touchdown for s in remaining), default=t_cut) - t_cut
-        swing_s, shift_s, _ = _durations(base)
-        # roll and pitch from the terrain (the previous plan's sway is its own freedom, not a
-        # reference), the yaw of the previous plan
-        terrain_ref = reference_pose(base.terrain, base.robot, np.asarray(base.start.xy), base.start.yaw,
-                                     np.asarray(base.goal.xy), base.goal.yaw, t, max(last_touchdown, swing_s),
-                                     swing_s + shift_s)
-        candidates.append(("moved_to_state", replace(base, reference=reference_from_trajectory(
-            t, np.asarray(tr.com)[k_cut:], rpy[k_cut:, 2], terrain_ref.pitch_rad, terrain_ref.roll_rad))))
-    else:
-        candidates.append(("moved_to_state", base))
+    candidates = _replan_references(base, previous, k_cut, t_cut, remaining, same_goal)
     info: dict[str, Any] = {"replan_from_s": t_cut, "replan_previous_footsteps_left": len(remaining)}
     if (isinstance(bounds, dict) and base.options.max_yaw_deviation_rad == bounds["yaw_rad"]
             and base.options.max_tilt_deviation_rad == bounds["tilt_rad"]
@@ -563,8 +538,8 @@ def replan(previous: Plan, at_time_s: float, goal: Any = None, terrain: Any = No
                                                      "replan_reference": name}, t_start))
             failures.append(f"{name}: {result.message}")
         reason = f"the previous contacts, shifted, give no verified plan ({'; '.join(failures)})"
-        # the continued reference's start does not depend on the integers: when it failed here,
-        # the MILP's contacts would meet it again
+        # what the previous contacts could not follow about the continued reference (the state's
+        # start, the recorded frames) other contacts meet again: the MILP plans about the moved one
         milp_candidates = candidates[-1:]
     # the MILP's start from the previous contacts, each leg's surfaces in order
     seed: dict[int, list[str]] = {leg: [s.surface for s in remaining if s.leg == name] for leg, name in enumerate(LEGS)}
@@ -575,6 +550,43 @@ def replan(previous: Plan, at_time_s: float, goal: Any = None, terrain: Any = No
             break
     return replace(result, stats=_timed({**result.stats, **info, "replan_path": "milp", "replan_reason": reason},
                                         t_start))
+
+
+def _replan_references(base: Problem, previous: Plan, k_cut: int, t_cut: float, remaining: list[Any],
+                       same_goal: bool) -> list[tuple[str, Problem]]:
+    """The problems a replan tries, each with the reference its orientation is planned about, in order.
+
+    With the same goal and a plan that recorded its reference: ``continued``, the previous plan's
+    own from the cut on (its reach rows were linearized about those frames, so the rest of its
+    motion is inside them). Then ``moved_to_state``: with the same goal, the previous plan's
+    heading (a turn under way keeps its rate at the cut) with roll and pitch from the terrain,
+    moved to the state's orientation over the first slot; for another goal, the reference of
+    ``base`` (from the terrain, the state and the new goal).
+    """
+    from .body_reference import ContinuedReference, reference_from_trajectory, reference_pose
+
+    if not same_goal:
+        return [("moved_to_state", base)]
+    tr = previous.trajectory
+    assert tr is not None
+    t = np.asarray(tr.time)[k_cut:] - t_cut
+    com = np.asarray(tr.com)[k_cut:]
+    out: list[tuple[str, Problem]] = []
+    if tr.reference_rpy is not None:
+        ref_rpy = np.asarray(tr.reference_rpy, float)[k_cut:]
+        out.append(("continued", replace(base, reference=ContinuedReference(
+            reference_from_trajectory(t, com, ref_rpy[:, 2], ref_rpy[:, 1], ref_rpy[:, 0])))))
+    rpy = tr.orientation_rpy()
+    last_touchdown = max((s.touchdown for s in remaining), default=t_cut) - t_cut
+    swing_s, shift_s, _ = _durations(base)
+    # roll and pitch from the terrain (the previous plan's sway is its own freedom, not a
+    # reference), the yaw of the previous plan
+    terrain_ref = reference_pose(base.terrain, base.robot, np.asarray(base.start.xy), base.start.yaw,
+                                 np.asarray(base.goal.xy), base.goal.yaw, t, max(last_touchdown, swing_s),
+                                 swing_s + shift_s)
+    out.append(("moved_to_state", replace(base, reference=reference_from_trajectory(
+        t, com, rpy[k_cut:, 2], terrain_ref.pitch_rad, terrain_ref.roll_rad))))
+    return out
 
 
 def _previous_torque_maps(problem: Problem, previous: Plan, k_cut: int, times_s: np.ndarray) -> np.ndarray | None:
