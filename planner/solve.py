@@ -480,10 +480,11 @@ def replan(previous: Plan, at_time_s: float, goal: Any = None, terrain: Any = No
     ``stats.replan_path`` says which: ``fixed_integers`` or ``milp`` (with
     ``stats.replan_reason``). With the same goal (within ``REPLAN_SAME_GOAL_M`` and
     ``REPLAN_SAME_GOAL_YAW_RAD``) the body's orientation is planned about the previous plan's
-    reference from the cut on, starting at the state's deviation from it (``continued``), and
-    when that gives no plan, about a reference moved to the state's orientation
-    (``moved_to_state``, also the only one for a new goal or a plan file without
-    ``trajectory.reference_rpy``); ``stats.replan_reference`` says which.
+    reference from the cut on, starting at the state's deviation from it (``continued``; also
+    tried first for a goal moved farther with its yaw unchanged), and when that gives no plan,
+    about a reference moved to the state's orientation (``moved_to_state``, the only one for a
+    goal turned or a plan file without ``trajectory.reference_rpy``); ``stats.replan_reference``
+    says which.
     """
     from .errors import InvalidInputError
     from .problem import make_problem
@@ -521,14 +522,17 @@ def replan(previous: Plan, at_time_s: float, goal: Any = None, terrain: Any = No
     same_goal = (float(np.linalg.norm(np.asarray(base.goal.xy) - old_goal)) < REPLAN_SAME_GOAL_M
                  and abs(_wrap(base.goal.yaw - float(previous.goal.get("yaw", base.goal.yaw))))
                  < REPLAN_SAME_GOAL_YAW_RAD)
-    candidates = _replan_references(base, previous, k_cut, t_cut, remaining, same_goal)
+    same_heading = (abs(_wrap(base.goal.yaw - float(previous.goal.get("yaw", base.goal.yaw))))
+                    < REPLAN_SAME_GOAL_YAW_RAD)
+    candidates = _replan_references(base, previous, k_cut, t_cut, remaining, same_goal, same_heading)
     info: dict[str, Any] = {"replan_from_s": t_cut, "replan_previous_footsteps_left": len(remaining)}
     if (isinstance(bounds, dict) and base.options.max_yaw_deviation_rad == bounds["yaw_rad"]
             and base.options.max_tilt_deviation_rad == bounds["tilt_rad"]
             and base.options.long_stride == bool(bounds.get("long_stride", False))):
         info["deviation_bounds"] = bounds  # kept by the replans of this replan too
     reason = _fixed_integer_replan_blocker(base, previous, remaining)
-    milp_candidates = candidates
+    # the MILP chooses new contacts for a goal moved farther: about the reference of the new task
+    milp_candidates = candidates if same_goal else candidates[-1:]
     if reason is None:
         failures = []
         for name, problem in candidates:
@@ -553,29 +557,30 @@ def replan(previous: Plan, at_time_s: float, goal: Any = None, terrain: Any = No
 
 
 def _replan_references(base: Problem, previous: Plan, k_cut: int, t_cut: float, remaining: list[Any],
-                       same_goal: bool) -> list[tuple[str, Problem]]:
+                       same_goal: bool, same_heading: bool) -> list[tuple[str, Problem]]:
     """The problems a replan tries, each with the reference its orientation is planned about, in order.
 
-    With the same goal and a plan that recorded its reference: ``continued``, the previous plan's
-    own from the cut on (its reach rows were linearized about those frames, so the rest of its
-    motion is inside them). Then ``moved_to_state``: with the same goal, the previous plan's
-    heading (a turn under way keeps its rate at the cut) with roll and pitch from the terrain,
-    moved to the state's orientation over the first slot; for another goal, the reference of
-    ``base`` (from the terrain, the state and the new goal).
+    With the goal's yaw unchanged and a plan that recorded its reference: ``continued``, the
+    previous plan's own from the cut on (its reach rows were linearized about those frames, so
+    the rest of its motion is inside them; held after its end, for a goal moved along). Then
+    ``moved_to_state``: with the same goal, the previous plan's heading (a turn under way keeps
+    its rate at the cut) with roll and pitch from the terrain, moved to the state's orientation
+    over the first slot; for another goal, the reference of ``base`` (from the terrain, the state
+    and the new goal).
     """
     from .body_reference import ContinuedReference, reference_from_trajectory, reference_pose
 
-    if not same_goal:
-        return [("moved_to_state", base)]
     tr = previous.trajectory
     assert tr is not None
     t = np.asarray(tr.time)[k_cut:] - t_cut
     com = np.asarray(tr.com)[k_cut:]
     out: list[tuple[str, Problem]] = []
-    if tr.reference_rpy is not None:
+    if same_heading and tr.reference_rpy is not None:
         ref_rpy = np.asarray(tr.reference_rpy, float)[k_cut:]
         out.append(("continued", replace(base, reference=ContinuedReference(
             reference_from_trajectory(t, com, ref_rpy[:, 2], ref_rpy[:, 1], ref_rpy[:, 0])))))
+    if not same_goal:
+        return [*out, ("moved_to_state", base)]
     rpy = tr.orientation_rpy()
     last_touchdown = max((s.touchdown for s in remaining), default=t_cut) - t_cut
     swing_s, shift_s, _ = _durations(base)

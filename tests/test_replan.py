@@ -326,6 +326,30 @@ def test_a_replan_at_a_slot_boundary_with_the_yaw_deviation_at_its_bound_keeps_t
     _assert_starts_at(new, state)
 
 
+def test_a_goal_moved_back_on_stairs_keeps_the_previous_contacts_about_the_continued_reference():
+    # HyQ trotting up 17 cm stairs, cut at 0.4 of its plan, the goal 30 cm nearer: about a
+    # reference from the terrain and the new goal the previous contacts were infeasible and the
+    # MILP's stage 2 failed (18 s, no plan); about the previous plan's own reference, held after
+    # its end, the previous contacts plan.
+    from planner import courses
+    from planner.terrain import terrain_from_dict
+
+    tdict = courses.stairs(0.17, 0.35, 3, robot="hyq", gait="trot")
+    terrain = terrain_from_dict(tdict)
+    first = plan(make_problem(terrain, "hyq", gait="trot"))
+    assert first.status in ("optimal", "feasible") and first.verification.passed, first.message
+    at = round(0.4 * float(first.trajectory.time[-1]), 2)
+    state, _ = state_at(first, at)
+    goal = tdict["task"]["goal"]
+    new_goal = (goal["xy"][0] - 0.3, goal["xy"][1], goal.get("yaw", 0.0))
+    new = replan(first, at, goal=new_goal, terrain=terrain)
+    assert new.status in ("optimal", "feasible") and new.verification.passed, new.message
+    assert new.stats["replan_path"] == "fixed_integers", new.stats.get("replan_reason")
+    assert new.stats["replan_reference"] == "continued"
+    _assert_starts_at(new, state)
+    assert np.linalg.norm(new.trajectory.com[-1, :2] - np.asarray(new_goal[:2])) <= 0.03 + 1e-6  # the new goal
+
+
 def test_a_reference_the_replan_cannot_follow_falls_back_to_one_moved_to_the_state(trot):
     # a plan file whose recorded reference turns 0.6 rad away shortly after the cut (six times the
     # yaw deviation bound): about it no motion exists, whatever the contacts; about the reference
