@@ -3,13 +3,15 @@
     python benchmarks/replan_sweep.py            # 16 terrains x 2 cut times (about 5 minutes on 2 cores)
     python benchmarks/replan_sweep.py gap_       # the cases whose name contains "gap_"
     python benchmarks/replan_sweep.py --cuts 0.1 0.3 0.7 0.85   # cut at these fractions of each plan
+    python benchmarks/replan_sweep.py --cuts 0.4 --goal-shift 0.25 0 --goal-shift 0 0.15 --goal-shift -0.3 0
 
 Each terrain (from :mod:`planner.courses`, with its own task) is planned once, then replanned with
 :func:`planner.solve.replan` from that plan's state at t = 1 s and at half its duration, with the
-goal moved 5 cm along x (the ``replan`` suite of ``gaitplan bench`` does the same on bundled
-terrains). A replan counts as done only when it is optimal or feasible and passes the verifier;
-the line gives its wall time (verification included), the path it took, the reference its
-orientation was planned about and its torque repairs.
+goal moved 5 cm along x (``--cuts`` and ``--goal-shift`` for other cuts and moves; the ``replan``
+suite of ``gaitplan bench`` does the same on bundled terrains). A replan counts as done only
+when it is optimal or feasible and passes the verifier; the line gives its wall time
+(verification included), the path it took, the reference its orientation was planned about and
+its torque repairs.
 """
 
 from __future__ import annotations
@@ -48,7 +50,10 @@ def main(argv: list[str]) -> int:
     parser.add_argument("pick", nargs="?", default="", help="only the cases whose name contains this")
     parser.add_argument("--cuts", type=float, nargs="+", default=None,
                         help="cut times as fractions of each plan's duration (default: t = 1 s and 0.5)")
+    parser.add_argument("--goal-shift", type=float, nargs=2, action="append", metavar=("DX_M", "DY_M"),
+                        help=f"move the goal by this much (m; repeatable; default: {GOAL_SHIFT_M} 0)")
     args = parser.parse_args(argv)
+    shifts = args.goal_shift or [(GOAL_SHIFT_M, 0.0)]
     pick = args.pick
     for name, tdict, robot, gait in cases():
         if pick not in name:
@@ -60,15 +65,16 @@ def main(argv: list[str]) -> int:
             continue
         duration = float(first.trajectory.time[-1])
         goal = tdict["task"]["goal"]
-        new_goal = (goal["xy"][0] + GOAL_SHIFT_M, goal["xy"][1], goal.get("yaw", 0.0))
         cuts = ([1.0, round(0.5 * duration, 2)] if args.cuts is None
                 else [round(f * duration, 2) for f in args.cuts])
-        for at in cuts:
+        for at, (dx, dy) in ((at, shift) for at in cuts for shift in shifts):
+            new_goal = (goal["xy"][0] + dx, goal["xy"][1] + dy, goal.get("yaw", 0.0))
             t0 = time.perf_counter()
             again = replan(first, at, goal=new_goal, terrain=terrain)
             ok = (again.status in ("optimal", "feasible") and again.verification is not None
                   and again.verification.passed)
-            print(f"{name:28s} at {at:5.2f} of {duration:5.2f} s {'replanned' if ok else 'NO PLAN':9s} "
+            moved = "" if args.goal_shift is None else f" goal {dx:+.2f} {dy:+.2f} m"
+            print(f"{name:28s} at {at:5.2f} of {duration:5.2f} s{moved} {'replanned' if ok else 'NO PLAN':9s} "
                   f"{time.perf_counter() - t0:5.2f} s path {again.stats.get('replan_path')} "
                   f"reference {again.stats.get('replan_reference')} "
                   f"repairs {again.stats.get('torque_repairs', 0)} (first plan {first.stats.get('torque_repairs', 0)})"
