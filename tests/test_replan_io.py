@@ -125,6 +125,9 @@ def _check_replan(plan: dict[str, Any], previous: dict[str, Any], at: float = 1.
     assert plan["status"] in ("optimal", "feasible"), plan["message"]
     assert plan["verification"]["passed"]
     assert plan["stats"]["replan_path"] in ("fixed_integers", "milp")
+    # the previous plan's reference travelled with it (inline or from the job store) and was continued
+    assert previous["trajectory"]["reference_rpy"]
+    assert plan["stats"]["replan_reference"] == "continued"
     assert "state" in plan["start"]
     k = int(np.argmin(np.abs(np.asarray(previous["trajectory"]["time"]) - at)))
     np.testing.assert_allclose(plan["trajectory"]["com"][0], previous["trajectory"]["com"][k], atol=1e-6)
