@@ -519,11 +519,9 @@ def replan(previous: Plan, at_time_s: float, goal: Any = None, terrain: Any = No
     k_cut = int(np.argmin(np.abs(np.asarray(tr.time) - t_cut)))
     base = make_problem(terrain, robot, goal=goal_v, gait=previous.gait, start_state=state, **options)
     old_goal = np.asarray(previous.goal.get("xy", base.goal.xy), float)
-    same_goal = (float(np.linalg.norm(np.asarray(base.goal.xy) - old_goal)) < REPLAN_SAME_GOAL_M
-                 and abs(_wrap(base.goal.yaw - float(previous.goal.get("yaw", base.goal.yaw))))
-                 < REPLAN_SAME_GOAL_YAW_RAD)
     same_heading = (abs(_wrap(base.goal.yaw - float(previous.goal.get("yaw", base.goal.yaw))))
                     < REPLAN_SAME_GOAL_YAW_RAD)
+    same_goal = same_heading and float(np.linalg.norm(np.asarray(base.goal.xy) - old_goal)) < REPLAN_SAME_GOAL_M
     candidates = _replan_references(base, previous, k_cut, t_cut, remaining, same_goal, same_heading)
     info: dict[str, Any] = {"replan_from_s": t_cut, "replan_previous_footsteps_left": len(remaining)}
     if (isinstance(bounds, dict) and base.options.max_yaw_deviation_rad == bounds["yaw_rad"]

@@ -75,18 +75,15 @@ def stage_reference(problem: Problem, schedule: Schedule) -> tuple[BodyReference
     start_dev = np.zeros(3)
     if problem.start_state is not None:
         rpy = np.asarray(problem.start_state.rpy_rad, float)
-        i0 = int(np.argmin(ref.time_s))
-        if isinstance(problem.reference, ContinuedReference):
-            start_dev = deviation_from(np.array([ref.roll_rad[i0], ref.pitch_rad[i0], ref.yaw_rad[i0]]), rpy)
         o = problem.options
-        within = (isinstance(problem.reference, ContinuedReference)
-                  and max(abs(start_dev[0]), abs(start_dev[1])) <= o.max_tilt_deviation_rad + START_DEVIATION_TOL_RAD
-                  and abs(start_dev[2]) <= o.max_yaw_deviation_rad + START_DEVIATION_TOL_RAD)
-        if within:
-            start_dev = np.clip(start_dev, -np.array([o.max_tilt_deviation_rad] * 2 + [o.max_yaw_deviation_rad]),
-                                np.array([o.max_tilt_deviation_rad] * 2 + [o.max_yaw_deviation_rad]))
+        bounds = np.array([o.max_tilt_deviation_rad, o.max_tilt_deviation_rad, o.max_yaw_deviation_rad])
+        dev = None
+        if isinstance(problem.reference, ContinuedReference):
+            i0 = int(np.argmin(ref.time_s))
+            dev = deviation_from(np.array([ref.roll_rad[i0], ref.pitch_rad[i0], ref.yaw_rad[i0]]), rpy)
+        if dev is not None and bool(np.all(np.abs(dev) <= bounds + START_DEVIATION_TOL_RAD)):
+            start_dev = np.clip(dev, -bounds, bounds)
         else:
-            start_dev = np.zeros(3)
             omega = problem.start_state.angular_velocity_rad_s
             ref = start_at_orientation(ref, rpy, slot_s, None if omega is None else np.asarray(omega, float))
     k = schedule.n_knots

@@ -98,7 +98,7 @@ class ModelContext:
     ref_nodes: Any = None  # BodyReference at the slot boundaries (yaw nodes)
     # (3,) (δφ, δθ, δψ) rad, the body's deviation from ``ref`` at knot 0: 0 but for a plan that
     # continues another's reference from its state (see planner.model.assemble.stage_reference)
-    start_deviation: Any = None
+    start_deviation: np.ndarray = field(default_factory=lambda: np.zeros(3))
     swing: Any = None  # (N_t,4) ndarray or Variable
     contact: Any = None  # (K,4) ndarray or Expression
     foothold_var: Any = None  # (n_var,3) Variable

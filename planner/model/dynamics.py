@@ -197,9 +197,13 @@ def _columns(x, k: int):  # type: ignore[no-untyped-def]
     return cp.reshape(x, (k, 1), order="C") @ np.ones((1, 3))
 
 
+def _largest_inertia_kgm2(robot) -> float:  # type: ignore[no-untyped-def]
+    return float(np.max(np.linalg.eigvalsh(np.asarray(robot.inertia_kgm2, float))))
+
+
 def rotation_tolerance(robot) -> float:  # type: ignore[no-untyped-def]
     """|k − I ω| allowed by the model, N·m·s (see :data:`ROTATION_CONSISTENCY_RAD_S`)."""
-    return float(ROTATION_CONSISTENCY_RAD_S * np.max(np.linalg.eigvalsh(np.asarray(robot.inertia_kgm2, float))))
+    return ROTATION_CONSISTENCY_RAD_S * _largest_inertia_kgm2(robot)
 
 
 def rotation_tolerances(ctx: ModelContext) -> np.ndarray:
@@ -208,8 +212,7 @@ def rotation_tolerances(ctx: ModelContext) -> np.ndarray:
     robot = ctx.problem.robot
     tol = np.full((ctx.n_knots, 3), rotation_tolerance(robot))
     if ctx.problem.start_state is not None:
-        tol[0] = START_ROTATION_CONSISTENCY_RAD_S * float(np.max(np.linalg.eigvalsh(
-            np.asarray(robot.inertia_kgm2, float))))
+        tol[0] = START_ROTATION_CONSISTENCY_RAD_S * _largest_inertia_kgm2(robot)
     return tol
 
 
@@ -344,8 +347,7 @@ def polish_forces(ctx: ModelContext, feet: list[np.ndarray], com: np.ndarray, ac
         from . import kinematics, yaw
 
         tilt = cp.Variable((k, 2), name="polish_tilt")
-        start = np.zeros(3) if ctx.start_deviation is None else np.asarray(ctx.start_deviation, float)
-        cons += [tilt[0] == start[:2]] + abs_le(tilt, float(ctx.problem.options.max_tilt_deviation_rad))
+        cons += [tilt[0] == ctx.start_deviation[:2]] + abs_le(tilt, float(ctx.problem.options.max_tilt_deviation_rad))
         cons += yaw.tilt_acceleration_bound(tilt, sch.time, ctx.problem.options.tilt_acceleration_rad_s2)
         # forward differences: a central-difference bound leaves knot-to-knot zig-zag free
         cons += abs_le(cp.multiply(1.0 / sch.dt[:, None], cp.diff(tilt, axis=0)), yaw.TILT_RATE_BOUND_RAD_S)

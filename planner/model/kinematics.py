@@ -396,7 +396,7 @@ def early_relief_m(ctx: ModelContext, leg: int, rows: np.ndarray) -> np.ndarray 
     t = sch.time[rows] - sch.slot_start[0]
     first = float(sch.slot_start[1] - sch.slot_start[0]) if sch.n_slots else 1.0
     lo, hi = deviation_range(ctx)
-    start = np.zeros(3) if ctx.start_deviation is None else np.abs(np.asarray(ctx.start_deviation, float))
+    start = np.abs(ctx.start_deviation)
     u = np.clip(t / max(first, 1e-9), 0.0, 1.0)
     d_psi = start[2] * (1.0 - u) + max(abs(lo), abs(hi)) * u
     d_tilt = np.minimum(float(ctx.problem.options.max_tilt_deviation_rad),

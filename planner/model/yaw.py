@@ -73,7 +73,7 @@ def add_yaw(ctx: ModelContext) -> None:
     dev = cp.Variable(n_nodes, name="yaw_deviation")
     cons = ctx.constraints
     cons += [dev >= lo, dev <= hi]
-    start = np.zeros(3) if ctx.start_deviation is None else np.asarray(ctx.start_deviation, float)
+    start = ctx.start_deviation
     dev_nodes = cp.hstack([np.full(1, start[2]), dev])
     cons += abs_le(cp.diff(dev_nodes), p.options.max_yaw_step_rad)
     n_seg = len(cs)
