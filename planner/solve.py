@@ -529,8 +529,9 @@ def replan(previous: Plan, at_time_s: float, goal: Any = None, terrain: Any = No
             and base.options.long_stride == bool(bounds.get("long_stride", False))):
         info["deviation_bounds"] = bounds  # kept by the replans of this replan too
     reason = _fixed_integer_replan_blocker(base, previous, remaining)
-    # the MILP chooses new contacts for a goal moved farther: about the reference of the new task
-    milp_candidates = candidates if same_goal else candidates[-1:]
+    # the MILP chooses new contacts for a goal moved farther: about the reference of the new
+    # task first, then (when its contacts give no stage-2 motion) about the continued one
+    milp_candidates = candidates if same_goal else candidates[::-1]
     if reason is None:
         failures = []
         for name, problem in candidates:
@@ -541,15 +542,22 @@ def replan(previous: Plan, at_time_s: float, goal: Any = None, terrain: Any = No
             failures.append(f"{name}: {result.message}")
         reason = f"the previous contacts, shifted, give no verified plan ({'; '.join(failures)})"
         # what the previous contacts could not follow about the continued reference (the state's
-        # start, the recorded frames) other contacts meet again: the MILP plans about the moved one
-        milp_candidates = candidates[-1:]
+        # start, the recorded frames) other contacts often meet again: the MILP plans about the
+        # moved one first, and about the continued one only when the moved one gives no plan
+        milp_candidates = candidates[::-1]
     # the MILP's start from the previous contacts, each leg's surfaces in order
     seed: dict[int, list[str]] = {leg: [s.surface for s in remaining if s.leg == name] for leg, name in enumerate(LEGS)}
+    milp_failures: list[str] = []
     for ref_name, problem in milp_candidates:
         result = _plan_with(problem, int(problem.options.footsteps or default_steps), t_start, seed)
         result = replace(result, stats={**result.stats, "replan_reference": ref_name})
         if result.status in ("optimal", "feasible"):
             break
+        milp_failures.append(f"about the {ref_name} reference: {result.message}")
+    if milp_failures:
+        info["replan_milp_failed"] = milp_failures  # each MILP attempt that gave no plan, and why
+        if result.status not in ("optimal", "feasible") and len(milp_failures) > 1:
+            result = replace(result, message="no MILP plan " + "; ".join(milp_failures))
     return replace(result, stats=_timed({**result.stats, **info, "replan_path": "milp", "replan_reason": reason},
                                         t_start))
 

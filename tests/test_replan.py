@@ -326,11 +326,9 @@ def test_a_replan_at_a_slot_boundary_with_the_yaw_deviation_at_its_bound_keeps_t
     _assert_starts_at(new, state)
 
 
-def test_a_goal_moved_back_on_stairs_keeps_the_previous_contacts_about_the_continued_reference():
-    # HyQ trotting up 17 cm stairs, cut at 0.4 of its plan, the goal 30 cm nearer: about a
-    # reference from the terrain and the new goal the previous contacts were infeasible and the
-    # MILP's stage 2 failed (18 s, no plan); about the previous plan's own reference, held after
-    # its end, the previous contacts plan.
+@pytest.fixture(scope="module")
+def hyq_stairs_trot():
+    """(terrain dict, terrain, plan): HyQ trotting up three 17 cm risers of 35 cm treads."""
     from planner import courses
     from planner.terrain import terrain_from_dict
 
@@ -338,6 +336,15 @@ def test_a_goal_moved_back_on_stairs_keeps_the_previous_contacts_about_the_conti
     terrain = terrain_from_dict(tdict)
     first = plan(make_problem(terrain, "hyq", gait="trot"))
     assert first.status in ("optimal", "feasible") and first.verification.passed, first.message
+    return tdict, terrain, first
+
+
+def test_a_goal_moved_back_on_stairs_keeps_the_previous_contacts_about_the_continued_reference(hyq_stairs_trot):
+    # HyQ trotting up 17 cm stairs, cut at 0.4 of its plan, the goal 30 cm nearer: about a
+    # reference from the terrain and the new goal the previous contacts were infeasible and the
+    # MILP's stage 2 failed (18 s, no plan); about the previous plan's own reference, held after
+    # its end, the previous contacts plan.
+    tdict, terrain, first = hyq_stairs_trot
     at = round(0.4 * float(first.trajectory.time[-1]), 2)
     state, _ = state_at(first, at)
     goal = tdict["task"]["goal"]
@@ -348,6 +355,25 @@ def test_a_goal_moved_back_on_stairs_keeps_the_previous_contacts_about_the_conti
     assert new.stats["replan_reference"] == "continued"
     _assert_starts_at(new, state)
     assert np.linalg.norm(new.trajectory.com[-1, :2] - np.asarray(new_goal[:2])) <= 0.03 + 1e-6  # the new goal
+
+
+def test_a_goal_moved_on_up_stairs_gets_new_contacts_about_the_continued_reference(hyq_stairs_trot):
+    # the goal 25 cm onward: the previous contacts cannot reach it, and the MILP's contacts about
+    # the new goal's reference give no stage-2 motion from this state (no plan, before the MILP
+    # also planned about the previous plan's own reference); about that one they do
+    tdict, terrain, first = hyq_stairs_trot
+    at = round(0.4 * float(first.trajectory.time[-1]), 2)
+    state, _ = state_at(first, at)
+    goal = tdict["task"]["goal"]
+    new_goal = (goal["xy"][0] + 0.25, goal["xy"][1], goal.get("yaw", 0.0))
+    new = replan(first, at, goal=new_goal, terrain=terrain)
+    assert new.status in ("optimal", "feasible") and new.verification.passed, new.message
+    assert new.stats["replan_path"] == "milp", new.stats.get("replan_reason")
+    assert new.stats["replan_reference"] == "continued"
+    failed = new.stats.get("replan_milp_failed", [])
+    assert all(f.startswith("about the moved_to_state reference: ") for f in failed), failed
+    _assert_starts_at(new, state)
+    assert np.linalg.norm(new.trajectory.com[-1, :2] - np.asarray(new_goal[:2])) <= 0.03 + 1e-6
 
 
 def test_a_reference_the_replan_cannot_follow_falls_back_to_one_moved_to_the_state(trot):
