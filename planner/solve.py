@@ -239,7 +239,8 @@ def _probe(problem: Problem, footsteps: int) -> ModelContext:
 
 
 def _plan_with(problem: Problem, footsteps: int, t_start: float,
-               seed_surfaces: dict[int, list[str]] | None = None, more_counts: bool = False) -> Plan:
+               seed_surfaces: dict[int, list[str]] | None = None, more_counts: bool = False,
+               rounds: range | None = None) -> Plan:
     """:func:`plan` with a given number of footsteps (``t_start``: perf_counter of the call).
 
     ``seed_surfaces``: leg -> surface ids of its coming footsteps, the MILP's MIP start (a replan).
@@ -247,6 +248,8 @@ def _plan_with(problem: Problem, footsteps: int, t_start: float,
     whose MILP has no MIP start then ends here instead of searching (HiGHS seldom finds a first
     plan of those larger models in its time limit: HyQ's 20 cm stairs down answered ``timeout``
     so at 28 footsteps, where 40 plan).
+    ``rounds``: which of the stage-1 rounds below to run (default all; a replan with two
+    references runs the first round about each before the retries).
     """
     o = problem.options
     stats: dict[str, Any] = {"footsteps": footsteps}
@@ -271,7 +274,13 @@ def _plan_with(problem: Problem, footsteps: int, t_start: float,
     if _has_risers(probe):
         attempts.append((o.milp_swing_knots + 1, True))
     failed: tuple[Any, ...] | None = None  # (MILP model, stage 2, integers) of the last stage-2 failure
+    selected = [i for i in range(len(attempts)) if rounds is None or i in rounds]
+    if not selected:
+        raise ValueError(f"rounds {rounds} select none of the {len(attempts)} stage-1 rounds")
     for attempt, (knots, lift_points) in enumerate(attempts):
+        if attempt not in selected:
+            continue
+        last_round = attempt == selected[-1]
         if attempt:
             sched1 = build_schedule(problem.gait, footsteps,
                                     make_timing(swing_s, shift_s, final_s, o.dt, knots, first), phase=phase)
@@ -304,7 +313,7 @@ def _plan_with(problem: Problem, footsteps: int, t_start: float,
                                                   + ": no MIP start; more footsteps next")
             else:
                 stats["stage2_retry_lift_points"] = f"MILP {milp.status}"
-            return _stage2_failure(problem, failed, attempts[:attempt], stats, t_start)
+            return _stage2_failure(problem, failed, [attempts[i] for i in selected if i < attempt], stats, t_start)
         if milp.status == "infeasible":
             return _empty_plan(problem, "infeasible", _infeasible_reason(problem, footsteps), footsteps, stats, t_start)
         if milp.status == "timeout":
@@ -322,10 +331,10 @@ def _plan_with(problem: Problem, footsteps: int, t_start: float,
         if stage2.ok:
             break
         failed = (m1, stage2, fixed)
-        if attempt + 1 < len(attempts):
+        if not last_round:
             stats["stage2_retry"] = f"with {knots} MILP knot(s) per swing: {stage2.scp.message}"
             continue
-        return _stage2_failure(problem, failed, attempts, stats, t_start)
+        return _stage2_failure(problem, failed, [attempts[i] for i in selected], stats, t_start)
     status = "optimal" if milp.status == "optimal" else "feasible"
     message = _milp_message(problem, milp.status, milp.mip_gap)
     if stats.get("milp_plan_from") == "start":
@@ -505,6 +514,7 @@ def replan(previous: Plan, at_time_s: float, goal: Any = None, terrain: Any = No
     multiple = 2 if previous.gait == "trot" else 1
     default_steps = len(remaining) if remaining else 4
     default_steps = int(math.ceil(default_steps / multiple) * multiple)
+    counts_given = options.get("footsteps") is not None
     options.setdefault("footsteps", default_steps)
     options.setdefault("dt", previous.dt)
     options.setdefault("payload_kg", previous.payload_kg)
@@ -529,9 +539,9 @@ def replan(previous: Plan, at_time_s: float, goal: Any = None, terrain: Any = No
             and base.options.long_stride == bool(bounds.get("long_stride", False))):
         info["deviation_bounds"] = bounds  # kept by the replans of this replan too
     reason = _fixed_integer_replan_blocker(base, previous, remaining)
-    # the MILP chooses new contacts for a goal moved farther: about the reference of the new
-    # task first, then (when its contacts give no stage-2 motion) about the continued one
-    milp_candidates = candidates if same_goal else candidates[::-1]
+    # the MILP chooses new contacts about the same references in the same order: the continued
+    # one first (for a goal moved farther too), then the moved one
+    milp_candidates = candidates
     if reason is None:
         failures = []
         for name, problem in candidates:
@@ -541,25 +551,61 @@ def replan(previous: Plan, at_time_s: float, goal: Any = None, terrain: Any = No
                                                      "replan_reference": name}, t_start))
             failures.append(f"{name}: {result.message}")
         reason = f"the previous contacts, shifted, give no verified plan ({'; '.join(failures)})"
-        # what the previous contacts could not follow about the continued reference (the state's
-        # start, the recorded frames) other contacts often meet again: the MILP plans about the
-        # moved one first, and about the continued one only when the moved one gives no plan
-        milp_candidates = candidates[::-1]
     # the MILP's start from the previous contacts, each leg's surfaces in order
     seed: dict[int, list[str]] = {leg: [s.surface for s in remaining if s.leg == name] for leg, name in enumerate(LEGS)}
+    # the footsteps left first (more for a goal moved farther are not always better: HyQ trotting
+    # up 17 cm stairs, the goal 25 cm on, plans with the 24 left and not with 28), then, unless
+    # the count was asked for, more while the MILP proves there is no plan or stage 2 fails
+    counts = [int(base.options.footsteps or default_steps)]
     milp_failures: list[str] = []
-    for ref_name, problem in milp_candidates:
-        result = _plan_with(problem, int(problem.options.footsteps or default_steps), t_start, seed)
-        result = replace(result, stats={**result.stats, "replan_reference": ref_name})
-        if result.status in ("optimal", "feasible"):
+    while True:
+        result, too_few = _replan_milp(milp_candidates, counts[-1], t_start, seed, milp_failures)
+        more = not counts_given and len(counts) <= FOOTSTEP_RETRIES and counts[-1] < 64 and too_few
+        if result.status in ("optimal", "feasible") or not more:
             break
-        milp_failures.append(f"about the {ref_name} reference: {result.message}")
+        counts.append(min(64, int(math.ceil(counts[-1] * FOOTSTEP_RETRY_FACTOR / multiple) * multiple)))
+    if len(counts) > 1:
+        info["footstep_counts_tried"] = counts
     if milp_failures:
         info["replan_milp_failed"] = milp_failures  # each MILP attempt that gave no plan, and why
-        if result.status not in ("optimal", "feasible") and len(milp_failures) > 1:
+        why = {f.split("): ", 1)[-1] for f in milp_failures}
+        if result.status not in ("optimal", "feasible") and len(why) > 1:  # (one reason: the plan's message)
             result = replace(result, message="no MILP plan " + "; ".join(milp_failures))
     return replace(result, stats=_timed({**result.stats, **info, "replan_path": "milp", "replan_reason": reason},
                                         t_start))
+
+
+def _replan_milp(candidates: list[tuple[str, Problem]], footsteps: int, t_start: float,
+                 seed: dict[int, list[str]], failures: list[str]) -> tuple[Plan, bool]:
+    """The replan's MILP path at ``footsteps``: about each reference of ``candidates`` in order
+    (``stats.replan_reference`` names the one planned about), appending to ``failures`` why each
+    attempt gave no plan. Returns the plan (the last attempt's when none planned) and whether
+    more footsteps may help: an attempt whose MILP proved there is no plan at this count, or
+    whose contacts gave no stage-2 motion.
+
+    With two references, the first stage-1 round about each runs before the retries about either
+    (more MILP knots per swing, the lift-off points: several MILPs each); a reference whose MILP
+    itself has no plan gets no retries.
+    """
+    passes = [None] if len(candidates) == 1 else [range(0, 1), range(1, 8)]
+    stage2_failed = {name for name, _ in candidates}
+    result: Plan | None = None
+    too_few = False
+    for rounds in passes:
+        for ref_name, problem in candidates:
+            if ref_name not in stage2_failed:
+                continue
+            result = _plan_with(problem, footsteps, t_start, seed, rounds=rounds)
+            result = replace(result, stats={**result.stats, "replan_reference": ref_name})
+            if result.status in ("optimal", "feasible"):
+                return result, False
+            too_few = too_few or result.stats.get("milp_status") == "infeasible" or result.stats.get("stage") == "milp"
+            label = "" if rounds is None else f", {'first stage-1 round' if rounds.start == 0 else 'its retries'}"
+            failures.append(f"about the {ref_name} reference ({footsteps} footsteps{label}): {result.message}")
+            if result.stats.get("stage") != "milp":  # not a stage-2 failure: no retries
+                stage2_failed.discard(ref_name)
+    assert result is not None
+    return result, too_few
 
 
 def _replan_references(base: Problem, previous: Plan, k_cut: int, t_cut: float, remaining: list[Any],

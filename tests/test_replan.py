@@ -96,6 +96,48 @@ def test_replan_runs_the_milp_when_the_contacts_cannot_be_reused(trot):
     assert new.stats["milp_seeded_footsteps"] == left
 
 
+@pytest.mark.parametrize("at_s", [1.05, 1.3])
+def test_the_replan_milp_plans_from_a_state_in_swing(trot, at_s):
+    # cut with two feet in the air (0.25 s and 0.05 s before they land): a coarse MILP knot over
+    # the rest of the swing carried the state's velocity unchanged to the touchdown, and the next
+    # support's CoM box came before the state's momentum could be turned; no MILP plan at any
+    # footstep count
+    state, t_cut = state_at(trot, at_s)
+    assert not all(state.in_stance)
+    left = sum(1 for s in trot.footsteps if s.touchdown > t_cut + 1e-9)
+    new = replan(trot, at_s, footsteps=left + 2)
+    assert new.stats["replan_path"] == "milp"
+    assert new.status in ("optimal", "feasible") and new.verification.passed, new.message
+    _assert_starts_at(new, state)
+    for leg in state.swinging:  # the feet in the air land where they were going
+        first = min((s for s in new.footsteps if s.leg == LEGS[leg] and s.touchdown > 1e-9), key=lambda s: s.touchdown)
+        assert np.allclose(first.position, state.swing_targets_m[leg], atol=1e-6)
+
+
+def test_a_goal_moved_farther_gets_more_footsteps(trot):
+    # the goal 50 cm beyond the previous one: the 12 footsteps left cannot reach it (the MILP
+    # proved it) and the replan gave up; it now tries more, as a plan does
+    at_s = 1.12
+    state, t_cut = state_at(trot, at_s)
+    left = sum(1 for s in trot.footsteps if s.touchdown > t_cut + 1e-9)
+    goal = (trot.goal["xy"][0] + 0.5, trot.goal["xy"][1], trot.goal["yaw"])
+    new = replan(trot, at_s, goal=goal)
+    assert new.status in ("optimal", "feasible") and new.verification.passed, new.message
+    assert new.stats["replan_path"] == "milp"
+    assert new.stats["footsteps"] > left
+    _assert_starts_at(new, state)
+    assert np.linalg.norm(new.trajectory.com[-1, :2] - np.asarray(goal[:2])) <= 0.03 + 1e-6
+
+
+def test_a_replan_asked_for_a_footstep_count_keeps_it(trot):
+    # the count a user asks for is not grown: with too few for the goal the replan says so
+    goal = (trot.goal["xy"][0] + 0.5, trot.goal["xy"][1], trot.goal["yaw"])
+    new = replan(trot, 1.12, goal=goal, footsteps=12)
+    assert new.status == "infeasible"
+    assert "footstep_counts_tried" not in new.stats
+    assert "12 footsteps" in new.message
+
+
 def test_the_replan_milp_start_rounds_to_the_previous_surfaces():
     """The MIP start takes a seeded foothold's surface whatever the relaxation says (if a candidate)."""
     from planner.model.assemble import build_model
@@ -359,8 +401,8 @@ def test_a_goal_moved_back_on_stairs_keeps_the_previous_contacts_about_the_conti
 
 def test_a_goal_moved_on_up_stairs_gets_new_contacts_about_the_continued_reference(hyq_stairs_trot):
     # the goal 25 cm onward: the previous contacts cannot reach it, and the MILP's contacts about
-    # the new goal's reference give no stage-2 motion from this state (no plan, before the MILP
-    # also planned about the previous plan's own reference); about that one they do
+    # the new goal's reference give no stage-2 motion from this state (no plan, when the MILP
+    # planned about that reference alone); about the previous plan's own reference they do
     tdict, terrain, first = hyq_stairs_trot
     at = round(0.4 * float(first.trajectory.time[-1]), 2)
     state, _ = state_at(first, at)
@@ -370,8 +412,6 @@ def test_a_goal_moved_on_up_stairs_gets_new_contacts_about_the_continued_referen
     assert new.status in ("optimal", "feasible") and new.verification.passed, new.message
     assert new.stats["replan_path"] == "milp", new.stats.get("replan_reason")
     assert new.stats["replan_reference"] == "continued"
-    failed = new.stats.get("replan_milp_failed", [])
-    assert all(f.startswith("about the moved_to_state reference: ") for f in failed), failed
     _assert_starts_at(new, state)
     assert np.linalg.norm(new.trajectory.com[-1, :2] - np.asarray(new_goal[:2])) <= 0.03 + 1e-6
 

@@ -160,10 +160,13 @@ def make_timing(swing_s: float, shift_s: float, final_s: float, dt: float,
     first: dict[str, float | int] = {}
     if first_slot is not None:
         f_shift, f_swing = (float(v) for v in first_slot)
-        # the first slot's phases keep the plan's knot spacing: on the fine grid both are
-        # multiples of dt (a state taken at a knot of a plan with the same dt)
-        k_shift = 0 if f_shift <= 1e-9 else max(1, round(f_shift / spacing))
-        k_swing = max(1, round(f_swing / spacing))
+        # the first slot's phases have the fine grid's spacing dt, on the coarse grid too: a
+        # coarse knot over what is left of a swing would carry the state's velocity unchanged
+        # to the touchdown (explicit Euler steps), far from where the motion can be when the
+        # feet land at their targets (HyQ trotting, cut mid-swing: no MILP plan at any count).
+        # On the fine grid both are multiples of dt (a state taken at a knot of a plan with the same dt)
+        k_shift = 0 if f_shift <= 1e-9 else max(1, round(f_shift / dt))
+        k_swing = max(1, round(f_swing / dt))
         if swing_knots is None:
             f_shift, f_swing = k_shift * dt, k_swing * dt
         first = {"first_shift_s": f_shift, "first_swing_s": f_swing, "first_shift_knots": k_shift,
