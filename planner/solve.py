@@ -479,8 +479,10 @@ def replan(previous: Plan, at_time_s: float, goal: Any = None, terrain: Any = No
         goal: new goal as (x, y) or (x, y, yaw) (default: the previous goal).
         terrain: a Terrain, file or bundled name (default: the terrain named in the plan).
         **options: :class:`planner.problem.Options` fields (``footsteps`` defaults to the
-            footsteps ``previous`` had left; ``dt``, ``payload_kg`` and the deviation bounds of a
-            plan made with the small ones (``stats.deviation_bounds``) to its own); ``robot``
+            footsteps ``previous`` had left, and the MILP path then tries more while it proves
+            there are too few or its contacts give no stage-2 motion; ``dt``, ``payload_kg``
+            and the deviation bounds of a plan made with the small ones
+            (``stats.deviation_bounds``) to its own); ``robot``
             overrides the robot named in the plan.
 
     The previous plan's remaining contact sequence and surfaces, shifted to the new start,
@@ -539,9 +541,6 @@ def replan(previous: Plan, at_time_s: float, goal: Any = None, terrain: Any = No
             and base.options.long_stride == bool(bounds.get("long_stride", False))):
         info["deviation_bounds"] = bounds  # kept by the replans of this replan too
     reason = _fixed_integer_replan_blocker(base, previous, remaining)
-    # the MILP chooses new contacts about the same references in the same order: the continued
-    # one first (for a goal moved farther too), then the moved one
-    milp_candidates = candidates
     if reason is None:
         failures = []
         for name, problem in candidates:
@@ -559,7 +558,9 @@ def replan(previous: Plan, at_time_s: float, goal: Any = None, terrain: Any = No
     counts = [int(base.options.footsteps or default_steps)]
     milp_failures: list[str] = []
     while True:
-        result, too_few = _replan_milp(milp_candidates, counts[-1], t_start, seed, milp_failures)
+        # new contacts about the same references in the same order: the continued one first
+        # (for a goal moved farther too), then the moved one
+        result, too_few = _replan_milp(candidates, counts[-1], t_start, seed, milp_failures)
         more = not counts_given and len(counts) <= FOOTSTEP_RETRIES and counts[-1] < 64 and too_few
         if result.status in ("optimal", "feasible") or not more:
             break
