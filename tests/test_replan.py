@@ -114,6 +114,21 @@ def test_the_replan_milp_plans_from_a_state_in_swing(trot, at_s):
         assert np.allclose(first.position, state.swing_targets_m[leg], atol=1e-6)
 
 
+def test_a_plan_from_a_measured_state_off_the_previous_plan(trot):
+    # the robot 0.1 m/s slower and drifting 0.05 m/s sideways, cut 0.25 s before two feet land:
+    # the MILP's CoM boxes of the next support, met by a motion planned with them from rest,
+    # left no plan at any footstep count
+    import dataclasses
+
+    state, _ = state_at(trot, 1.1)
+    assert not all(state.in_stance)
+    measured = dataclasses.replace(state, com_velocity_m_s=tuple(np.add(state.com_velocity_m_s, (-0.1, 0.05, 0.0))))
+    goal = (trot.goal["xy"][0], trot.goal["xy"][1], trot.goal["yaw"])
+    new = plan(make_problem("flat", "hyq", gait="trot", start_state=measured, goal=goal))
+    assert new.status in ("optimal", "feasible") and new.verification.passed, new.message
+    _assert_starts_at(new, measured)
+
+
 def test_a_goal_moved_farther_gets_more_footsteps(trot):
     # the goal 50 cm beyond the previous one: the 12 footsteps left cannot reach it (the MILP
     # proved it) and the replan gave up; it now tries more, as a plan does
@@ -413,6 +428,31 @@ def test_a_goal_moved_on_up_stairs_gets_new_contacts_about_the_continued_referen
     assert new.stats["replan_path"] == "milp", new.stats.get("replan_reason")
     assert new.stats["replan_reference"] == "continued"
     _assert_starts_at(new, state)
+    assert np.linalg.norm(new.trajectory.com[-1, :2] - np.asarray(new_goal[:2])) <= 0.03 + 1e-6
+
+
+def test_a_goal_moved_on_up_stairs_walking_plans_with_every_stance_foot_loaded():
+    # HyQ walking up 17 cm stairs, the goal 25 cm on: the MILP's contacts about the continued
+    # reference gave a plan with a stance foot unloaded (friction margin 0.002 N) that the
+    # verifier's LP found 0.007 N outside equilibrium; with the least margin every stance foot
+    # carries, it verifies
+    from planner import courses
+    from planner.model.friction import min_margin_n
+    from planner.terrain import terrain_from_dict
+
+    tdict = courses.stairs(0.17, 0.35, 3, robot="hyq", gait="walk")
+    terrain = terrain_from_dict(tdict)
+    first = plan(make_problem(terrain, "hyq", gait="walk"))
+    assert first.status in ("optimal", "feasible") and first.verification.passed, first.message
+    at = round(0.4 * float(first.trajectory.time[-1]), 2)
+    goal = tdict["task"]["goal"]
+    new_goal = (goal["xy"][0] + 0.25, goal["xy"][1], goal.get("yaw", 0.0))
+    new = replan(first, at, goal=new_goal, terrain=terrain)
+    assert new.status in ("optimal", "feasible") and new.verification.passed, new.message
+    assert new.stats["replan_path"] == "milp"
+    assert not [f for f in new.stats.get("replan_milp_failed", []) if "failed verification" in f]
+    margin = np.asarray(new.trajectory.margin)
+    assert margin.min() >= min_margin_n(new.robot_mass_kg) * (1 - 1e-4)
     assert np.linalg.norm(new.trajectory.com[-1, :2] - np.asarray(new_goal[:2])) <= 0.03 + 1e-6
 
 

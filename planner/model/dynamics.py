@@ -333,7 +333,7 @@ def polish_forces(ctx: ModelContext, feet: list[np.ndarray], com: np.ndarray, ac
     forces = [cp.Variable((k, 3), name=f"polish_force_{leg}") for leg in range(4)]
     margin = cp.Variable(k, name="polish_margin")
     ang = cp.Variable((k, 3), name="polish_angular_momentum")
-    cons: list = [margin >= 0, margin <= m * 9.81]  # type: ignore[type-arg]
+    cons: list = [margin >= friction_module.min_margin_n(m), margin <= m * 9.81]  # type: ignore[type-arg]
     cons.append(sum(forces) == m * (acc - GRAVITY[None, :]))  # type: ignore[arg-type]
     # Σ (p_l − r) × λ_l as one sparse map per leg: row k applies [d_k]× = (−[d_k]×)ᵀ to λ_k
     rate = sum(cp.reshape(block_map(-_skew(feet[leg] - com)) @ flat(forces[leg]), (k, 3), order="C")

@@ -46,6 +46,20 @@ def force_bound(ctx: ModelContext) -> float:
     return 1.5 * ctx.mass * 9.81
 
 
+# The least friction margin α at any knot, × m·g (N): every stance foot is that far inside its
+# cone and carries at least that much. With α at 0 (a stance foot unloaded, the support on the
+# line through the other two) the plan sits on the boundary of its equilibrium set, and the
+# verifier's independent LP (inscribed 16-edge pyramids, accelerations from the trajectory)
+# found it 0.007 N outside (HyQ walking up 17 cm stairs, replanned with the goal 25 cm on,
+# where its tolerance is 8e-4 N). 1e-4·m·g is 0.08 N for HyQ, 0.01 N for Go1.
+MIN_MARGIN_REL = 1e-4
+
+
+def min_margin_n(mass_kg: float) -> float:
+    """The least friction margin α of a plan, N (:data:`MIN_MARGIN_REL` × m·g)."""
+    return MIN_MARGIN_REL * mass_kg * 9.81
+
+
 def add_forces(ctx: ModelContext) -> None:
     """Force variables and their bounds; zero in swing."""
     k = ctx.n_knots
@@ -53,7 +67,7 @@ def add_forces(ctx: ModelContext) -> None:
     cons = ctx.constraints
     ctx.forces = [cp.Variable((k, 3), name=f"force_{leg}") for leg in range(4)]
     ctx.margin = cp.Variable(k, name="margin")
-    cons += [ctx.margin >= 0, ctx.margin <= ctx.mass * 9.81]
+    cons += [ctx.margin >= min_margin_n(ctx.mass), ctx.margin <= ctx.mass * 9.81]
     for leg in range(4):
         f = ctx.forces[leg]
         if ctx.is_free():

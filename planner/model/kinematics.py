@@ -512,13 +512,12 @@ def _add_com_box(ctx: ModelContext, big: float) -> None:
 
     # from a state mid-walk the first slot is under way: its CoM is data at knot 0 and follows
     # from that state's momentum, not from a surrogate centred on the support (the conic stage's
-    # exact dynamics decide its feasibility); so does it for a swing's time after the start,
-    # which a first slot cut short does not last (HyQ trotting, cut 0.05 s before a touchdown:
-    # the next support's box 0.2 s after the start left no MILP plan)
-    if ctx.problem.start_state is not None:
-        boxed = (sch.slot > 0) & (np.asarray(sch.time) >= sch.timing.swing_s - 1e-9)
-    else:
-        boxed = np.ones(sch.n_knots, dtype=bool)
+    # exact dynamics decide its feasibility); so does it through the next slot: the boxes of a
+    # trot's two-foot support (±4 cm for HyQ) at its coarse knots are met by a motion planned
+    # with them from rest, not by every state's momentum (HyQ trotting, cut 0.05 s before a
+    # touchdown, or 0.25 s before it with the CoM velocity 0.1 m/s slower and 0.05 m/s sideways:
+    # no MILP plan at any footstep count)
+    boxed = sch.slot > 1 if ctx.problem.start_state is not None else np.ones(sch.n_knots, dtype=bool)
     shift_rows = np.nonzero(~sch.in_swing_phase & boxed)[0]
     centroid4 = (feet[0] + feet[1] + feet[2] + feet[3]) / 4
     box((com - centroid4)[shift_rows], shift_rows, r4)
