@@ -4,6 +4,8 @@
     python benchmarks/replan_sweep.py gap_       # the cases whose name contains "gap_"
     python benchmarks/replan_sweep.py --cuts 0.1 0.3 0.7 0.85   # cut at these fractions of each plan
     python benchmarks/replan_sweep.py --cuts 0.4 --goal-shift 0.25 0 --goal-shift 0 0.15 --goal-shift -0.3 0
+    python benchmarks/replan_sweep.py --cuts 0.3 0.5 --measured 0.02 0 0 0 --measured 0 0.02 0.1 0 \
+        --measured 0 0 -0.1 0.05   # plan from a measured state off the plan instead
 
 Each terrain (from :mod:`planner.courses`, with its own task) is planned once, then replanned with
 :func:`planner.solve.replan` from that plan's state at t = 1 s and at half its duration, with the
@@ -11,7 +13,10 @@ goal moved 5 cm along x (``--cuts`` and ``--goal-shift`` for other cuts and move
 suite of ``gaitplan bench`` does the same on bundled terrains). A replan counts as done only
 when it is optimal or feasible and passes the verifier; the line gives its wall time
 (verification included), the path it took, the reference its orientation was planned about and
-its torque repairs.
+its torque repairs. With ``--measured DX DY DVX DVY`` each cut is planned instead from a state
+off the plan: the plan's state there with the CoM moved by (DX, DY) m and its velocity changed
+by (DVX, DVY) m/s, as a robot's estimator would measure it, through
+``plan(make_problem(..., start_state=...))`` to the same goal.
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ from typing import Any
 from planner import courses
 from planner.problem import make_problem
 from planner.solve import plan, replan
+from planner.state import state_at
 from planner.terrain import terrain_from_dict
 
 GOAL_SHIFT_M = 0.05
@@ -52,7 +58,12 @@ def main(argv: list[str]) -> int:
                         help="cut times as fractions of each plan's duration (default: t = 1 s and 0.5)")
     parser.add_argument("--goal-shift", type=float, nargs=2, action="append", metavar=("DX_M", "DY_M"),
                         help=f"move the goal by this much (m; repeatable; default: {GOAL_SHIFT_M} 0)")
+    parser.add_argument("--measured", type=float, nargs=4, action="append",
+                        metavar=("DX_M", "DY_M", "DVX_M_S", "DVY_M_S"),
+                        help="plan from the plan's state moved by this much instead of replanning (repeatable)")
     args = parser.parse_args(argv)
+    if args.measured and args.goal_shift:
+        parser.error("--measured plans to the plan's own goal: give it without --goal-shift")
     shifts = args.goal_shift or [(GOAL_SHIFT_M, 0.0)]
     pick = args.pick
     for name, tdict, robot, gait in cases():
@@ -67,6 +78,10 @@ def main(argv: list[str]) -> int:
         goal = tdict["task"]["goal"]
         cuts = ([1.0, round(0.5 * duration, 2)] if args.cuts is None
                 else [round(f * duration, 2) for f in args.cuts])
+        if args.measured:
+            for at, off in ((at, off) for at in cuts for off in args.measured):
+                _plan_measured(name, first, terrain, robot, gait, at, duration, off)
+            continue
         for at, (dx, dy) in ((at, shift) for at in cuts for shift in shifts):
             new_goal = (goal["xy"][0] + dx, goal["xy"][1] + dy, goal.get("yaw", 0.0))
             t0 = time.perf_counter()
@@ -80,6 +95,26 @@ def main(argv: list[str]) -> int:
                   f"repairs {again.stats.get('torque_repairs', 0)} (first plan {first.stats.get('torque_repairs', 0)})"
                   f"{'' if ok else ' ' + again.message[:160]}", flush=True)
     return 0
+
+
+def _plan_measured(name: str, first: Any, terrain: Any, robot: str, gait: str, at: float, duration: float,
+                   off: list[float]) -> None:
+    """Plan from ``first``'s state at ``at`` s with the CoM moved by off[:2] m and sped up by off[2:] m/s."""
+    import dataclasses
+
+    import numpy as np
+
+    state, t_cut = state_at(first, at)
+    measured = dataclasses.replace(state, com_m=tuple(np.add(state.com_m, (off[0], off[1], 0.0))),
+                                   com_velocity_m_s=tuple(np.add(state.com_velocity_m_s, (off[2], off[3], 0.0))))
+    goal = first.goal
+    t0 = time.perf_counter()
+    new = plan(make_problem(terrain, robot, gait=gait, start_state=measured,
+                            goal=(goal["xy"][0], goal["xy"][1], goal.get("yaw", 0.0))))
+    ok = new.status in ("optimal", "feasible") and new.verification is not None and new.verification.passed
+    print(f"{name:28s} at {t_cut:5.2f} of {duration:5.2f} s CoM {off[0]:+.2f} {off[1]:+.2f} m "
+          f"{off[2]:+.2f} {off[3]:+.2f} m/s {'planned' if ok else 'NO PLAN':9s} {time.perf_counter() - t0:5.2f} s "
+          f"footsteps {new.stats.get('footsteps')}{'' if ok else ' ' + new.message[:160]}", flush=True)
 
 
 if __name__ == "__main__":

@@ -184,14 +184,14 @@ def _room_for_wide_steps(problem: Problem, footsteps: int) -> WideSteps | None:
     wider than a foot's stride relative to the body at the default bounds
     (:func:`planner.diagnose.stride_m`): plan with the small bounds at once. "fallback": no such
     gap, but should the MILP prove there is no plan, try the small bounds once more. None when
-    the problem sets its own deviation bounds or the long stride (they are kept) or has a start
-    state (a replan keeps the bounds of the plan it continues).
+    the problem sets its own deviation bounds or the long stride (they are kept; a replan passes
+    the bounds of the plan it continues). A plan from a measured state gets the same choice: its
+    reference starts at the state's orientation, so the small bounds hold at its first knot.
     """
     from .problem import Options
 
     o, d = problem.options, Options()
-    if problem.start_state is not None or (o.max_yaw_deviation_rad, o.max_tilt_deviation_rad) != (
-            d.max_yaw_deviation_rad, d.max_tilt_deviation_rad):
+    if (o.max_yaw_deviation_rad, o.max_tilt_deviation_rad) != (d.max_yaw_deviation_rad, d.max_tilt_deviation_rad):
         return None
     if diagnose.start_stance(problem):  # (the plan says why at once)
         return None

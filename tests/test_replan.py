@@ -129,6 +129,30 @@ def test_a_plan_from_a_measured_state_off_the_previous_plan(trot):
     _assert_starts_at(new, measured)
 
 
+def test_a_plan_from_a_measured_state_before_a_wide_gap_gets_the_small_deviation_bounds():
+    # HyQ walking toward a 45 cm gap, its state at 0.3 of the plan with the CoM 2 cm on: the
+    # first plan crossed with the small deviation bounds and the long stride, which a plan from
+    # a state did not get (no plan with 24, 36 or 52 footsteps)
+    import dataclasses
+
+    from planner import courses
+    from planner.terrain import terrain_from_dict
+
+    tdict = courses.gap(0.45, "hyq", "walk")
+    terrain = terrain_from_dict(tdict)
+    first = plan(make_problem(terrain, "hyq", gait="walk"))
+    assert first.status in ("optimal", "feasible") and first.verification.passed, first.message
+    assert first.stats["deviation_bounds"]["long_stride"]
+    state, _ = state_at(first, round(0.3 * float(first.trajectory.time[-1]), 2))
+    measured = dataclasses.replace(state, com_m=tuple(np.add(state.com_m, (0.02, 0.0, 0.0))))
+    goal = tdict["task"]["goal"]
+    new = plan(make_problem(terrain, "hyq", gait="walk", start_state=measured,
+                            goal=(goal["xy"][0], goal["xy"][1], goal.get("yaw", 0.0))))
+    assert new.status in ("optimal", "feasible") and new.verification.passed, new.message
+    assert new.stats["deviation_bounds"]["long_stride"]
+    _assert_starts_at(new, measured)
+
+
 def test_a_goal_moved_farther_gets_more_footsteps(trot):
     # the goal 50 cm beyond the previous one: the 12 footsteps left cannot reach it (the MILP
     # proved it) and the replan gave up; it now tries more, as a plan does
