@@ -153,6 +153,35 @@ def test_a_plan_from_a_measured_state_before_a_wide_gap_gets_the_small_deviation
     _assert_starts_at(new, measured)
 
 
+def test_a_measured_state_faster_than_the_velocity_bound_is_planned_back_within_it():
+    # Go1 trotting up 7 cm stairs, measured 0.1 m/s faster than its plan: 0.36 m/s along x where
+    # the planner's bound is 0.33, so knot 0 broke the bound and there was no plan at any count
+    import dataclasses
+
+    from planner import courses
+    from planner.model.dynamics import motion_bounds
+    from planner.terrain import terrain_from_dict
+
+    tdict = courses.stairs(0.07, 0.25, 3, robot="go1", gait="trot")
+    terrain = terrain_from_dict(tdict)
+    first = plan(make_problem(terrain, "go1", gait="trot"))
+    assert first.status in ("optimal", "feasible") and first.verification.passed, first.message
+    state, _ = state_at(first, 2.0)
+    measured = dataclasses.replace(state, com_velocity_m_s=tuple(np.add(state.com_velocity_m_s, (0.1, 0.0, 0.0))))
+    vmax, amax = motion_bounds(load_robot("go1").com_height_m)
+    assert measured.com_velocity_m_s[0] > vmax[0]
+    goal = tdict["task"]["goal"]
+    new = plan(make_problem(terrain, "go1", gait="trot", start_state=measured,
+                            goal=(goal["xy"][0], goal["xy"][1], goal.get("yaw", 0.0))))
+    assert new.status in ("optimal", "feasible") and new.verification.passed, new.message
+    _assert_starts_at(new, measured)
+    vx = np.abs(np.asarray(new.trajectory.com_velocity)[:, 0])
+    t = np.asarray(new.trajectory.time)
+    # within the bound once the start's excess has come down at half the acceleration bound
+    late = t >= (measured.com_velocity_m_s[0] - vmax[0]) / (0.5 * amax[0]) + 1e-6
+    assert late.any() and vx[late].max() <= vmax[0] * 1.001  # (heading = x here: the stairs go along x)
+
+
 def test_a_goal_moved_farther_gets_more_footsteps(trot):
     # the goal 50 cm beyond the previous one: the 12 footsteps left cannot reach it (the MILP
     # proved it) and the replan gave up; it now tries more, as a plan does

@@ -88,15 +88,32 @@ def add_linear_dynamics(ctx: ModelContext) -> None:
     cons.append(m * acc == np.tile(m * GRAVITY, (k, 1)) + total)
     vmax, amax = motion_bounds(ctx.problem.robot.com_height_m)
     heading = ctx.heading_rotations()
-    cons += abs_le(in_frames(vel, heading), np.tile(vmax, (k, 1)))
-    cons += abs_le(in_frames(acc, heading), np.tile(amax, (k, 1)))
     assert ctx.initial_feet is not None
     com0, vel0 = initial_com(ctx)
+    cons += abs_le(in_frames(vel, heading), velocity_bounds(vmax, amax, heading[0].T @ vel0, sch.time))
+    cons += abs_le(in_frames(acc, heading), np.tile(amax, (k, 1)))
     ctx.extra["com0"] = com0
     cons += [com[0] == com0, vel[0] == vel0, vel[k - 1] == 0, acc[k - 1] == 0]
     goal = np.asarray(ctx.problem.goal.xy)
     tol = ctx.problem.options.goal_tolerance_m / math.sqrt(2)
     cons += abs_le(com[k - 1, :2] - goal, tol)
+
+
+START_SLOWDOWN = 0.5  # a start faster than the velocity bound comes down to it at this × the acceleration bound
+
+
+def velocity_bounds(vmax: np.ndarray, amax: np.ndarray, start_velocity: np.ndarray, time_s: np.ndarray) -> np.ndarray:
+    """(K,3) bounds on the CoM velocity's heading-frame components (m/s) at knots ``time_s`` (s).
+
+    The motion bounds ``vmax``, or for a start (a measured state, its heading-frame velocity
+    ``start_velocity``) faster than them along an axis, the start's speed coming down to the
+    bound at :data:`START_SLOWDOWN` × ``amax``: a robot pushed faster than the planner's bound
+    (Go1 trotting on 7 cm stairs at 0.36 m/s, where the bound is 0.33) is planned back within it
+    rather than refused.
+    """
+    t = np.asarray(time_s, float)[:, None]
+    decay = np.abs(np.asarray(start_velocity, float))[None, :] - START_SLOWDOWN * np.asarray(amax)[None, :] * t
+    return np.maximum(np.tile(vmax, (t.shape[0], 1)), decay + 1e-9)
 
 
 def initial_com(ctx: ModelContext) -> tuple[np.ndarray, np.ndarray]:
