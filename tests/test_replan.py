@@ -153,19 +153,32 @@ def test_a_plan_from_a_measured_state_before_a_wide_gap_gets_the_small_deviation
     _assert_starts_at(new, measured)
 
 
-def test_a_measured_state_faster_than_the_velocity_bound_is_planned_back_within_it():
+def _stairs_plan(riser_m: float, tread_m: float, robot: str, gait: str):
+    """(terrain dict, terrain, verified plan) up three risers of ``riser_m`` on ``tread_m`` treads."""
+    from planner import courses
+    from planner.terrain import terrain_from_dict
+
+    tdict = courses.stairs(riser_m, tread_m, 3, robot=robot, gait=gait)
+    terrain = terrain_from_dict(tdict)
+    first = plan(make_problem(terrain, robot, gait=gait))
+    assert first.status in ("optimal", "feasible") and first.verification.passed, first.message
+    return tdict, terrain, first
+
+
+@pytest.fixture(scope="module")
+def go1_stairs_trot():
+    """Go1 trotting up three 7 cm risers of 25 cm treads (:func:`_stairs_plan`)."""
+    return _stairs_plan(0.07, 0.25, "go1", "trot")
+
+
+def test_a_measured_state_faster_than_the_velocity_bound_is_planned_back_within_it(go1_stairs_trot):
     # Go1 trotting up 7 cm stairs, measured 0.1 m/s faster than its plan: 0.36 m/s along x where
     # the planner's bound is 0.33, so knot 0 broke the bound and there was no plan at any count
     import dataclasses
 
-    from planner import courses
     from planner.model.dynamics import motion_bounds
-    from planner.terrain import terrain_from_dict
 
-    tdict = courses.stairs(0.07, 0.25, 3, robot="go1", gait="trot")
-    terrain = terrain_from_dict(tdict)
-    first = plan(make_problem(terrain, "go1", gait="trot"))
-    assert first.status in ("optimal", "feasible") and first.verification.passed, first.message
+    tdict, terrain, first = go1_stairs_trot
     state, _ = state_at(first, 2.0)
     measured = dataclasses.replace(state, com_velocity_m_s=tuple(np.add(state.com_velocity_m_s, (0.1, 0.0, 0.0))))
     vmax, amax = motion_bounds(load_robot("go1").com_height_m)
@@ -396,19 +409,13 @@ def test_a_replan_on_a_ramp_continues_the_previous_plans_reference(go1_ramp_walk
     assert np.allclose(d_new, d_old, atol=1e-6)  # ... and the replan starts at that deviation
 
 
-def test_a_replan_near_the_tilt_bound_continues_the_reference_with_the_states_rate():
+def test_a_replan_near_the_tilt_bound_continues_the_reference_with_the_states_rate(go1_stairs_trot):
     # Go1 trotting up 7 cm stairs, cut at 1 s: the pitch deviation is 0.044 of its 0.05 rad bound,
     # rising at 0.16 rad/s by the previous plan's central difference (the state's rate) and at
     # 0.12 rad/s after the cut. Knot 0's I ω takes the forward difference to knot 1, which
     # cannot reach the state's rate within the bound: with the interior knots' tolerance at knot
     # 0 the continued reference was infeasible whatever the contacts.
-    from planner import courses
-    from planner.terrain import terrain_from_dict
-
-    tdict = courses.stairs(0.07, 0.25, 3, robot="go1", gait="trot")
-    terrain = terrain_from_dict(tdict)
-    first = plan(make_problem(terrain, "go1", gait="trot"))
-    assert first.status in ("optimal", "feasible") and first.verification.passed, first.message
+    tdict, terrain, first = go1_stairs_trot
     state, _ = state_at(first, 1.0)
     goal = tdict["task"]["goal"]
     new = replan(first, 1.0, goal=(goal["xy"][0] + 0.05, goal["xy"][1], goal.get("yaw", 0.0)), terrain=terrain)
@@ -438,15 +445,8 @@ def test_a_replan_at_a_slot_boundary_with_the_yaw_deviation_at_its_bound_keeps_t
 
 @pytest.fixture(scope="module")
 def hyq_stairs_trot():
-    """(terrain dict, terrain, plan): HyQ trotting up three 17 cm risers of 35 cm treads."""
-    from planner import courses
-    from planner.terrain import terrain_from_dict
-
-    tdict = courses.stairs(0.17, 0.35, 3, robot="hyq", gait="trot")
-    terrain = terrain_from_dict(tdict)
-    first = plan(make_problem(terrain, "hyq", gait="trot"))
-    assert first.status in ("optimal", "feasible") and first.verification.passed, first.message
-    return tdict, terrain, first
+    """HyQ trotting up three 17 cm risers of 35 cm treads (:func:`_stairs_plan`)."""
+    return _stairs_plan(0.17, 0.35, "hyq", "trot")
 
 
 def test_a_goal_moved_back_on_stairs_keeps_the_previous_contacts_about_the_continued_reference(hyq_stairs_trot):
@@ -489,14 +489,9 @@ def test_a_goal_moved_on_up_stairs_walking_plans_with_every_stance_foot_loaded()
     # reference gave a plan with a stance foot unloaded (friction margin 0.002 N) that the
     # verifier's LP found 0.007 N outside equilibrium; with the least margin every stance foot
     # carries, it verifies
-    from planner import courses
     from planner.model.friction import min_margin_n
-    from planner.terrain import terrain_from_dict
 
-    tdict = courses.stairs(0.17, 0.35, 3, robot="hyq", gait="walk")
-    terrain = terrain_from_dict(tdict)
-    first = plan(make_problem(terrain, "hyq", gait="walk"))
-    assert first.status in ("optimal", "feasible") and first.verification.passed, first.message
+    tdict, terrain, first = _stairs_plan(0.17, 0.35, "hyq", "walk")
     at = round(0.4 * float(first.trajectory.time[-1]), 2)
     goal = tdict["task"]["goal"]
     new_goal = (goal["xy"][0] + 0.25, goal["xy"][1], goal.get("yaw", 0.0))
