@@ -152,7 +152,7 @@ def _plan_counts(problem: Problem, footsteps: int, t_start: float) -> Plan:
     # finds no motion for its contacts (a stage-1 plan for inspection: ``stats.stage`` "milp")
     while ((result.stats.get("milp_status") == "infeasible" or result.stats.get("stage") == "milp")
            and more_after(tried)):
-        n = min(64, int(math.ceil(tried[-1] * FOOTSTEP_RETRY_FACTOR / multiple) * multiple))
+        n = _more_footsteps(tried[-1], multiple)
         tried.append(n)
         result = _plan_with(problem, n, t_start, more_counts=more_after(tried))
     if len(tried) > 1:
@@ -160,6 +160,12 @@ def _plan_counts(problem: Problem, footsteps: int, t_start: float) -> Plan:
     if result.status == "infeasible" and result.stats.get("milp_status") == "infeasible":
         result = replace(result, message=_infeasible_reason(problem, tried[-1], tried))
     return result
+
+
+def _more_footsteps(n: int, multiple: int) -> int:
+    """The footstep count tried after ``n``: :data:`FOOTSTEP_RETRY_FACTOR` × more, rounded up to
+    the gait's ``multiple``, at most 64."""
+    return min(64, int(math.ceil(n * FOOTSTEP_RETRY_FACTOR / multiple) * multiple))
 
 
 # Deviation bounds for terrain whose steps need the whole reach (a wide gap): the yaw and tilt
@@ -564,7 +570,7 @@ def replan(previous: Plan, at_time_s: float, goal: Any = None, terrain: Any = No
         more = not counts_given and len(counts) <= FOOTSTEP_RETRIES and counts[-1] < 64 and too_few
         if result.status in ("optimal", "feasible") or not more:
             break
-        counts.append(min(64, int(math.ceil(counts[-1] * FOOTSTEP_RETRY_FACTOR / multiple) * multiple)))
+        counts.append(_more_footsteps(counts[-1], multiple))
     if len(counts) > 1:
         info["footstep_counts_tried"] = counts
     if milp_failures:
