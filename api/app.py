@@ -326,7 +326,8 @@ def build_router() -> APIRouter:
              "request gets 200, also when there is no plan: the plan's `status` (`infeasible`, `timeout`) and "
              "`message` say why (also in the `X-Plan-Status` header). Long problems: use `POST /v1/jobs`. With "
              "`replan`, plans again from the state of a previous walk or trot plan (inline, or a done job's: "
-             "404 unknown job, 409 job not done or without a motion).",
+             "404 unknown job, 409 job not done or without a motion), or from the robot's measured "
+             "`replan.state` at that time on the previous plan's contacts.",
              responses={200: {"headers": {"X-Plan-Status": {"schema": {"type": "string"},
                                                             "description": "the plan's status"}}},
                         **problem_responses(400, 404, 409, 413, 415, 422, 500, 503, 504)})

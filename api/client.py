@@ -213,8 +213,10 @@ class Client:
     def replan(self, previous: str | Mapping[str, Any] | Any, at_time_s: float,
                terrain: str | Mapping[str, Any] | None = None, goal: Pose | None = None,
                robot: str | None = None, gait: str | None = None, options: Mapping[str, Any] | None = None,
-               **more_options: Any) -> dict[str, Any]:
-        """``POST /v1/plans`` with ``replan``: plan again from the state of ``previous`` at ``at_time_s``.
+               state: Mapping[str, Any] | Any = None, **more_options: Any) -> dict[str, Any]:
+        """``POST /v1/plans`` with ``replan``: plan again from the state of ``previous`` at ``at_time_s``
+        (or from ``state``, the robot's measured state there: a :class:`planner.state.StartState`
+        or its dict form).
 
         ``previous`` is a :class:`planner.plan.Plan`, a plan dict (the plan contract, e.g. what
         :meth:`plan` returned) or the id of a done job. ``terrain`` is the terrain to plan on
@@ -225,6 +227,8 @@ class Client:
         body = request_body(terrain if terrain is not None else _previous_terrain(previous), robot, gait,
                             None, goal, {**(options or {}), **more_options} or None)
         body["replan"] = {"at_time_s": float(at_time_s), **_previous_ref(previous)}
+        if state is not None:
+            body["replan"]["state"] = state.to_dict() if hasattr(state, "to_dict") else dict(state)
         result: dict[str, Any] = self._request("POST", "/v1/plans", json=body).json()
         return result
 

@@ -117,6 +117,11 @@ class ReplanIn(BaseModel):
                                      description="id of a done job whose plan to replan from")
     at_time_s: float = Field(ge=0, description="time in the previous plan to plan from (s); its nearest "
                              "knot is the new plan's time 0")
+    state: dict[str, Any] | None = Field(default=None, description="the robot's measured state at at_time_s, in "
+                                         "the form of a plan's start.state (feet_m, in_stance, com_m, "
+                                         "com_velocity_m_s, rpy_rad, angular_momentum_nms, swing_targets_m, "
+                                         "...), planned from instead of the previous plan's own state; its feet "
+                                         "in stance and gait_phase must be the previous plan's there")
 
     @model_validator(mode="after")
     def _one_previous(self) -> ReplanIn:

@@ -48,7 +48,7 @@ def to_payload(req: PlanRequest, settings: Settings) -> dict[str, Any]:
     }
     if req.replan is not None:  # a previous_job's plan is filled in by the service (it reads the job store)
         payload["replan"] = {"at_time_s": float(req.replan.at_time_s), "previous": req.replan.previous,
-                             "previous_job": req.replan.previous_job}
+                             "previous_job": req.replan.previous_job, "state": req.replan.state}
     return payload
 
 
@@ -107,7 +107,7 @@ def replan_arguments(payload: dict[str, Any]) -> dict[str, Any]:
     puts them in the request's terms.
     """
     from planner.plan import plan_from_dict
-    from planner.state import state_at
+    from planner.state import measured_at, state_at
 
     r = payload["replan"]
     try:
@@ -132,10 +132,13 @@ def replan_arguments(payload: dict[str, Any]) -> dict[str, Any]:
                                 f"robots: {', '.join(bundled_robots())}")
     terrain = terrain_of(payload)
     state_at(previous, float(r["at_time_s"]))  # walk or trot, with a motion, at_time_s inside it
+    if r.get("state") is not None:
+        measured_at(previous, float(r["at_time_s"]), r["state"])  # checked now: a 422, not a failed job
     goal = payload.get("goal")
     options = dict(payload.get("options", {}))
     return {"previous": previous, "at_time_s": float(r["at_time_s"]), "terrain": terrain,
-            "goal": None if goal is None else (*goal["xy"], goal.get("yaw", 0.0)), **options}
+            "goal": None if goal is None else (*goal["xy"], goal.get("yaw", 0.0)),
+            "start_state": r.get("state"), **options}
 
 
 def describe_input_error(exc: InvalidInputError, payload: dict[str, Any] | None = None) -> dict[str, Any]:
@@ -157,6 +160,8 @@ def describe_input_error(exc: InvalidInputError, payload: dict[str, Any] | None 
     elif exc.source == "<arguments>":
         if replan and field == "at_time_s":
             field = "replan.at_time_s"
+        elif replan and field.startswith("start_state"):
+            field = "replan.state" + field[len("start_state"):]
     elif exc.source == REQUEST_SOURCE:
         if isinstance(exc, TerrainError) and field != "terrain":
             field = f"terrain.{field}" if field else "terrain"

@@ -6,6 +6,8 @@
     python benchmarks/replan_sweep.py --cuts 0.4 --goal-shift 0.25 0 --goal-shift 0 0.15 --goal-shift -0.3 0
     python benchmarks/replan_sweep.py --cuts 0.3 0.5 --measured 0.02 0 0 0 --measured 0 0.02 0.1 0 \
         --measured 0 0 -0.1 0.05   # plan from a measured state off the plan instead
+    python benchmarks/replan_sweep.py --cuts 0.3 0.5 --measured ... --measured-via replan   # the same states,
+                                   # replanned on the plan's contacts (replan(..., start_state=...))
 
 Each terrain (from :mod:`planner.courses`, with its own task) is planned once, then replanned with
 :func:`planner.solve.replan` from that plan's state at t = 1 s and at half its duration, with the
@@ -16,7 +18,8 @@ when it is optimal or feasible and passes the verifier; the line gives its wall 
 its torque repairs. With ``--measured DX DY DVX DVY`` each cut is planned instead from a state
 off the plan: the plan's state there with the CoM moved by (DX, DY) m and its velocity changed
 by (DVX, DVY) m/s, as a robot's estimator would measure it, through
-``plan(make_problem(..., start_state=...))`` to the same goal.
+``plan(make_problem(..., start_state=...))`` to the same goal, or with ``--measured-via replan``
+through ``replan(first, at, start_state=...)``, which tries the plan's own contacts first.
 """
 
 from __future__ import annotations
@@ -61,6 +64,9 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--measured", type=float, nargs=4, action="append",
                         metavar=("DX_M", "DY_M", "DVX_M_S", "DVY_M_S"),
                         help="plan from the plan's state moved by this much instead of replanning (repeatable)")
+    parser.add_argument("--measured-via", choices=("plan", "replan"), default="plan",
+                        help="plan a --measured state from scratch (plan(make_problem(start_state=...)), the "
+                        "default) or replan it on the plan's contacts (replan(..., start_state=...))")
     args = parser.parse_args(argv)
     if args.measured and args.goal_shift:
         parser.error("--measured plans to the plan's own goal: give it without --goal-shift")
@@ -80,7 +86,7 @@ def main(argv: list[str]) -> int:
                 else [round(f * duration, 2) for f in args.cuts])
         if args.measured:
             for at, off in ((at, off) for at in cuts for off in args.measured):
-                _plan_measured(name, first, terrain, robot, gait, at, duration, off)
+                _plan_measured(name, first, terrain, robot, gait, at, duration, off, args.measured_via)
             continue
         for at, (dx, dy) in ((at, shift) for at in cuts for shift in shifts):
             new_goal = (goal["xy"][0] + dx, goal["xy"][1] + dy, goal.get("yaw", 0.0))
@@ -98,8 +104,9 @@ def main(argv: list[str]) -> int:
 
 
 def _plan_measured(name: str, first: Any, terrain: Any, robot: str, gait: str, at: float, duration: float,
-                   off: list[float]) -> None:
-    """Plan from ``first``'s state at ``at`` s with the CoM moved by off[:2] m and sped up by off[2:] m/s."""
+                   off: list[float], via: str = "plan") -> None:
+    """Plan from ``first``'s state at ``at`` s with the CoM moved by off[:2] m and sped up by off[2:] m/s
+    (``via`` "plan": from scratch; "replan": on ``first``'s contacts first)."""
     import dataclasses
 
     import numpy as np
@@ -109,12 +116,16 @@ def _plan_measured(name: str, first: Any, terrain: Any, robot: str, gait: str, a
                                    com_velocity_m_s=tuple(np.add(state.com_velocity_m_s, (off[2], off[3], 0.0))))
     goal = first.goal
     t0 = time.perf_counter()
-    new = plan(make_problem(terrain, robot, gait=gait, start_state=measured,
-                            goal=(goal["xy"][0], goal["xy"][1], goal.get("yaw", 0.0))))
+    if via == "replan":
+        new = replan(first, at, terrain=terrain, start_state=measured)
+    else:
+        new = plan(make_problem(terrain, robot, gait=gait, start_state=measured,
+                                goal=(goal["xy"][0], goal["xy"][1], goal.get("yaw", 0.0))))
     ok = new.status in ("optimal", "feasible") and new.verification is not None and new.verification.passed
+    path = f" path {new.stats.get('replan_path')}" if via == "replan" else ""
     print(f"{name:28s} at {t_cut:5.2f} of {duration:5.2f} s CoM {off[0]:+.2f} {off[1]:+.2f} m "
           f"{off[2]:+.2f} {off[3]:+.2f} m/s {'planned' if ok else 'NO PLAN':9s} {time.perf_counter() - t0:5.2f} s "
-          f"footsteps {new.stats.get('footsteps')}{'' if ok else ' ' + new.message[:160]}", flush=True)
+          f"footsteps {new.stats.get('footsteps')}{path}{'' if ok else ' ' + new.message[:160]}", flush=True)
 
 
 if __name__ == "__main__":

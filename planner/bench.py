@@ -11,7 +11,7 @@ Suites (seeds fixed, so runs on different machines are comparable):
   walk and trot, Exp. 3 stones, Exp. 1 step up) planned once, then re-planned with
   :func:`planner.solve.replan` from the plan's state at t = 1 s with the goal moved 5 cm,
   ``--repeats`` times; per row the replan time (median, min–max), the path each replan
-  took (``fixed_integers`` or ``milp``) and the targets (≤ 0.1 s median, ≤ 0.2 s worst).
+  took (``fixed_integers``, ``milp`` or ``plan_from_state``) and the targets (≤ 0.1 s median, ≤ 0.2 s worst).
 * ``robots``: the ``paper`` suite for Go1.
 
 Every plan is timed from ``plan.stats``: the time that counts for the targets is

@@ -236,6 +236,9 @@ def cmd_plan(args: argparse.Namespace) -> int:
     if (args.replan is None) != (args.at is None):
         given, missing = ("--replan", "--at SECONDS") if args.at is None else ("--at", "--replan PREVIOUS.json")
         raise _UsageError(f"argument {given}: needs {missing} too (see '{PROG} plan --help')")
+    if args.state is not None and args.replan is None:
+        raise _UsageError(f"argument --state: needs --replan PREVIOUS.json and --at SECONDS too (see '{PROG} plan "
+                          "--help')")
     terrain = load_terrain(args.terrain)
     if args.replan is not None:
         return _cmd_replan(args, terrain, options)
@@ -301,11 +304,12 @@ def _cmd_replan(args: argparse.Namespace, terrain: Any, options: dict[str, Any])
     if args.robot is not None:
         options["robot"] = args.robot
     goal = _pose(args.goal, "--goal")
+    measured = None if args.state is None else _load_state_file(args.state)
     robot_name = args.robot or previous.robot_name
     out = _output_path(args, Path("out") / f"{terrain.name}_{Path(robot_name).stem}_{previous.gait}_replan.json")
 
     def run(_: Any) -> Any:
-        return replan(previous, args.at, goal=goal, terrain=terrain, **options)
+        return replan(previous, args.at, goal=goal, terrain=terrain, start_state=measured, **options)
 
     try:
         with _solver_stdout_silenced():
@@ -315,11 +319,34 @@ def _cmd_replan(args: argparse.Namespace, terrain: Any, options: dict[str, Any])
     except InvalidInputError as exc:  # the library names its arguments; the user knows the flags and the file
         if exc.source == "<previous plan>":
             raise PlanFileError(args.replan, exc.field, exc.reason) from None
+        if exc.source == "<arguments>" and exc.field.startswith("start_state") and args.state is not None:
+            raise InvalidInputError(args.state, exc.field.removeprefix("start_state").lstrip("."),
+                                    exc.reason) from None
         if exc.source in ("<arguments>", "<options>") and exc.field in _REPLAN_FLAGS:
             raise InvalidInputError(args.replan if exc.field == "at_time_s" else exc.source,
                                     _REPLAN_FLAGS[exc.field], exc.reason) from None
         raise
     return _finish_plan(args, result, terrain, out, previous=args.replan)
+
+
+def _load_state_file(path: str) -> dict[str, Any]:
+    """The measured state of ``--state``: a JSON object in the form of a plan's ``start.state``."""
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InvalidInputError(path, "", "no such file") from None
+    except UnicodeDecodeError:
+        raise InvalidInputError(path, "", "not a text file (not UTF-8), so not a state") from None
+    except OSError as exc:
+        raise InvalidInputError(path, "", f"cannot be read: {exc.strerror}") from None
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InvalidInputError(path, "", f"not JSON: {exc.msg} at line {exc.lineno}, column {exc.colno}") from None
+    if not isinstance(value, dict):
+        raise InvalidInputError(path, "", "expected a JSON object with feet_m, in_stance and com_m (the form "
+                                "of a plan's start.state)")
+    return value
 
 
 def _load_plan_file(path: str) -> Any:
@@ -374,8 +401,9 @@ def _plan_summary(result: Any, out: Path, previous: str | None = None) -> str:
         cut = stats.get("replan_from_s")
         at = f" at t = {cut:.2f} s" if isinstance(cut, int | float) and math.isfinite(cut) else ""
         why = str(stats.get("replan_reason") or "").rstrip(".")
-        parts.append(f"Replan: from {previous or 'the previous plan'}{at}, path {stats.get('replan_path', '?')}"
-                     + (f" ({why})" if why else "") + ".")
+        measured = "a measured state on " if stats.get("replan_state") == "measured" else ""
+        parts.append(f"Replan: from {measured}{previous or 'the previous plan'}{at}, "
+                     f"path {stats.get('replan_path', '?')}" + (f" ({why})" if why else "") + ".")
     parts.append(f"plan written to {out}")
     return " ".join(parts)
 
@@ -805,6 +833,10 @@ def build_parser() -> argparse.ArgumentParser:
                    "terrain it was planned on; --goal moves the goal)")
     p.add_argument("--at", type=float, metavar="SECONDS",
                    help="with --replan: the time in the previous plan to start from (its nearest knot)")
+    p.add_argument("--state", metavar="STATE.json",
+                   help="with --replan: the robot's measured state at --at (JSON, the form of a plan's "
+                   "start.state), planned from instead of the previous plan's own; its feet in stance and "
+                   "gait_phase must be the plan's there")
     p.set_defaults(func=cmd_plan)
 
     p = sub.add_parser(

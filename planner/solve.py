@@ -475,8 +475,10 @@ REPLAN_SAME_GOAL_M = 0.1  # a replan whose goal moved less than this keeps the p
 REPLAN_SAME_GOAL_YAW_RAD = 0.05  # ... and whose goal yaw moved less than this
 
 
-def replan(previous: Plan, at_time_s: float, goal: Any = None, terrain: Any = None, **options: Any) -> Plan:
-    """Plan again from the state of ``previous`` at ``at_time_s`` (its nearest knot).
+def replan(previous: Plan, at_time_s: float, goal: Any = None, terrain: Any = None, start_state: Any = None,
+           **options: Any) -> Plan:
+    """Plan again from the state of ``previous`` at ``at_time_s`` (its nearest knot), or from the
+    robot's measured state there.
 
     Args:
         previous: a plan with motion (walk or trot).
@@ -484,6 +486,11 @@ def replan(previous: Plan, at_time_s: float, goal: Any = None, terrain: Any = No
             plan's time 0 is that knot (``stats.replan_from_s``).
         goal: new goal as (x, y) or (x, y, yaw) (default: the previous goal).
         terrain: a Terrain, file or bundled name (default: the terrain named in the plan).
+        start_state: the robot's measured state at ``at_time_s`` (a
+            :class:`planner.state.StartState` or its dict form; default: the plan's own state
+            there). Its feet, CoM, velocity, orientation, angular momentum and swing targets are
+            planned from; its feet in stance and ``gait_phase`` must be the plan's at that knot,
+            whose gait clock it keeps (:func:`planner.state.measured_at`).
         **options: :class:`planner.problem.Options` fields (``footsteps`` defaults to the
             footsteps ``previous`` had left, and the MILP path then tries more while it proves
             there are too few or its contacts give no stage-2 motion; ``dt``, ``payload_kg``
@@ -493,9 +500,12 @@ def replan(previous: Plan, at_time_s: float, goal: Any = None, terrain: Any = No
 
     The previous plan's remaining contact sequence and surfaces, shifted to the new start,
     are tried first with the integers fixed (only the conic stage runs); the MILP runs when
-    that candidate is not a verified plan (or the footstep count or terrain differs).
-    ``stats.replan_path`` says which: ``fixed_integers`` or ``milp`` (with
-    ``stats.replan_reason``). With the same goal (within ``REPLAN_SAME_GOAL_M`` and
+    that candidate is not a verified plan (or the footstep count or terrain differs), and when
+    that finds none either (not for want of time), the state is planned as :func:`plan` plans
+    one, with the terrain's reference and a footstep count of its own (unless ``footsteps`` is
+    given). ``stats.replan_path`` says which: ``fixed_integers``, ``milp`` or
+    ``plan_from_state`` (the last two with ``stats.replan_reason``; the last with
+    ``stats.replan_reference`` ``terrain``). With the same goal (within ``REPLAN_SAME_GOAL_M`` and
     ``REPLAN_SAME_GOAL_YAW_RAD``) the body's orientation is planned about the previous plan's
     reference from the cut on, starting at the state's deviation from it (``continued``; also
     tried first for a goal moved farther with its yaw unchanged), and when that gives no plan,
@@ -505,11 +515,12 @@ def replan(previous: Plan, at_time_s: float, goal: Any = None, terrain: Any = No
     """
     from .errors import InvalidInputError
     from .problem import make_problem
-    from .state import state_at
+    from .state import measured_at, state_at
     from .terrain import load_terrain
 
     t_start = time.perf_counter()
-    state, t_cut = state_at(previous, at_time_s)
+    state, t_cut = state_at(previous, at_time_s) if start_state is None else measured_at(previous, at_time_s,
+                                                                                          start_state)
     if terrain is None:
         try:
             terrain = load_terrain(previous.terrain)
@@ -541,7 +552,8 @@ def replan(previous: Plan, at_time_s: float, goal: Any = None, terrain: Any = No
                     < REPLAN_SAME_GOAL_YAW_RAD)
     same_goal = same_heading and float(np.linalg.norm(np.asarray(base.goal.xy) - old_goal)) < REPLAN_SAME_GOAL_M
     candidates = _replan_references(base, previous, k_cut, t_cut, remaining, same_goal, same_heading)
-    info: dict[str, Any] = {"replan_from_s": t_cut, "replan_previous_footsteps_left": len(remaining)}
+    info: dict[str, Any] = {"replan_from_s": t_cut, "replan_previous_footsteps_left": len(remaining),
+                            "replan_state": "previous_plan" if start_state is None else "measured"}
     if (isinstance(bounds, dict) and base.options.max_yaw_deviation_rad == bounds["yaw_rad"]
             and base.options.max_tilt_deviation_rad == bounds["tilt_rad"]
             and base.options.long_stride == bool(bounds.get("long_stride", False))):
@@ -562,7 +574,7 @@ def replan(previous: Plan, at_time_s: float, goal: Any = None, terrain: Any = No
     # up 17 cm stairs, the goal 25 cm on, plans with the 24 left and not with 28), then, unless
     # the count was asked for, more while the MILP proves there is no plan or stage 2 fails
     counts = [int(base.options.footsteps or default_steps)]
-    milp_failures: list[str] = []
+    milp_failures: list[tuple[str, str]] = []  # (which attempt, why it gave no plan)
     while True:
         # new contacts about the same references in the same order: the continued one first
         # (for a goal moved farther too), then the moved one
@@ -574,27 +586,47 @@ def replan(previous: Plan, at_time_s: float, goal: Any = None, terrain: Any = No
     if len(counts) > 1:
         info["footstep_counts_tried"] = counts
     if milp_failures:
-        info["replan_milp_failed"] = milp_failures  # each MILP attempt that gave no plan, and why
-        why = {f.split("): ", 1)[-1] for f in milp_failures}
-        if result.status not in ("optimal", "feasible") and len(why) > 1:  # (one reason: the plan's message)
-            result = replace(result, message="no MILP plan " + "; ".join(milp_failures))
-    return replace(result, stats=_timed({**result.stats, **info, "replan_path": "milp", "replan_reason": reason},
-                                        t_start))
+        failed = [f"{attempt}: {why}" for attempt, why in milp_failures]
+        info["replan_milp_failed"] = failed  # each MILP attempt that gave no plan, and why
+        if result.status not in ("optimal", "feasible") and len({why for _, why in milp_failures}) > 1:
+            result = replace(result, message="no MILP plan " + "; ".join(failed))  # (one reason: the plan's message)
+    if result.status in ("optimal", "feasible") or result.status == "timeout":
+        return replace(result, stats=_timed({**result.stats, **info, "replan_path": "milp", "replan_reason": reason},
+                                            t_start))
+    # last, the state planned as a plan from rest is: the terrain's reference from the state to the
+    # goal and a footstep count of its own (Go1 walking up a 12° ramp, measured 2 cm aside and
+    # 0.1 m/s faster at half its plan: no MILP plan about the previous references with 30, 40 or
+    # 56 footsteps, a plan with the 32 a plan from that state estimates)
+    fresh = plan(replace(base, reference=None,
+                         options=replace(base.options, footsteps=base.options.footsteps if counts_given else None)))
+    if fresh.status in ("optimal", "feasible"):
+        milp_counts = info.pop("footstep_counts_tried", counts)  # (the plan's own counts are its stats')
+        return replace(fresh, stats=_timed({**fresh.stats, **info, "replan_path": "plan_from_state",
+                                            "replan_reference": "terrain", "replan_milp_footsteps_tried": milp_counts,
+                                            "replan_reason": f"{reason}; and the MILP about the previous references "
+                                                             f"found none ({result.message})"}, t_start))
+    return replace(result, message=f"{result.message}; planned from the state alone: {fresh.message}",
+                   stats=_timed({**result.stats, **info, "replan_path": "milp", "replan_reason": reason,
+                                 "replan_from_state_failed": fresh.message}, t_start))
+
+
+FIRST_ROUND = range(0, 1)  # the stage-1 rounds of _plan_with: the first one
+RETRY_ROUNDS = range(1, 8)  # every round after the first (more MILP knots per swing, the lift-off points)
 
 
 def _replan_milp(candidates: list[tuple[str, Problem]], footsteps: int, t_start: float,
-                 seed: dict[int, list[str]], failures: list[str]) -> tuple[Plan, bool]:
+                 seed: dict[int, list[str]], failures: list[tuple[str, str]]) -> tuple[Plan, bool]:
     """The replan's MILP path at ``footsteps``: about each reference of ``candidates`` in order
-    (``stats.replan_reference`` names the one planned about), appending to ``failures`` why each
-    attempt gave no plan. Returns the plan (the last attempt's when none planned) and whether
-    more footsteps may help: an attempt whose MILP proved there is no plan at this count, or
-    whose contacts gave no stage-2 motion.
+    (``stats.replan_reference`` names the one planned about), appending to ``failures`` (the
+    attempt, why it gave no plan) for each attempt that gave none. Returns the plan (the last
+    attempt's when none planned) and whether more footsteps may help: an attempt whose MILP
+    proved there is no plan at this count, or whose contacts gave no stage-2 motion.
 
     With two references, the first stage-1 round about each runs before the retries about either
     (more MILP knots per swing, the lift-off points: several MILPs each); a reference whose MILP
     itself has no plan gets no retries.
     """
-    passes = [None] if len(candidates) == 1 else [range(0, 1), range(1, 8)]
+    passes = [None] if len(candidates) == 1 else [FIRST_ROUND, RETRY_ROUNDS]
     stage2_failed = {name for name, _ in candidates}
     result: Plan | None = None
     too_few = False
@@ -607,8 +639,8 @@ def _replan_milp(candidates: list[tuple[str, Problem]], footsteps: int, t_start:
             if result.status in ("optimal", "feasible"):
                 return result, False
             too_few = too_few or result.stats.get("milp_status") == "infeasible" or result.stats.get("stage") == "milp"
-            label = "" if rounds is None else f", {'first stage-1 round' if rounds.start == 0 else 'its retries'}"
-            failures.append(f"about the {ref_name} reference ({footsteps} footsteps{label}): {result.message}")
+            label = "" if rounds is None else f", {'first stage-1 round' if rounds == FIRST_ROUND else 'its retries'}"
+            failures.append((f"about the {ref_name} reference ({footsteps} footsteps{label})", result.message))
             if result.stats.get("stage") != "milp":  # not a stage-2 failure: no retries
                 stage2_failed.discard(ref_name)
     assert result is not None

@@ -265,3 +265,38 @@ def state_at(plan: Plan, at_time_s: float) -> tuple[StartState, float]:
         swing_targets_m=None if all(stance) else tuple(tuple(map(float, p)) for p in targets),  # type: ignore[arg-type, misc]
         swing_remaining_s=swing_left, shift_remaining_s=shift_left, gait_phase=phase)
     return state, tk
+
+
+def measured_at(plan: Plan, at_time_s: float, measured: Any) -> tuple[StartState, float]:
+    """(the measured state ``measured`` on the gait clock of ``plan`` at its knot nearest
+    ``at_time_s``, that knot's time s): a replan from where the robot is, with the contacts of
+    ``plan`` continued.
+
+    From ``measured`` (a :class:`StartState` or its dict form): the feet, CoM position and
+    velocity, orientation, angular momentum, angular velocity and, for feet in swing, where they
+    land. From ``plan``'s state at the knot: the gait clock (``shift_remaining_s``,
+    ``swing_remaining_s``). Which feet are in stance and ``gait_phase`` must be the plan's
+    there, or its contact sequence cannot be continued (errors name ``start_state.<field>``).
+    """
+    planned, t_cut = state_at(plan, at_time_s)
+    m = start_state_from(measured, plan.gait)
+    if m.in_stance != planned.in_stance:
+        def names(flags: tuple[bool, ...]) -> str:
+            return "+".join(LEGS[i] for i in range(4) if flags[i]) or "none"
+
+        raise InvalidInputError("<arguments>", "start_state.in_stance",
+                                f"the previous plan has {names(planned.in_stance)} in stance at {t_cut:.3f} s, the "
+                                f"state {names(m.in_stance)}: a replan continues the plan's contacts (plan from "
+                                "a state with other contacts with plan(make_problem(..., start_state=...)))")
+    if m.gait_phase != planned.gait_phase:
+        raise InvalidInputError("<arguments>", "start_state.gait_phase",
+                                f"the previous plan's gait phase at {t_cut:.3f} s is {planned.gait_phase}, the "
+                                f"state's {m.gait_phase}: a replan continues the plan's step order")
+    state = StartState(feet_m=m.feet_m, in_stance=planned.in_stance, com_m=m.com_m,
+                       com_velocity_m_s=m.com_velocity_m_s, rpy_rad=m.rpy_rad,
+                       angular_momentum_nms=m.angular_momentum_nms,
+                       angular_velocity_rad_s=m.angular_velocity_rad_s,
+                       swing_targets_m=m.swing_targets_m if m.swinging else None,
+                       swing_remaining_s=planned.swing_remaining_s, shift_remaining_s=planned.shift_remaining_s,
+                       gait_phase=planned.gait_phase)
+    return state, t_cut

@@ -129,6 +129,42 @@ def test_a_plan_from_a_measured_state_off_the_previous_plan(trot):
     _assert_starts_at(new, measured)
 
 
+def test_a_replan_from_a_measured_state_keeps_the_previous_contacts(trot):
+    # the robot 2 cm ahead of the plan and 0.05 m/s faster at t = 1 s: only the conic stage runs,
+    # on the previous plan's contacts, and the plan starts at the measured state, not the plan's
+    planned, t_cut = state_at(trot, 1.0)
+    measured = dataclasses.replace(planned, com_m=tuple(np.add(planned.com_m, (0.02, 0.0, 0.0))),
+                                   com_velocity_m_s=tuple(np.add(planned.com_velocity_m_s, (0.05, 0.0, 0.0))),
+                                   shift_remaining_s=None)  # the gait clock is the plan's, whatever the robot says
+    new = replan(trot, 1.0, start_state=measured.to_dict())
+    assert new.status in ("optimal", "feasible") and new.verification.passed, new.message
+    assert new.stats["replan_path"] == "fixed_integers" and new.stats["replan_state"] == "measured"
+    _assert_starts_at(new, measured)
+    assert np.linalg.norm(np.asarray(new.trajectory.com[0]) - planned.com_m) == pytest.approx(0.02, abs=1e-6)
+    assert new.start["state"]["shift_remaining_s"] == pytest.approx(planned.shift_remaining_s)
+    left = sorted((s for s in trot.footsteps if s.touchdown > t_cut + 1e-9), key=lambda s: (s.touchdown, s.leg))
+    landed = sorted((s for s in new.footsteps if s.touchdown > 1e-9), key=lambda s: (s.touchdown, s.leg))
+    assert [(s.leg, s.surface) for s in landed] == [(s.leg, s.surface) for s in left]
+    assert replan(trot, 1.0).stats["replan_state"] == "previous_plan"
+
+
+def test_a_measured_state_a_replan_cannot_continue_is_refused_with_the_field_named(trot):
+    planned, t_cut = state_at(trot, 1.0)
+    assert all(planned.in_stance)
+    lifted = dataclasses.replace(planned, in_stance=(False, True, True, False), swing_targets_m=planned.feet_m,
+                                 swing_remaining_s=0.2)
+    with pytest.raises(InvalidInputError) as exc:
+        replan(trot, 1.0, start_state=lifted)
+    assert exc.value.field == "start_state.in_stance"
+    assert "LF+RF+LH+RH in stance" in exc.value.reason and "RF+LH" in exc.value.reason
+    with pytest.raises(InvalidInputError) as exc:
+        replan(trot, 1.0, start_state=dataclasses.replace(planned, gait_phase=1 - planned.gait_phase))
+    assert exc.value.field == "start_state.gait_phase"
+    with pytest.raises(InvalidInputError) as exc:
+        replan(trot, 1.0, start_state={**planned.to_dict(), "com_m": [0.0, 0.0]})
+    assert exc.value.field == "start_state.com_m"
+
+
 def test_a_plan_from_a_measured_state_before_a_wide_gap_gets_the_small_deviation_bounds():
     # HyQ walking toward a 45 cm gap, its state at 0.3 of the plan with the CoM 2 cm on: the
     # first plan crossed with the small deviation bounds and the long stride, which a plan from
@@ -441,6 +477,24 @@ def test_a_replan_at_a_slot_boundary_with_the_yaw_deviation_at_its_bound_keeps_t
     assert new.status in ("optimal", "feasible") and new.verification.passed, new.message
     assert new.stats["replan_path"] == "fixed_integers", new.stats.get("replan_reason")
     _assert_starts_at(new, state)
+
+
+def test_a_measured_state_with_no_plan_about_the_previous_references_is_planned_from_the_state(go1_ramp_walk):
+    # Go1 walking up a 12° ramp, measured 2 cm aside and 0.1 m/s faster at half its plan: neither
+    # the previous contacts nor a MILP about the previous references (30, 40 and 56 footsteps)
+    # have a plan; the state planned as a plan from rest is (its own reference and count) has one
+    terrain, walk = go1_ramp_walk
+    at = 0.5 * float(walk.trajectory.time[-1])
+    planned, t_cut = state_at(walk, at)
+    measured = dataclasses.replace(planned, com_m=tuple(np.add(planned.com_m, (0.0, 0.02, 0.0))),
+                                   com_velocity_m_s=tuple(np.add(planned.com_velocity_m_s, (0.1, 0.0, 0.0))))
+    new = replan(walk, at, terrain=terrain, start_state=measured)
+    assert new.status in ("optimal", "feasible") and new.verification.passed, new.message
+    assert new.stats["replan_path"] == "plan_from_state", new.stats.get("replan_path")
+    assert "the MILP about the previous references found none" in new.stats["replan_reason"]
+    assert new.stats["replan_milp_failed"] and new.stats["replan_reference"] == "terrain"
+    assert new.stats["replan_milp_footsteps_tried"][0] == len([s for s in walk.footsteps if s.touchdown > t_cut + 1e-9])
+    _assert_starts_at(new, measured)
 
 
 @pytest.fixture(scope="module")

@@ -64,12 +64,43 @@ def test_cli_replan_end_to_end(previous: Path, tmp_path: Path) -> None:
     assert new.goal["xy"] == pytest.approx([gx + 0.05, gy])
 
 
+def test_cli_replan_from_a_measured_state(previous: Path, tmp_path: Path) -> None:
+    prev = load_plan(previous)
+    planned, _ = state_at(prev, 1.0)
+    measured = {**planned.to_dict(), "com_m": list(np.add(planned.com_m, (0.01, -0.01, 0.0)))}
+    state_file = tmp_path / "state.json"
+    state_file.write_text(json.dumps(measured))
+    out = tmp_path / "again.json"
+    code, stdout, stderr = _run("plan", "flat", "--replan", str(previous), "--at", "1.0",
+                                "--state", str(state_file), "-o", str(out))
+    assert code == 0, stdout + stderr
+    assert f"Replan: from a measured state on {previous} at t = 1.00 s" in stdout, stdout
+    new = load_plan(out)
+    assert new.verification is not None and new.verification.passed
+    assert new.stats["replan_state"] == "measured"
+    assert new.trajectory is not None
+    np.testing.assert_allclose(np.asarray(new.trajectory.com)[0], measured["com_m"], atol=1e-6)
+    # a bad state names the state file and its field; a state file that is no JSON says so
+    state_file.write_text(json.dumps({**measured, "in_stance": [True, False, False, True]}))
+    code, stdout, stderr = _run("plan", "flat", "--replan", str(previous), "--at", "1.0",
+                                "--state", str(state_file), "-o", str(tmp_path / "x.json"))
+    assert code == 2 and f"{state_file}: swing_targets_m" in stderr, stdout + stderr
+    state_file.write_text(json.dumps({**measured, "gait_phase": 1 - planned.gait_phase}))
+    code, _, stderr = _run("plan", "flat", "--replan", str(previous), "--at", "1.0", "--state", str(state_file))
+    assert code == 2 and f"{state_file}: gait_phase: the previous plan's gait phase" in stderr, stderr
+    state_file.write_text("{not json")
+    code, _, stderr = _run("plan", "flat", "--replan", str(previous), "--at", "1.0", "--state", str(state_file))
+    assert code == 2 and f"{state_file}: not JSON" in stderr and "Traceback" not in stderr, stderr
+    assert not (tmp_path / "x.json").exists()
+
+
 @pytest.mark.parametrize("argv, needle", [
     (["--replan", "PREV"], "--at"),
     (["--at", "1.0"], "--replan"),
     (["--replan", "PREV", "--at", "99"], "--at"),
     (["--replan", "PREV", "--at", "1.0", "--start", "0", "0"], "--start"),
     (["--replan", "PREV", "--at", "1.0", "--gait", "walk"], "--gait"),
+    (["--state", "STATE.json"], "--state"),
 ])
 def test_cli_replan_usage_errors(previous: Path, tmp_path: Path, argv: list[str], needle: str) -> None:
     argv = [str(previous) if a == "PREV" else a for a in argv]
@@ -159,6 +190,25 @@ def test_http_replan_from_a_finished_job(client: TestClient) -> None:
     with pytest.raises(InvalidInput) as exc:
         gp.replan(first["plan"], 50.0)
     assert exc.value.field == "replan.at_time_s"
+
+
+def test_http_replan_from_a_measured_state(client: TestClient, previous: Path) -> None:
+    prev = json.loads(previous.read_text())
+    planned, _ = state_at(load_plan(previous), 1.0)
+    measured = {**planned.to_dict(), "com_velocity_m_s": list(np.add(planned.com_velocity_m_s, (-0.05, 0.02, 0.0)))}
+    r = client.post("/v1/plans", json={"terrain": "flat", "replan": {"previous": prev, "at_time_s": 1.0,
+                                                                      "state": measured}})
+    assert r.status_code == 200, r.text
+    plan = r.json()
+    assert plan["verification"]["passed"] and plan["stats"]["replan_state"] == "measured", plan["message"]
+    np.testing.assert_allclose(plan["trajectory"]["com_velocity"][0], measured["com_velocity_m_s"], atol=1e-6)
+    bad = {**measured, "gait_phase": 1 - planned.gait_phase}
+    r = client.post("/v1/jobs", json={"terrain": "flat", "replan": {"previous": prev, "at_time_s": 1.0, "state": bad}})
+    _problem(r, 422, "replan.state.gait_phase")
+    gp = Client("http://testserver", transport=client._transport, max_retries=0)
+    with pytest.raises(InvalidInput) as exc:
+        gp.replan(prev, 1.0, terrain="flat", state={**measured, "com_m": [0, 0]})
+    assert exc.value.field == "replan.state.com_m"
 
 
 def test_http_replan_errors(client: TestClient, previous: Path) -> None:
