@@ -148,6 +148,23 @@ def test_a_replan_from_a_measured_state_keeps_the_previous_contacts(trot):
     assert replan(trot, 1.0).stats["replan_state"] == "previous_plan"
 
 
+def test_a_measured_swing_target_off_the_plan_is_where_the_foot_lands(trot):
+    # mid-swing, the robot measures its swinging feet landing 3 cm farther on than planned
+    planned, _ = state_at(trot, 1.1)
+    swinging = [leg for leg in range(4) if not planned.in_stance[leg]]
+    assert swinging
+    targets = np.array(planned.swing_targets_m, float)
+    targets[swinging, 0] += 0.03
+    measured = dataclasses.replace(planned, swing_targets_m=tuple(map(tuple, targets)))
+    new = replan(trot, 1.1, start_state=measured)
+    assert new.status in ("optimal", "feasible") and new.verification.passed, new.message
+    assert new.stats["replan_path"] == "fixed_integers"
+    for leg in swinging:
+        first = min((s for s in new.footsteps if s.leg == LEGS[leg] and s.touchdown > 1e-9), key=lambda s: s.touchdown)
+        assert np.allclose(first.position, targets[leg], atol=1e-6), LEGS[leg]
+        assert first.touchdown == pytest.approx(planned.swing_remaining_s, abs=1e-9)
+
+
 def test_a_measured_state_a_replan_cannot_continue_is_refused_with_the_field_named(trot):
     planned, t_cut = state_at(trot, 1.0)
     assert all(planned.in_stance)
