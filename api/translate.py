@@ -131,9 +131,12 @@ def replan_arguments(payload: dict[str, Any]) -> dict[str, Any]:
         raise InvalidInputError(PREVIOUS_SOURCE, "robot.name", f"unknown robot {previous.robot_name!r}; bundled "
                                 f"robots: {', '.join(bundled_robots())}")
     terrain = terrain_of(payload)
-    state_at(previous, float(r["at_time_s"]))  # walk or trot, with a motion, at_time_s inside it
-    if r.get("state") is not None:
-        measured_at(previous, float(r["at_time_s"]), r["state"])  # checked now: a 422, not a failed job
+    # walk or trot, with a motion, at_time_s inside it (and a measured state it can continue):
+    # checked now, a 422 rather than a failed job
+    if r.get("state") is None:
+        state_at(previous, float(r["at_time_s"]))
+    else:
+        measured_at(previous, float(r["at_time_s"]), r["state"])
     goal = payload.get("goal")
     options = dict(payload.get("options", {}))
     return {"previous": previous, "at_time_s": float(r["at_time_s"]), "terrain": terrain,

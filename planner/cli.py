@@ -291,6 +291,7 @@ _REPLAN_FLAGS = {"at_time_s": "--at", "goal": "--goal", "robot": "--robot", "foo
 def _cmd_replan(args: argparse.Namespace, terrain: Any, options: dict[str, Any]) -> int:
     """``gaitplan plan TERRAIN --replan PREVIOUS.json --at S``: plan again from the previous plan's state."""
     from .solve import replan
+    from .state import read_state_file
 
     if args.start is not None:
         raise _UsageError("argument --start: not with --replan (the replan starts from the previous plan's "
@@ -304,7 +305,7 @@ def _cmd_replan(args: argparse.Namespace, terrain: Any, options: dict[str, Any])
     if args.robot is not None:
         options["robot"] = args.robot
     goal = _pose(args.goal, "--goal")
-    measured = None if args.state is None else _load_state_file(args.state)
+    measured = None if args.state is None else read_state_file(args.state)
     robot_name = args.robot or previous.robot_name
     out = _output_path(args, Path("out") / f"{terrain.name}_{Path(robot_name).stem}_{previous.gait}_replan.json")
 
@@ -327,26 +328,6 @@ def _cmd_replan(args: argparse.Namespace, terrain: Any, options: dict[str, Any])
                                     _REPLAN_FLAGS[exc.field], exc.reason) from None
         raise
     return _finish_plan(args, result, terrain, out, previous=args.replan)
-
-
-def _load_state_file(path: str) -> dict[str, Any]:
-    """The measured state of ``--state``: a JSON object in the form of a plan's ``start.state``."""
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InvalidInputError(path, "", "no such file") from None
-    except UnicodeDecodeError:
-        raise InvalidInputError(path, "", "not a text file (not UTF-8), so not a state") from None
-    except OSError as exc:
-        raise InvalidInputError(path, "", f"cannot be read: {exc.strerror}") from None
-    try:
-        value = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise InvalidInputError(path, "", f"not JSON: {exc.msg} at line {exc.lineno}, column {exc.colno}") from None
-    if not isinstance(value, dict):
-        raise InvalidInputError(path, "", "expected a JSON object with feet_m, in_stance and com_m (the form "
-                                "of a plan's start.state)")
-    return value
 
 
 def _load_plan_file(path: str) -> Any:

@@ -590,15 +590,15 @@ def replan(previous: Plan, at_time_s: float, goal: Any = None, terrain: Any = No
         info["replan_milp_failed"] = failed  # each MILP attempt that gave no plan, and why
         if result.status not in ("optimal", "feasible") and len({why for _, why in milp_failures}) > 1:
             result = replace(result, message="no MILP plan " + "; ".join(failed))  # (one reason: the plan's message)
-    if result.status in ("optimal", "feasible") or result.status == "timeout":
+    if result.status in ("optimal", "feasible", "timeout"):
         return replace(result, stats=_timed({**result.stats, **info, "replan_path": "milp", "replan_reason": reason},
                                             t_start))
     # last, the state planned as a plan from rest is: the terrain's reference from the state to the
     # goal and a footstep count of its own (Go1 walking up a 12° ramp, measured 2 cm aside and
     # 0.1 m/s faster at half its plan: no MILP plan about the previous references with 30, 40 or
     # 56 footsteps, a plan with the 32 a plan from that state estimates)
-    fresh = plan(replace(base, reference=None,
-                         options=replace(base.options, footsteps=base.options.footsteps if counts_given else None)))
+    fresh = plan(replace(base, options=replace(base.options,
+                                               footsteps=base.options.footsteps if counts_given else None)))
     if fresh.status in ("optimal", "feasible"):
         milp_counts = info.pop("footstep_counts_tried", counts)  # (the plan's own counts are its stats')
         return replace(fresh, stats=_timed({**fresh.stats, **info, "replan_path": "plan_from_state",

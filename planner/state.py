@@ -17,8 +17,10 @@ swing still fly. :func:`state_at` reads all of it from a plan.
 
 from __future__ import annotations
 
+import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -292,11 +294,28 @@ def measured_at(plan: Plan, at_time_s: float, measured: Any) -> tuple[StartState
         raise InvalidInputError("<arguments>", "start_state.gait_phase",
                                 f"the previous plan's gait phase at {t_cut:.3f} s is {planned.gait_phase}, the "
                                 f"state's {m.gait_phase}: a replan continues the plan's step order")
-    state = StartState(feet_m=m.feet_m, in_stance=planned.in_stance, com_m=m.com_m,
-                       com_velocity_m_s=m.com_velocity_m_s, rpy_rad=m.rpy_rad,
-                       angular_momentum_nms=m.angular_momentum_nms,
-                       angular_velocity_rad_s=m.angular_velocity_rad_s,
-                       swing_targets_m=m.swing_targets_m if m.swinging else None,
-                       swing_remaining_s=planned.swing_remaining_s, shift_remaining_s=planned.shift_remaining_s,
-                       gait_phase=planned.gait_phase)
+    # (start_state_from has left swing_targets_m None when every foot stands)
+    state = replace(m, swing_remaining_s=planned.swing_remaining_s, shift_remaining_s=planned.shift_remaining_s)
     return state, t_cut
+
+
+def read_state_file(path: str) -> dict[str, Any]:
+    """The JSON object of a state file (the form of a plan's ``start.state``), unvalidated: it is
+    checked against the plan it is replanned on (:func:`measured_at`). Errors name the file."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InvalidInputError(path, "", "no such file") from None
+    except UnicodeDecodeError:
+        raise InvalidInputError(path, "", "not a text file (not UTF-8), so not a state") from None
+    except OSError as exc:
+        raise InvalidInputError(path, "", f"cannot be read: {exc.strerror}") from None
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InvalidInputError(path, "", f"not JSON: {exc.msg} at line {exc.lineno}, column {exc.colno}") from None
+    if not isinstance(value, dict):
+        raise InvalidInputError(path, "", "expected a JSON object with feet_m, in_stance and com_m (the form "
+                                "of a plan's start.state)")
+    return value
