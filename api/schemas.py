@@ -94,6 +94,9 @@ class PlanOptions(BaseModel):
                                   "terrain task's, else estimated from the distance")
     time_limit_s: float | None = Field(default=None, gt=0, description="MILP time limit (s); default "
                                        "GAITPLAN_DEFAULT_TIME_LIMIT_S, capped at GAITPLAN_MAX_TIME_LIMIT_S")
+    total_time_limit_s: float | None = Field(default=None, gt=0, description="wall-clock limit for the whole "
+                                             "plan or replan (s): every solve and retry gets at most what is left; "
+                                             "no plan by then: status timeout, with where it was reached")
     dt: float | None = Field(default=None, ge=0.005, le=0.2, description="knot spacing of the plan (s)")
     mip_gap: float | None = Field(default=None, ge=0, lt=1, description="relative MIP gap at which HiGHS stops")
     goal_tolerance_m: float | None = Field(default=None, gt=0, description="final CoM distance to the goal (m)")

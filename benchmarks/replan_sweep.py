@@ -8,6 +8,7 @@
         --measured 0 0 -0.1 0.05   # plan from a measured state off the plan instead
     python benchmarks/replan_sweep.py --cuts 0.3 0.5 --measured ... --measured-via replan   # the same states,
                                    # replanned on the plan's contacts (replan(..., start_state=...))
+    python benchmarks/replan_sweep.py ... --total-time-limit 1.0   # each replan limited to 1 s in all
 
 Each terrain (from :mod:`planner.courses`, with its own task) is planned once, then replanned with
 :func:`planner.solve.replan` from that plan's state at t = 1 s and at half its duration, with the
@@ -67,7 +68,10 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--measured-via", choices=("plan", "replan"), default="plan",
                         help="plan a --measured state from scratch (plan(make_problem(start_state=...)), the "
                         "default) or replan it on the plan's contacts (replan(..., start_state=...))")
+    parser.add_argument("--total-time-limit", type=float, metavar="S", default=None,
+                        help="each replan's (or measured state's plan's) total_time_limit_s, seconds (default none)")
     args = parser.parse_args(argv)
+    limit = {} if args.total_time_limit is None else {"total_time_limit_s": args.total_time_limit}
     if args.measured and args.goal_shift:
         parser.error("--measured plans to the plan's own goal: give it without --goal-shift")
     shifts = args.goal_shift or [(GOAL_SHIFT_M, 0.0)]
@@ -86,12 +90,12 @@ def main(argv: list[str]) -> int:
                 else [round(f * duration, 2) for f in args.cuts])
         if args.measured:
             for at, off in ((at, off) for at in cuts for off in args.measured):
-                _plan_measured(name, first, terrain, robot, gait, at, duration, off, args.measured_via)
+                _plan_measured(name, first, terrain, robot, gait, at, duration, off, args.measured_via, limit)
             continue
         for at, (dx, dy) in ((at, shift) for at in cuts for shift in shifts):
             new_goal = (goal["xy"][0] + dx, goal["xy"][1] + dy, goal.get("yaw", 0.0))
             t0 = time.perf_counter()
-            again = replan(first, at, goal=new_goal, terrain=terrain)
+            again = replan(first, at, goal=new_goal, terrain=terrain, **limit)
             ok = (again.status in ("optimal", "feasible") and again.verification is not None
                   and again.verification.passed)
             moved = "" if args.goal_shift is None else f" goal {dx:+.2f} {dy:+.2f} m"
@@ -104,7 +108,7 @@ def main(argv: list[str]) -> int:
 
 
 def _plan_measured(name: str, first: Any, terrain: Any, robot: str, gait: str, at: float, duration: float,
-                   off: list[float], via: str = "plan") -> None:
+                   off: list[float], via: str = "plan", options: dict[str, Any] | None = None) -> None:
     """Plan from ``first``'s state at ``at`` s with the CoM moved by off[:2] m and sped up by off[2:] m/s
     (``via`` "plan": from scratch; "replan": on ``first``'s contacts first)."""
     import dataclasses
@@ -117,10 +121,10 @@ def _plan_measured(name: str, first: Any, terrain: Any, robot: str, gait: str, a
     goal = first.goal
     t0 = time.perf_counter()
     if via == "replan":
-        new = replan(first, at, terrain=terrain, start_state=measured)
+        new = replan(first, at, terrain=terrain, start_state=measured, **(options or {}))
     else:
         new = plan(make_problem(terrain, robot, gait=gait, start_state=measured,
-                                goal=(goal["xy"][0], goal["xy"][1], goal.get("yaw", 0.0))))
+                                goal=(goal["xy"][0], goal["xy"][1], goal.get("yaw", 0.0)), **(options or {})))
     ok = new.status in ("optimal", "feasible") and new.verification is not None and new.verification.passed
     path = f" path {new.stats.get('replan_path')}" if via == "replan" else ""
     print(f"{name:28s} at {t_cut:5.2f} of {duration:5.2f} s CoM {off[0]:+.2f} {off[1]:+.2f} m "

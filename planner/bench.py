@@ -41,6 +41,7 @@ from typing import Any
 
 import numpy as np
 
+from .plan import FEASIBLE
 from .terrain import Terrain, terrain_from_dict
 
 SCHEMA = "gaitplan-bench/1"
@@ -373,8 +374,6 @@ def _row(sc: Scenario, runs: list[dict[str, Any]], terrain: Terrain, warm_runs: 
     }
 
 
-FEASIBLE = ("optimal", "feasible")
-
 
 def _meets(target_s: float | None, times: dict[str, float] | None, statuses: Sequence[str]) -> bool | None:
     """A row meets its target when every run found a plan and the median plan time is at or below it."""
@@ -610,7 +609,7 @@ def targets(report: dict[str, Any]) -> list[dict[str, Any]]:
         ns, nf = r["extra"].get("n_surfaces"), r["footsteps"]
         if (ns, nf) == SCALING_TARGET_CELL and r["plan_s"]:
             med = r["plan_s"]["median"]
-            feasible = r["status"] in ("optimal", "feasible")
+            feasible = r["status"] in FEASIBLE
             out.append({"target": f"scaling {ns} surfaces x {nf} footsteps at or below {SCALING_TARGET_S:g} s",
                         "measured": f"{med:.2f} s ({r['status']})", "met": feasible and med <= SCALING_TARGET_S})
     return out

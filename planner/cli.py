@@ -229,6 +229,8 @@ def cmd_plan(args: argparse.Namespace) -> int:
         options["footsteps"] = args.footsteps
     if args.time_limit is not None:
         options["time_limit_s"] = args.time_limit
+    if args.total_time_limit is not None:
+        options["total_time_limit_s"] = args.total_time_limit
     if args.payload is not None:
         options["payload_kg"] = args.payload
     if args.no_verify:
@@ -285,7 +287,7 @@ def _finish_plan(args: argparse.Namespace, result: Any, terrain: Any, out: Path,
 
 
 _REPLAN_FLAGS = {"at_time_s": "--at", "goal": "--goal", "robot": "--robot", "footsteps": "--footsteps",
-                 "time_limit_s": "--time-limit", "payload_kg": "--payload"}
+                 "time_limit_s": "--time-limit", "total_time_limit_s": "--total-time-limit", "payload_kg": "--payload"}
 
 
 def _cmd_replan(args: argparse.Namespace, terrain: Any, options: dict[str, Any]) -> int:
@@ -802,6 +804,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="goal pose of the CoM: x y in m, optional yaw in rad")
     p.add_argument("--footsteps", type=int, metavar="N", help="number of footsteps to plan")
     p.add_argument("--time-limit", type=float, metavar="S", help="MILP time limit, seconds")
+    p.add_argument("--total-time-limit", type=float, metavar="S",
+                   help="wall-clock limit for the whole plan or replan, seconds (every solve and retry; no plan "
+                   "by then: status timeout, exit 1)")
     p.add_argument("--payload", type=float, metavar="KG", help="extra mass at the CoM, kg")
     p.add_argument("--no-verify", action="store_true", help="skip the independent verifier")
     p.add_argument("-o", "--output", metavar="PLAN.json",

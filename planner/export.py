@@ -39,6 +39,7 @@ from typing import Any
 
 from . import __version__
 from .errors import InvalidInputError
+from .plan import FEASIBLE
 
 LEGS = ("LF", "RF", "LH", "RH")
 FORMATS = ("ocs2", "csv")
@@ -109,7 +110,7 @@ def _exportable(plan: Any, source: str) -> None:
     if plan.trajectory is None:
         raise ExportError(source, "status", f"the plan is {plan.status} and has no motion to export"
                           + (f" ({plan.message})" if plan.message else ""))
-    if plan.status not in ("optimal", "feasible"):
+    if plan.status not in FEASIBLE:
         raise ExportError(source, "status", f"the plan is {plan.status}: the motion it holds is the rejected "
                           "stage-1 motion, kept for inspection, not one a controller should follow")
 

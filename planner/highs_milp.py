@@ -395,8 +395,9 @@ def solve_milp(prob: cp.Problem, *, time_limit_s: float, mip_rel_gap: float, mip
     """Solve the cvxpy MILP ``prob`` with HiGHS; variable values are set on success.
 
     With a MIP start, HiGHS gets at most ``improve_limit_s`` seconds to improve it or prove
-    the gap (within ``time_limit_s`` overall); the status is then ``improve_limit`` with
-    the incumbent. Without a start the whole ``time_limit_s`` goes to the search.
+    the gap (within ``time_limit_s`` overall, from the call: the compile and the start count in
+    it); the status is then ``improve_limit`` with the incumbent. Without a start the whole
+    ``time_limit_s`` goes to the search.
     ``stall_s``: once there is an incumbent (the start, or HiGHS's first solution), the search
     stops when no better one has come for this many seconds (HiGHS's interrupt callback,
     checked as the search runs); the status is then ``stalled`` with the incumbent.
@@ -431,7 +432,9 @@ def solve_milp(prob: cp.Problem, *, time_limit_s: float, mip_rel_gap: float, mip
     start_obj = float("nan")
     t1 = time.perf_counter()
     if rounding is not None and len(ints):
-        start, start_lp_obj, start_info = _relax_and_round(lp, ints, offsets, rounding, max(1.0, 0.25 * time_limit_s),
+        # a quarter of the limit, at least 1 s, at most what the compile left of it
+        start_limit_s = max(0.01, min(time_limit_s - compile_s, max(1.0, 0.25 * time_limit_s)))
+        start, start_lp_obj, start_info = _relax_and_round(lp, ints, offsets, rounding, start_limit_s,
                                                            mip_rel_gap, mip_abs_gap)
         if start is not None:
             start_obj = user_objective(prob, inverse, start_lp_obj)
@@ -451,7 +454,7 @@ def solve_milp(prob: cp.Problem, *, time_limit_s: float, mip_rel_gap: float, mip
         for i in ints:
             integrality[int(i)] = highspy.HighsVarType.kInteger
         lp.integrality_ = integrality
-    remaining = max(0.1, time_limit_s - start_s)
+    remaining = max(0.01, time_limit_s - compile_s - start_s)
     capped = start is not None and improve_limit_s is not None and improve_limit_s < remaining
     if capped:
         remaining = float(improve_limit_s)  # type: ignore[arg-type]

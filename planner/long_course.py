@@ -46,7 +46,7 @@ import numpy as np
 from .body_reference import BlendedReference, BodyReference, reference_from_trajectory
 from .errors import GuideInfeasibleError
 from .guide import Guide, find_guide
-from .plan import LEGS, Footstep, Plan, Trajectory
+from .plan import FEASIBLE, LEGS, Footstep, Plan, Trajectory
 from .problem import Problem
 from .state import state_at
 
@@ -175,7 +175,7 @@ def plan_long_course(problem: Problem, plan_window: Any, t_start: float | None =
         attempts.append({"commit_footsteps": commit, "status": result.status, "failed_checks": failed})
         # a stitched plan that fails the verifier (a seam between two windows) is planned again
         # with the windows cut elsewhere; a window without any plan is not (the same window fails)
-        if result.status in ("optimal", "feasible") or result.trajectory is None:
+        if result.status in FEASIBLE or result.trajectory is None:
             break
     assert result is not None
     return replace(result, stats={**result.stats, "attempts": attempts, "total_s": time.perf_counter() - t0})
@@ -233,10 +233,10 @@ def _plan_windows(problem: Problem, plan_window: Any, guide: Guide, commit: int,
             windows.append({"window": i, "from_m": round(s_cur, 3), "to_m": round(s_goal, 3), "status": wp.status,
                             "footsteps": int(wp.stats.get("footsteps", 0)), "seconds": time.perf_counter() - tw,
                             **({"retry": how} if how else {})})
-            if wp.status in ("optimal", "feasible"):
+            if wp.status in FEASIBLE:
                 break
         assert wp is not None
-        if wp.status not in ("optimal", "feasible"):
+        if wp.status not in FEASIBLE:
             stats.update(windows=windows, window_count=len(windows))
             where = _pose_at(guide, s_cur)
             return _no_plan(problem, f"window {i + 1} (guide {s_cur:.2f}–{s_goal:.2f} m of {total:.2f} m, from "

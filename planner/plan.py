@@ -37,6 +37,7 @@ from .errors import PlanFileError
 SCHEMA_VERSION = "1"
 LEGS: tuple[str, ...] = ("LF", "RF", "LH", "RH")
 STATUSES = ("optimal", "feasible", "infeasible", "timeout", "error")
+FEASIBLE = ("optimal", "feasible")  # the statuses of a plan with an executable motion
 
 
 @dataclass(frozen=True)

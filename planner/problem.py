@@ -64,6 +64,15 @@ class Options:
         final_duration_s: standing phase at the end, seconds (None: shift duration).
         milp_swing_knots: knots per swing phase in the MILP stage (coarse then fine).
         time_limit_s: wall-clock limit for the MILP solve, seconds.
+        total_time_limit_s: wall-clock limit for the whole plan or replan, seconds (None, the
+            default: none): every MILP and conic solve gets at most the seconds left, no further
+            attempt (footstep count, stage-1 round, deviation bounds, a replan's reference or
+            fallback) starts once they are spent, and the plan is then ``timeout`` with the
+            message saying where the limit was reached (:mod:`planner.deadline`). A torque
+            repair starts no round after it. The verification of a plan found in time still
+            runs (a plan is never returned unverified), and cvxpy's compilation of a problem
+            is not interrupted, so a plan may end a few tenths of a second after the limit. A
+            robot replanning while it walks sets it to the time it can wait for an answer.
         milp_improve_s: once the MILP has a plan (the relax-and-round start), at most
             this many more seconds to improve it or prove ``mip_gap``, seconds; None:
             up to ``time_limit_s``. The two-stage plan re-optimizes every continuous
@@ -141,6 +150,7 @@ class Options:
     final_duration_s: float | None = None
     milp_swing_knots: int = 1
     time_limit_s: float = 30.0
+    total_time_limit_s: float | None = None
     milp_improve_s: float | None = 2.0
     milp_stall_s: float | None = None
     milp_stop_with_stage2: bool = True
@@ -311,6 +321,9 @@ def _check_options(o: Options, gait: str) -> None:
             bad(name, f"must be a positive finite number, got {v!r}")
     if not 0.005 <= o.dt <= 0.2:
         bad("dt", f"{o.dt} s is outside the supported 0.005–0.2 s")
+    if o.total_time_limit_s is not None and not (isinstance(o.total_time_limit_s, (int, float))
+                                                 and math.isfinite(o.total_time_limit_s) and o.total_time_limit_s > 0):
+        bad("total_time_limit_s", f"must be a positive number of seconds or None, got {o.total_time_limit_s!r}")
     if o.tilt_acceleration_rad_s2 is not None and not (math.isfinite(o.tilt_acceleration_rad_s2)
                                                        and o.tilt_acceleration_rad_s2 > 0):
         bad("tilt_acceleration_rad_s2",

@@ -25,12 +25,12 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from . import diagnose
+from . import deadline, diagnose
 from .body_reference import total_turn_rad
 from .model.assemble import build_model, count, polytope_step_m, reach_estimates, setup
 from .model.context import Fixed, ModelContext
 from .model.gait import build_schedule, default_durations, make_timing, slot_count
-from .plan import LEGS, Plan
+from .plan import FEASIBLE, LEGS, Plan
 from .problem import Problem
 from .stages import conic
 from .stages.extract import extract_plan, stage1_motion_plan
@@ -113,8 +113,16 @@ def plan(problem: Problem) -> Plan:
     no motion for the MILP's contacts, the plan is tried again with more (shorter steps: a
     staircase or a gap needs more than its distance says), up to :data:`FOOTSTEP_RETRIES`
     times; ``stats.footstep_counts_tried`` lists the counts.
+
+    With ``Options.total_time_limit_s`` the whole call is limited to that many seconds
+    (:mod:`planner.deadline`); a plan not found by then is ``timeout``.
     """
     t_start = time.perf_counter()
+    with deadline.within(problem.options.total_time_limit_s, t_start):
+        return _plan(problem, t_start)
+
+
+def _plan(problem: Problem, t_start: float) -> Plan:
     footsteps = choose_footsteps(problem)
     from .long_course import needs_windows, plan_long_course
 
@@ -286,6 +294,11 @@ def _plan_with(problem: Problem, footsteps: int, t_start: float,
     for attempt, (knots, lift_points) in enumerate(attempts):
         if attempt not in selected:
             continue
+        if deadline.reached():
+            where = (f"before the MILP with {footsteps} footsteps" if failed is None else
+                     f"before stage 1 with {knots} MILP knot(s) per swing ({footsteps} footsteps)")
+            return _empty_plan(problem, "timeout", deadline.message(where) + ": no plan", footsteps,
+                               {**stats, "total_time_limit_reached": True}, t_start)
         last_round = attempt == selected[-1]
         if attempt:
             sched1 = build_schedule(problem.gait, footsteps,
@@ -323,6 +336,10 @@ def _plan_with(problem: Problem, footsteps: int, t_start: float,
         if milp.status == "infeasible":
             return _empty_plan(problem, "infeasible", _infeasible_reason(problem, footsteps), footsteps, stats, t_start)
         if milp.status == "timeout":
+            if deadline.reached():
+                stats["total_time_limit_reached"] = True
+                return _empty_plan(problem, "timeout", deadline.message(f"in the MILP with {footsteps} footsteps")
+                                   + ": HiGHS had found no plan", footsteps, stats, t_start)
             return _empty_plan(problem, "timeout", f"HiGHS found no plan within the {o.time_limit_s:g} s time "
                                "limit; raise time_limit_s or plan fewer footsteps", footsteps, stats, t_start)
         if milp.fixed is None:
@@ -336,6 +353,10 @@ def _plan_with(problem: Problem, footsteps: int, t_start: float,
             fixed, sched2, stage2 = _better_stage2(stats, (fixed, sched2, stage2), milp.beside_start)
         if stage2.ok:
             break
+        if stage2.scp.status == "timeout":
+            stats["total_time_limit_reached"] = True
+            return _empty_plan(problem, "timeout", f"{stage2.scp.message} with {footsteps} footsteps: no plan",
+                               footsteps, stats, t_start)
         failed = (m1, stage2, fixed)
         if not last_round:
             stats["stage2_retry"] = f"with {knots} MILP knot(s) per swing: {stage2.scp.message}"
@@ -429,6 +450,11 @@ def _verified(problem: Problem, result: Plan, stage2: conic.ConicStage, sched2: 
         stats["torque_repairs"] = checked.repairs
     if not checked.report.passed:
         bad = ", ".join(c.name for c in checked.report.failed())
+        if bad == "joint_torque" and deadline.reached():
+            stats["total_time_limit_reached"] = True
+            return checked.plan.with_verification(checked.report, status="timeout", message=deadline.message(
+                f"during the torque repair ({checked.repairs} round(s)): the plan fails joint_torque, "
+                "not executable"))
         return checked.plan.with_verification(checked.report, status="infeasible",
                                               message=f"the optimizer's plan failed verification ({bad}): "
                                                       "not executable, so not marked feasible")
@@ -512,13 +538,43 @@ def replan(previous: Plan, at_time_s: float, goal: Any = None, terrain: Any = No
     about a reference moved to the state's orientation (``moved_to_state``, the only one for a
     goal turned or a plan file without ``trajectory.reference_rpy``); ``stats.replan_reference``
     says which.
+
+    With ``total_time_limit_s`` (an option) the whole replan is limited to that many seconds
+    (:mod:`planner.deadline`): no path starts once they are spent, and a replan without a plan
+    by then is ``timeout`` (``stats.total_time_limit_reached``), on whichever path it was.
     """
+    t_start = time.perf_counter()
+    rp = _replan_setup(previous, at_time_s, goal, terrain, start_state, options)
+    with deadline.within(rp.base.options.total_time_limit_s, t_start):
+        reason = _fixed_integer_replan_blocker(rp.base, previous, rp.remaining)
+        if reason is None:
+            fixed_path, reason = _replan_fixed_path(rp, previous, t_start)
+            if fixed_path is not None:
+                return fixed_path
+        return _replan_search(rp, reason, t_start)
+
+
+class _Replan(NamedTuple):
+    """What a replan plans: its problem, the references it tries, and the previous plan's rest."""
+
+    base: Problem  # from the state at the cut, with the options the replan keeps
+    candidates: list[tuple[str, Problem]]  # (reference name, problem) in the order tried
+    info: dict[str, Any]  # stats every replan plan carries
+    remaining: list[Any]  # the previous plan's footsteps after the cut, in gait order
+    k_cut: int  # the previous plan's knot at the cut
+    default_steps: int  # footsteps left, rounded up to the gait's multiple
+    multiple: int  # footstep counts are multiples of this (the gait's)
+    counts_given: bool  # the caller chose the footstep count
+
+
+def _replan_setup(previous: Plan, at_time_s: float, goal: Any, terrain: Any, start_state: Any,
+                  options: dict[str, Any]) -> _Replan:
+    """The state at the cut, the replan's problem and options, and its references (see :func:`replan`)."""
     from .errors import InvalidInputError
     from .problem import make_problem
     from .state import measured_at, state_at
     from .terrain import load_terrain
 
-    t_start = time.perf_counter()
     state, t_cut = state_at(previous, at_time_s) if start_state is None else measured_at(previous, at_time_s,
                                                                                           start_state)
     if terrain is None:
@@ -558,56 +614,83 @@ def replan(previous: Plan, at_time_s: float, goal: Any = None, terrain: Any = No
             and base.options.max_tilt_deviation_rad == bounds["tilt_rad"]
             and base.options.long_stride == bool(bounds.get("long_stride", False))):
         info["deviation_bounds"] = bounds  # kept by the replans of this replan too
-    reason = _fixed_integer_replan_blocker(base, previous, remaining)
-    if reason is None:
-        failures = []
-        for name, problem in candidates:
-            result = _replan_fixed(problem, previous, k_cut, remaining, t_start)
-            if result.status in ("optimal", "feasible"):
-                return replace(result, stats=_timed({**result.stats, **info, "replan_path": "fixed_integers",
-                                                     "replan_reference": name}, t_start))
-            failures.append(f"{name}: {result.message}")
-        reason = f"the previous contacts, shifted, give no verified plan ({'; '.join(failures)})"
+    return _Replan(base, candidates, info, remaining, k_cut, default_steps, multiple, counts_given)
+
+
+def _replan_timeout(rp: _Replan, where: str, stats: dict[str, Any], t_start: float) -> Plan:
+    """A replan stopped by its total time limit ``where`` (before a path started)."""
+    footsteps = int(rp.base.options.footsteps or rp.default_steps)
+    return _empty_plan(rp.base, "timeout", deadline.message(where) + ": no plan", footsteps,
+                       _timed({**stats, **rp.info, "total_time_limit_reached": True}, t_start), t_start)
+
+
+def _replan_fixed_path(rp: _Replan, previous: Plan, t_start: float) -> tuple[Plan | None, str]:
+    """The previous contacts with the integers fixed, about each reference in turn: (the plan, or
+    None when none was verified and the MILP comes next; why not)."""
+    failures = []
+    for name, problem in rp.candidates:
+        if deadline.reached():
+            return _replan_timeout(rp, f"before the fixed-integer replan about the {name} reference",
+                                   {"replan_path": "fixed_integers"}, t_start), ""
+        result = _replan_fixed(problem, previous, rp.k_cut, rp.remaining, t_start)
+        if result.status in FEASIBLE or result.status == "timeout":
+            return replace(result, stats=_timed({**result.stats, **rp.info, "replan_path": "fixed_integers",
+                                                 "replan_reference": name}, t_start)), ""
+        failures.append(f"{name}: {result.message}")
+    return None, f"the previous contacts, shifted, give no verified plan ({'; '.join(failures)})"
+
+
+def _replan_search(rp: _Replan, reason: str, t_start: float) -> Plan:
+    """The replan's MILP path about its references, at more footsteps while too few, then the state
+    planned as :func:`plan` plans one; ``reason``: why the previous contacts were not the plan."""
+    base, info = rp.base, dict(rp.info)
     # the MILP's start from the previous contacts, each leg's surfaces in order
-    seed: dict[int, list[str]] = {leg: [s.surface for s in remaining if s.leg == name] for leg, name in enumerate(LEGS)}
+    seed = {leg: [s.surface for s in rp.remaining if s.leg == name] for leg, name in enumerate(LEGS)}
     # the footsteps left first (more for a goal moved farther are not always better: HyQ trotting
     # up 17 cm stairs, the goal 25 cm on, plans with the 24 left and not with 28), then, unless
     # the count was asked for, more while the MILP proves there is no plan or stage 2 fails
-    counts = [int(base.options.footsteps or default_steps)]
+    counts = [int(base.options.footsteps or rp.default_steps)]
     milp_failures: list[tuple[str, str]] = []  # (which attempt, why it gave no plan)
     while True:
         # new contacts about the same references in the same order: the continued one first
         # (for a goal moved farther too), then the moved one
-        result, too_few = _replan_milp(candidates, counts[-1], t_start, seed, milp_failures)
-        more = not counts_given and len(counts) <= FOOTSTEP_RETRIES and counts[-1] < 64 and too_few
-        if result.status in ("optimal", "feasible") or not more:
+        result, too_few = _replan_milp(rp.candidates, counts[-1], t_start, seed, milp_failures)
+        more = not rp.counts_given and len(counts) <= FOOTSTEP_RETRIES and counts[-1] < 64 and too_few
+        if result.status in FEASIBLE or not more:
             break
-        counts.append(_more_footsteps(counts[-1], multiple))
+        counts.append(_more_footsteps(counts[-1], rp.multiple))
     if len(counts) > 1:
         info["footstep_counts_tried"] = counts
     if milp_failures:
         failed = [f"{attempt}: {why}" for attempt, why in milp_failures]
         info["replan_milp_failed"] = failed  # each MILP attempt that gave no plan, and why
-        if result.status not in ("optimal", "feasible") and len({why for _, why in milp_failures}) > 1:
+        if result.status not in FEASIBLE and len({why for _, why in milp_failures}) > 1:
             result = replace(result, message="no MILP plan " + "; ".join(failed))  # (one reason: the plan's message)
-    if result.status in ("optimal", "feasible", "timeout"):
-        return replace(result, stats=_timed({**result.stats, **info, "replan_path": "milp", "replan_reason": reason},
-                                            t_start))
+    milp_path = {"replan_path": "milp", "replan_reason": reason}
+    if result.status in FEASIBLE or result.status == "timeout":
+        return replace(result, stats=_timed({**result.stats, **info, **milp_path}, t_start))
+    if deadline.reached():
+        return replace(result, status="timeout", message=f"{result.message}; " + deadline.message(
+            "before planning from the state alone"), stats=_timed({**result.stats, **info, **milp_path,
+                                                                   "total_time_limit_reached": True}, t_start))
     # last, the state planned as a plan from rest is: the terrain's reference from the state to the
     # goal and a footstep count of its own (Go1 walking up a 12° ramp, measured 2 cm aside and
     # 0.1 m/s faster at half its plan: no MILP plan about the previous references with 30, 40 or
     # 56 footsteps, a plan with the 32 a plan from that state estimates)
     fresh = plan(replace(base, options=replace(base.options,
-                                               footsteps=base.options.footsteps if counts_given else None)))
-    if fresh.status in ("optimal", "feasible"):
+                                               footsteps=base.options.footsteps if rp.counts_given else None)))
+    if fresh.status in FEASIBLE:
         milp_counts = info.pop("footstep_counts_tried", counts)  # (the plan's own counts are its stats')
         return replace(fresh, stats=_timed({**fresh.stats, **info, "replan_path": "plan_from_state",
                                             "replan_reference": "terrain", "replan_milp_footsteps_tried": milp_counts,
                                             "replan_reason": f"{reason}; and the MILP about the previous references "
                                                              f"found none ({result.message})"}, t_start))
-    return replace(result, message=f"{result.message}; planned from the state alone: {fresh.message}",
-                   stats=_timed({**result.stats, **info, "replan_path": "milp", "replan_reason": reason,
-                                 "replan_from_state_failed": fresh.message}, t_start))
+    # a fallback stopped by the total time limit leaves the question open: timeout, not infeasible
+    status = "timeout" if fresh.status == "timeout" else result.status
+    return replace(result, status=status, message=f"{result.message}; planned from the state alone: {fresh.message}",
+                   stats=_timed({**result.stats, **info, **milp_path, "replan_from_state_failed": fresh.message,
+                                 **({"total_time_limit_reached": True} if fresh.stats.get("total_time_limit_reached")
+                                    else {})}, t_start))
 
 
 FIRST_ROUND = range(0, 1)  # the stage-1 rounds of _plan_with: the first one
@@ -636,7 +719,9 @@ def _replan_milp(candidates: list[tuple[str, Problem]], footsteps: int, t_start:
                 continue
             result = _plan_with(problem, footsteps, t_start, seed, rounds=rounds)
             result = replace(result, stats={**result.stats, "replan_reference": ref_name})
-            if result.status in ("optimal", "feasible"):
+            if result.status in FEASIBLE:
+                return result, False
+            if result.stats.get("total_time_limit_reached"):  # no attempt after the total time limit
                 return result, False
             too_few = too_few or result.stats.get("milp_status") == "infeasible" or result.stats.get("stage") == "milp"
             label = "" if rounds is None else f", {'first stage-1 round' if rounds == FIRST_ROUND else 'its retries'}"
@@ -753,6 +838,9 @@ def _replan_fixed(problem: Problem, previous: Plan, k_cut: int, remaining: list[
     stage2 = conic.solve_conic_stage(problem, sched2, fixed)
     conic.add_stats(stats, stage2)
     stats.update(slots=sched2.n_slots, milp_s=0.0)
+    if stage2.scp.status == "timeout":
+        stats["total_time_limit_reached"] = True
+        return _empty_plan(problem, "timeout", stage2.scp.message + ": no plan", footsteps, stats, t_start)
     if not stage2.ok:
         return _empty_plan(problem, "infeasible", stage2.scp.message, footsteps, stats, t_start)
     result = extract_plan(problem, stage2.model.ctx, "feasible", "", stats, stage2.scp.polished)

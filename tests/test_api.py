@@ -162,6 +162,17 @@ def test_time_limit_is_capped_by_the_server(client: TestClient) -> None:
     poll_job(client, r.json()["id"])
 
 
+def test_total_time_limit_reached_is_a_timeout_answer(client: TestClient) -> None:
+    """A plan whose total time limit is spent before any solve: 200, status timeout, saying so."""
+    r = client.post("/v1/plans", json={**WALK, "options": {"total_time_limit_s": 1e-6}})
+    assert r.status_code == 200, r.text
+    plan = r.json()
+    assert r.headers["x-plan-status"] == plan["status"] == "timeout" and plan["trajectory"] is None
+    assert "total time limit of 1e-06 s (total_time_limit_s) was reached" in plan["message"]
+    assert plan["stats"]["total_time_limit_reached"] is True
+    PlanOut.model_validate(plan)
+
+
 # --------------------------------------------------------------------------- bad input
 
 _BAD_POLYGON = copy.deepcopy(FLOOR)
@@ -192,6 +203,8 @@ _MANY_VERTICES = {**FLOOR, "surfaces": [{"id": "round", "friction": 0.7,
     ({**WALK, "options": {"footsteps": True}}, 422, "invalid-input", "options.footsteps", "valid integer"),
     ({**WALK, "options": {"footsteps": 5}, "gait": "trot"}, 422, "invalid-input", "options.footsteps", "even"),
     ({**WALK, "options": {"footstep": 4}}, 422, "invalid-input", "options.footstep", "unknown field"),
+    ({**WALK, "options": {"total_time_limit_s": 0}}, 422, "invalid-input", "options.total_time_limit_s",
+     "greater than 0"),
     ({**WALK, "gait": "gallop"}, 422, "invalid-input", "gait", "'walk', 'trot' or 'free'"),
     ({**WALK, "terrain": {**FLOOR, "schema_version": "2"}}, 422, "invalid-input", "terrain.schema_version", "'1'"),
     ({"robot": "hyq"}, 422, "invalid-input", "terrain", "Field required"),

@@ -38,6 +38,7 @@ from typing import Any
 import cvxpy as cp
 import numpy as np
 
+from .. import deadline
 from ..body_reference import angular_velocity, difference_matrix
 from . import costs, torque
 from . import friction as friction_module
@@ -403,7 +404,9 @@ def polish_forces(ctx: ModelContext, feet: list[np.ndarray], com: np.ndarray, ac
     cost = costs.conic_cost_terms(w, m, forces=forces, angular_error=ang - body_momentum, margin=margin)
     prob = cp.Problem(cp.Minimize(cost.total()), cons)
     try:
-        prob.solve(solver="CLARABEL", ignore_dpp=True, **CLARABEL_SETTINGS)  # no parameters: skip the DPP analysis
+        # no parameters: skip the DPP analysis; at most the seconds left of a plan's total time limit
+        with deadline.solver_warnings():
+            prob.solve(solver="CLARABEL", ignore_dpp=True, **CLARABEL_SETTINGS, **deadline.clarabel_options())
     except cp.error.SolverError:
         return None
     if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):

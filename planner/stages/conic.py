@@ -17,6 +17,7 @@ from typing import Any
 import cvxpy as cp
 import numpy as np
 
+from .. import deadline
 from ..model import dynamics
 from ..model.assemble import Model, build_model
 from ..model.context import Fixed, ModelContext
@@ -53,7 +54,8 @@ class ScpResult:
     """Outcome of the sequential linearization.
 
     Attributes:
-        status: "optimal", a Clarabel status, "error" or "not_converged".
+        status: "optimal", a Clarabel status, "error", "not_converged" or "timeout" (the plan's
+            total time limit was reached, :mod:`planner.deadline`).
         iterations: linearizations solved.
         residual_nm: worst |k̇ − Σ (p − r) × λ| of the accepted motion, N·m (the polished
             forces' when the polish ran).
@@ -173,12 +175,20 @@ def run_scp(model: Model, fixed: Fixed, problem: Problem) -> ScpResult:
                          partial_compiles=compiled.partial_solves,
                          full_compile_reason=compiled.full_compile_reason, polish_attempts=polish_attempts)
 
+    def out_of_time(iterations: int) -> ScpResult:
+        return done("timeout", iterations, worst, solve_s,
+                    deadline.message(f"in the conic stage (linearization {iterations})"))
+
     for it in range(1, o.scp_iterations + 1):
+        if deadline.reached():
+            return out_of_time(it)
         t0 = time.perf_counter()
         try:
             compiled.solve()  # the whole problem the first time, then only the linearization's rows
         except cp.error.SolverError as exc:
             solve_s += time.perf_counter() - t0
+            if deadline.reached():
+                return out_of_time(it)
             return done("error", it, worst, solve_s, f"Clarabel failed: {exc}")
         solve_s += time.perf_counter() - t0
         prof = ctx.extra.setdefault("conic_profile", {"compile_s": 0.0, "solver_s": 0.0, "polish_s": 0.0})
@@ -186,6 +196,8 @@ def run_scp(model: Model, fixed: Fixed, problem: Problem) -> ScpResult:
         if model.problem.solver_stats is not None and model.problem.solver_stats.solve_time is not None:
             prof["solver_s"] += float(model.problem.solver_stats.solve_time)
         if model.problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+            if deadline.reached():
+                return out_of_time(it)
             return done(model.problem.status, it, worst, solve_s,
                              f"conic stage (Clarabel) status {model.problem.status} at linearization {it}")
         vals = values(ctx)
@@ -206,6 +218,8 @@ def run_scp(model: Model, fixed: Fixed, problem: Problem) -> ScpResult:
                                          sway=line_support)
             solve_s += time.perf_counter() - t0
             ctx.extra["conic_profile"]["polish_s"] += time.perf_counter() - t0
+            if pol is None and deadline.reached():
+                return out_of_time(it)
             if pol is not None:
                 res = float(np.max(np.abs(pol["rate"] - dynamics.exact_rate(feet, vals["com"], list(pol["forces"])))))
                 return done("optimal", it, res, solve_s, polished=pol)

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import deadline
 from ..highs_milp import solve_milp
 from ..model.assemble import Model
 from ..model.context import Fixed, ModelContext
@@ -102,7 +103,7 @@ def solve_milp_stage(model: Model, problem: Problem, seed_surfaces: dict[int, li
         assert conic_beside is not None
         return start, conic_beside(start)
 
-    res = solve_milp(model.problem, time_limit_s=float(o.time_limit_s), mip_rel_gap=float(o.mip_gap),
+    res = solve_milp(model.problem, time_limit_s=deadline.limited(o.time_limit_s), mip_rel_gap=float(o.mip_gap),
                      mip_abs_gap=float(o.mip_abs_gap), rounding=mip_start(ctx, seed),
                      improve_limit_s=o.milp_improve_s, stall_s=o.milp_stall_s,
                      search_without_start=search_without_start,

@@ -32,6 +32,8 @@ import scipy.sparse as sp
 from cvxpy.reductions.dcp2cone.cone_matrix_stuffing import ConeMatrixStuffing
 from cvxpy.reductions.solvers.conic_solvers.clarabel_conif import CLARABEL
 
+from .. import deadline
+
 SOLVER = "CLARABEL"
 MAP_CHECK_ATOL = 1e-12  # the Parameter rows compiled alone against the full compile (entries are O(1e3) at most)
 
@@ -222,5 +224,7 @@ class PartialRecompile:
         data = self.current_data()
         assert self._compiled is not None
         _, chain, inverse = self._compiled
-        solution = chain.solve_via_data(self.problem, data, False, False, dict(self.solver_opts))
-        self.problem.unpack_results(solution, chain, inverse)
+        with deadline.solver_warnings():
+            solution = chain.solve_via_data(self.problem, data, False, False,
+                                            {**self.solver_opts, **deadline.clarabel_options()})
+            self.problem.unpack_results(solution, chain, inverse)

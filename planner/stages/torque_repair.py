@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import deadline
 from ..body_reference import rotation_zyx
 from ..model.context import Fixed
 from ..model.gait import Schedule
@@ -44,6 +45,7 @@ def verify_with_repair(problem: Problem, plan: Plan, stage: conic.ConicStage, sc
     """Verify ``plan``; on a torque-only failure re-solve stage 2 with exact Jacobians.
 
     ``stats`` gains ``verify_s`` (all verifications) and the stage-2 seconds of the repairs.
+    No repair round starts once the plan's total time limit is reached (:mod:`planner.deadline`).
     """
     t0 = time.perf_counter()
     report = verify(plan, problem.terrain, problem.robot)
@@ -51,7 +53,7 @@ def verify_with_repair(problem: Problem, plan: Plan, stage: conic.ConicStage, sc
     repairs = 0
     scale = np.ones((4, 3))
     while (not report.passed and {c.name for c in report.failed()} == {"joint_torque"}
-           and repairs < TORQUE_REPAIR_ROUNDS):
+           and repairs < TORQUE_REPAIR_ROUNDS and not deadline.reached()):
         repairs += 1
         ratios, jacobians = exact_torques(problem, plan)
         if repairs > 2:  # the Jacobians alone did not do it: shrink the joints still over
