@@ -233,14 +233,18 @@ def _plan_windows(problem: Problem, plan_window: Any, guide: Guide, commit: int,
             windows.append({"window": i, "from_m": round(s_cur, 3), "to_m": round(s_goal, 3), "status": wp.status,
                             "footsteps": int(wp.stats.get("footsteps", 0)), "seconds": time.perf_counter() - tw,
                             **({"retry": how} if how else {})})
-            if wp.status in FEASIBLE:
-                break
+            if wp.status in FEASIBLE or wp.stats.get("total_time_limit_reached"):
+                break  # (no retry after the plan's total time limit)
         assert wp is not None
         if wp.status not in FEASIBLE:
             stats.update(windows=windows, window_count=len(windows))
             where = _pose_at(guide, s_cur)
+            out_of_time = bool(wp.stats.get("total_time_limit_reached"))
+            if out_of_time:
+                stats["total_time_limit_reached"] = True
             return _no_plan(problem, f"window {i + 1} (guide {s_cur:.2f}–{s_goal:.2f} m of {total:.2f} m, from "
-                            f"({where[0]:.2f}, {where[1]:.2f})) has no plan: {wp.message}", stats, t0)
+                            f"({where[0]:.2f}, {where[1]:.2f})) has no plan: {wp.message}", stats, t0,
+                            status="timeout" if out_of_time else "infeasible")
         if last:
             pieces.append((wp, math.inf))
             break
@@ -309,8 +313,8 @@ def _slot_s(problem: Problem) -> float:
     return float(swing_s + shift_s)
 
 
-def _no_plan(problem: Problem, message: str, stats: dict[str, Any], t0: float) -> Plan:
-    return Plan(status="infeasible", message=message, robot_name=problem.robot.name,
+def _no_plan(problem: Problem, message: str, stats: dict[str, Any], t0: float, status: str = "infeasible") -> Plan:
+    return Plan(status=status, message=message, robot_name=problem.robot.name,
                 robot_mass_kg=float(problem.robot.mass_kg), payload_kg=float(problem.options.payload_kg),
                 gait=problem.gait, terrain=problem.terrain.name, dt=problem.options.dt, footsteps=(),
                 trajectory=None, stats={**stats, "total_s": time.perf_counter() - t0},

@@ -664,7 +664,9 @@ def _replan_search(rp: _Replan, reason: str, t_start: float) -> Plan:
     if milp_failures:
         failed = [f"{attempt}: {why}" for attempt, why in milp_failures]
         info["replan_milp_failed"] = failed  # each MILP attempt that gave no plan, and why
-        if result.status not in FEASIBLE and len({why for _, why in milp_failures}) > 1:
+        if result.stats.get("total_time_limit_reached"):  # the limit first, then what ran before it
+            result = replace(result, message=f"{result.message}; before it, no MILP plan " + "; ".join(failed))
+        elif result.status not in FEASIBLE and len({why for _, why in milp_failures}) > 1:
             result = replace(result, message="no MILP plan " + "; ".join(failed))  # (one reason: the plan's message)
     milp_path = {"replan_path": "milp", "replan_reason": reason}
     if result.status in FEASIBLE or result.status == "timeout":

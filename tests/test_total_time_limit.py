@@ -140,7 +140,10 @@ def test_no_replan_fallback_after_the_limit(trot, monkeypatch: pytest.MonkeyPatc
     assert calls == [14]
     assert result.status == "timeout" and result.stats["replan_path"] == "milp"
     assert result.stats["total_time_limit_reached"] is True
-    assert "total_time_limit_s" in result.message and "before the MILP with 14 footsteps" in result.message
+    # the limit first, then what the MILP path did before it
+    assert result.message.startswith("the total time limit of 0.2 s (total_time_limit_s) was reached before the "
+                                     "MILP with 14 footsteps: no plan; before it, no MILP plan about the continued "
+                                     "reference (14 footsteps, first stage-1 round): ")
 
 
 def test_cli_total_time_limit(tmp_path: Path) -> None:
@@ -156,3 +159,16 @@ def test_cli_total_time_limit(tmp_path: Path) -> None:
     assert bad.returncode == 2
     assert "total_time_limit_s: must be a positive number of seconds" in bad.stderr
     assert "Traceback" not in bad.stderr
+
+
+def test_long_course_stops_at_the_limit_without_window_retries() -> None:
+    """A course planned window by window: the window the limit stops is not tried again (nearer
+    sub-goal, other reference), and the course's answer is timeout, naming the window."""
+    result = plan(make_problem("long_course", "hyq", total_time_limit_s=3.0))
+    assert result.status == "timeout" and result.trajectory is None
+    assert result.stats["total_time_limit_reached"] is True
+    windows = result.stats["windows"]
+    assert windows[-1]["status"] == "timeout"
+    assert [w["window"] for w in windows].count(windows[-1]["window"]) == 1
+    assert all(w["status"] in ("optimal", "feasible") for w in windows[:-1])
+    assert f"window {windows[-1]['window'] + 1} " in result.message and "total_time_limit_s" in result.message
