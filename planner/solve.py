@@ -672,9 +672,9 @@ def _replan_search(rp: _Replan, reason: str, t_start: float) -> Plan:
     if result.status in FEASIBLE or result.status == "timeout":
         return replace(result, stats=_timed({**result.stats, **info, **milp_path}, t_start))
     if deadline.reached():
-        return replace(result, status="timeout", message=f"{result.message}; " + deadline.message(
-            "before planning from the state alone"), stats=_timed({**result.stats, **info, **milp_path,
-                                                                   "total_time_limit_reached": True}, t_start))
+        return replace(result, status="timeout", message=deadline.message("before planning from the state alone")
+                       + f": no plan; before it, {result.message}",
+                       stats=_timed({**result.stats, **info, **milp_path, "total_time_limit_reached": True}, t_start))
     # last, the state planned as a plan from rest is: the terrain's reference from the state to the
     # goal and a footstep count of its own (Go1 walking up a 12° ramp, measured 2 cm aside and
     # 0.1 m/s faster at half its plan: no MILP plan about the previous references with 30, 40 or

@@ -172,3 +172,21 @@ def test_long_course_stops_at_the_limit_without_window_retries() -> None:
     assert [w["window"] for w in windows].count(windows[-1]["window"]) == 1
     assert all(w["status"] in ("optimal", "feasible") for w in windows[:-1])
     assert f"window {windows[-1]['window'] + 1} " in result.message and "total_time_limit_s" in result.message
+
+
+def test_no_plan_from_the_state_once_the_milp_path_spent_the_limit(trot, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A goal turned has one reference; its MILP finds no plan (faked) and spends the 0.2 s: the
+    replan does not go on to plan from the state, and says the limit came before that."""
+    calls: list[int] = []
+    monkeypatch.setattr(solve_module, "solve_milp_stage", _milp_without_plan(calls, 0.3))
+
+    def no_plan(*args: Any, **kwargs: Any) -> Any:
+        raise AssertionError("the replan planned from the state after the total time limit")
+
+    monkeypatch.setattr(solve_module, "plan", no_plan)
+    result = replan(trot, 1.0, goal=(1.0, 0.0, 0.3), footsteps=14, total_time_limit_s=0.2)
+    assert calls == [14]
+    assert result.status == "timeout" and result.stats["replan_path"] == "milp"
+    assert result.stats["total_time_limit_reached"] is True
+    assert result.message.startswith("the total time limit of 0.2 s (total_time_limit_s) was reached before "
+                                     "planning from the state alone: no plan; before it, no plan with 14 footsteps")
