@@ -335,7 +335,7 @@ class _Task:
 
 
 def _check_options(jobs: int, footsteps: int | None, time_limit_s: float | None,
-                   payload_kg: float | None) -> None:
+                   payload_kg: float | None, total_time_limit_s: float | None = None) -> None:
     def bad(flag: str, why: str) -> None:
         raise InvalidInputError("<arguments>", flag, why)
 
@@ -345,6 +345,8 @@ def _check_options(jobs: int, footsteps: int | None, time_limit_s: float | None,
         bad("--footsteps", f"must be a positive integer, got {footsteps!r}")
     if time_limit_s is not None and not (math.isfinite(time_limit_s) and time_limit_s > 0):
         bad("--time-limit", f"must be a positive number of seconds, got {time_limit_s!r}")
+    if total_time_limit_s is not None and not (math.isfinite(total_time_limit_s) and total_time_limit_s > 0):
+        bad("--total-time-limit", f"must be a positive number of seconds, got {total_time_limit_s!r}")
     if payload_kg is not None and not (math.isfinite(payload_kg) and payload_kg >= 0):
         bad("--payload", f"must be a non-negative mass in kg, got {payload_kg!r}")
 
@@ -722,6 +724,7 @@ def run_batch(
     retry_infeasible: bool = False,
     progress: str = "auto",
     scheduler: str | None = None,
+    total_time_limit_s: float | None = None,
 ) -> BatchSummary:
     """Plan every terrain file of ``paths`` into ``outdir``; returns the summary (also written there).
 
@@ -731,6 +734,8 @@ def run_batch(
         robot, gait: override each terrain's task (``None``: the task's; gait default walk).
         jobs: worker processes (default: the CPUs available).
         time_limit_s: MILP time limit per terrain, seconds (default: the planner's).
+        total_time_limit_s: wall-clock limit of each terrain's whole plan, seconds (default:
+            none; ``Options.total_time_limit_s``): a terrain without a plan by then is ``timeout``.
         footsteps: footsteps per plan (default: the task's, else the planner's estimate).
         payload_kg: extra mass at the CoM, kg.
         force: re-plan every terrain, also those with a valid plan from an earlier run.
@@ -756,20 +761,22 @@ def run_batch(
 
         return run_dask_batch(paths, outdir, scheduler, robot=robot, gait=gait, time_limit_s=time_limit_s,
                               footsteps=footsteps, payload_kg=payload_kg, force=force,
-                              retry_infeasible=retry_infeasible, progress=progress)
+                              retry_infeasible=retry_infeasible, progress=progress,
+                              total_time_limit_s=total_time_limit_s)
     t_start = time.perf_counter()
     out = Path(outdir)
     n_jobs = default_jobs() if jobs is None else jobs
-    _check_options(n_jobs, footsteps, time_limit_s, payload_kg)
+    _check_options(n_jobs, footsteps, time_limit_s, payload_kg, total_time_limit_s)
     if progress not in ("auto", "bar", "lines", "off"):
         raise InvalidInputError("<arguments>", "progress", f"{progress!r} is not one of auto, bar, lines, off")
     files = expand_paths(paths, out)
     _prepare_outdir(out)
     if robot is not None:
         load_robot(robot)  # an unknown robot is a bad argument, not a failure of every terrain
-    options = _planner_options(footsteps, time_limit_s, payload_kg)
+    options = _planner_options(footsteps, time_limit_s, payload_kg, total_time_limit_s)
     batch_options = {"robot": robot, "gait": gait, "footsteps": footsteps, "time_limit_s": time_limit_s,
-                     "payload_kg": payload_kg, "force": force, "retry_infeasible": retry_infeasible}
+                     "total_time_limit_s": total_time_limit_s, "payload_kg": payload_kg, "force": force,
+                     "retry_infeasible": retry_infeasible}
 
     results: dict[int, TerrainResult] = {}
     queue: deque[_Task] = deque()
@@ -876,13 +883,16 @@ def run_batch(
     return result
 
 
-def _planner_options(footsteps: int | None, time_limit_s: float | None, payload_kg: float | None) -> dict[str, Any]:
+def _planner_options(footsteps: int | None, time_limit_s: float | None, payload_kg: float | None,
+                     total_time_limit_s: float | None = None) -> dict[str, Any]:
     """The planner options every terrain of a batch gets (only those given)."""
     options: dict[str, Any] = {}
     if footsteps is not None:
         options["footsteps"] = footsteps
     if time_limit_s is not None:
         options["time_limit_s"] = float(time_limit_s)
+    if total_time_limit_s is not None:
+        options["total_time_limit_s"] = float(total_time_limit_s)
     if payload_kg is not None:
         options["payload_kg"] = float(payload_kg)
     return options

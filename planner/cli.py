@@ -450,6 +450,7 @@ def cmd_batch(args: argparse.Namespace) -> int:
             time_limit_s=args.time_limit, footsteps=args.footsteps, payload_kg=args.payload,
             force=args.force, retry_infeasible=args.retry_infeasible,
             progress="off" if args.quiet else "auto", scheduler=args.scheduler,
+            total_time_limit_s=args.total_time_limit,
         )
     except BatchInterrupted as exc:
         summary, interrupted = exc.summary, True
@@ -859,6 +860,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="plan on a Dask cluster: the scheduler's address (tcp://HOST:PORT) or scheduler file, "
                    "instead of local worker processes")
     p.add_argument("--time-limit", type=float, metavar="S", help="MILP time limit per terrain, seconds")
+    p.add_argument("--total-time-limit", type=float, metavar="S",
+                   help="wall-clock limit of each terrain's whole plan, seconds (no plan by then: timeout)")
     p.add_argument("--footsteps", type=int, metavar="N", help="footsteps per plan (default: task's or estimated)")
     p.add_argument("--payload", type=float, metavar="KG", help="extra mass at the CoM, kg")
     p.add_argument("--force", action="store_true", help="re-plan every terrain, also those already planned")

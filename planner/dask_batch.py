@@ -235,6 +235,7 @@ def run_dask_batch(
     force: bool = False,
     retry_infeasible: bool = False,
     progress: str = "auto",
+    total_time_limit_s: float | None = None,
 ) -> BatchSummary:
     """:func:`planner.batch.run_batch` on the Dask cluster at ``scheduler`` (see the module docstring).
 
@@ -248,7 +249,7 @@ def run_dask_batch(
 
     t_start = time.perf_counter()
     out = Path(outdir)
-    _check_options(1, footsteps, time_limit_s, payload_kg)
+    _check_options(1, footsteps, time_limit_s, payload_kg, total_time_limit_s)
     if progress not in ("auto", "bar", "lines", "off"):
         raise InvalidInputError("<arguments>", "progress", f"{progress!r} is not one of auto, bar, lines, off")
     check_scheduler(scheduler)
@@ -259,10 +260,11 @@ def run_dask_batch(
             raise InvalidInputError(robot, "--robot", "a batch on a Dask cluster plans bundled robots only "
                                     f"({', '.join(bundled_robots())}): the workers share no file system")
         load_robot(robot)
-    options = _planner_options(footsteps, time_limit_s, payload_kg)
+    options = _planner_options(footsteps, time_limit_s, payload_kg, total_time_limit_s)
     batch_options: dict[str, Any] = {
         "robot": robot, "gait": gait, "footsteps": footsteps, "time_limit_s": time_limit_s,
-        "payload_kg": payload_kg, "force": force, "retry_infeasible": retry_infeasible, "scheduler": scheduler}
+        "total_time_limit_s": total_time_limit_s, "payload_kg": payload_kg, "force": force,
+        "retry_infeasible": retry_infeasible, "scheduler": scheduler}
     log = _Log(out / WORKER_LOG)
     client = _connect(scheduler)
     results: dict[int, TerrainResult] = {}

@@ -342,3 +342,18 @@ def test_progress_bar_and_lines(capsys: pytest.CaptureFixture[str]) -> None:
     err = capsys.readouterr().err
     assert "t.json: optimal, verified (1.0 s)" in err and "u.json: FAILED: u.json: task.robot" in err
     assert "batch [2/3] t.json" in err and "done 1, infeasible 0, failed 1" in err
+
+
+def test_total_time_limit_per_terrain(tmp_path: Path) -> None:
+    """``total_time_limit_s`` limits each terrain's whole plan: spent at once, the terrain is a timeout
+    with the planner's reason, the summary records the option, and a bad value names the flag."""
+    out = tmp_path / "out"
+    summary = run_batch(["flat"], out, jobs=1, total_time_limit_s=1e-6, progress="off")
+    (row,) = summary.results
+    assert row.status == "timeout" and row.verified is None
+    assert row.reason.startswith("the total time limit of 1e-06 s (total_time_limit_s) was reached before the MILP")
+    data = json.loads((out / "summary.json").read_text())
+    assert data["options"]["total_time_limit_s"] == 1e-6
+    with pytest.raises(InvalidInputError) as err:
+        run_batch(["flat"], tmp_path / "bad", jobs=1, total_time_limit_s=-1.0, progress="off")
+    assert err.value.field == "--total-time-limit" and "positive number of seconds" in err.value.reason
