@@ -274,6 +274,8 @@ def _output_path(args: argparse.Namespace, default: Path) -> Path:
 
 def _finish_plan(args: argparse.Namespace, result: Any, terrain: Any, out: Path, previous: str | None = None) -> int:
     """Write the plan (and its figure), print its summary or JSON; the exit code of ``plan``."""
+    from .plan import FEASIBLE
+
     _write_file(lambda: result.write(out), out, "plan")
     if args.plot is not None:
         from .plot import save_plot
@@ -283,7 +285,7 @@ def _finish_plan(args: argparse.Namespace, result: Any, terrain: Any, out: Path,
         print(result.to_json(indent=1))
     else:
         print(_plan_summary(result, out, previous) + (f"; figure written to {args.plot}" if args.plot else ""))
-    return EXIT_OK if result.status in ("optimal", "feasible") else EXIT_NO_PLAN
+    return EXIT_OK if result.status in FEASIBLE else EXIT_NO_PLAN
 
 
 _REPLAN_FLAGS = {"at_time_s": "--at", "goal": "--goal", "robot": "--robot", "footsteps": "--footsteps",
@@ -292,6 +294,7 @@ _REPLAN_FLAGS = {"at_time_s": "--at", "goal": "--goal", "robot": "--robot", "foo
 
 def _cmd_replan(args: argparse.Namespace, terrain: Any, options: dict[str, Any]) -> int:
     """``gaitplan plan TERRAIN --replan PREVIOUS.json --at S``: plan again from the previous plan's state."""
+    from .plan import load_plan
     from .solve import replan
     from .state import read_state_file
 
@@ -300,7 +303,7 @@ def _cmd_replan(args: argparse.Namespace, terrain: Any, options: dict[str, Any])
                           "state at --at)")
     if not math.isfinite(args.at):
         raise InvalidInputError(args.replan, "--at", f"must be a finite time in s, got {args.at}")
-    previous = _load_plan_file(args.replan)
+    previous = load_plan(args.replan)
     if args.gait is not None and args.gait != previous.gait:
         raise InvalidInputError(args.replan, "--gait", f"the previous plan is a {previous.gait} plan; a replan "
                                 f"keeps its gait (leave --gait out or give {previous.gait})")
@@ -332,22 +335,15 @@ def _cmd_replan(args: argparse.Namespace, terrain: Any, options: dict[str, Any])
     return _finish_plan(args, result, terrain, out, previous=args.replan)
 
 
-def _load_plan_file(path: str) -> Any:
-    from .plan import load_plan
-
-    try:
-        return load_plan(path)
-    except UnicodeDecodeError:
-        raise PlanFileError(path, "", "not a text file (not UTF-8), so not a plan") from None
-
-
 def _plan_summary(result: Any, out: Path, previous: str | None = None) -> str:
     """One paragraph about a plan: what was asked, what came out, how long it took (and, for a replan
     of the plan file ``previous``, where it started and which path it took)."""
+    from .plan import FEASIBLE
+
     stats = result.stats
     what = f"{result.robot_name}, {result.gait} gait, terrain '{result.terrain}'"
     parts: list[str] = []
-    if result.status in ("optimal", "feasible"):
+    if result.status in FEASIBLE:
         parts.append(f"{result.status}: {what}.")
         initial = sum(1 for f in result.footsteps if f.index == 0)
         parts.append(
@@ -364,7 +360,7 @@ def _plan_summary(result: Any, out: Path, previous: str | None = None) -> str:
         parts.append(f"{result.status}: no plan ({what}): {why}.")
     ver = result.verification
     if ver is None:
-        if result.status in ("optimal", "feasible"):
+        if result.status in FEASIBLE:
             parts.append("Verification: skipped.")
     elif ver.passed:
         parts.append(f"Verification: passed ({len(ver.checks)} checks).")
@@ -509,10 +505,7 @@ def _plan_and_terrain(plan_path: str, terrain_arg: str | None, command: str) -> 
     from .plan import load_plan
     from .terrain import load_terrain
 
-    try:
-        plan = load_plan(plan_path)
-    except UnicodeDecodeError:
-        raise PlanFileError(plan_path, "", "not a text file (not UTF-8), so not a plan") from None
+    plan = load_plan(plan_path)
     if terrain_arg is not None:
         terrain = load_terrain(terrain_arg)
     else:
@@ -616,13 +609,15 @@ def _plot_simulation(report_path: str, output: str | None, dpi: int) -> int:
 
 def _report_written(plan_path: str, plan: Any, what: str, out: Any, hint: str = "") -> int:
     """Say what was written; exit 1 (no plan) unless the plan is optimal or feasible, as ``plan`` does."""
+    from .plan import FEASIBLE
+
     if plan.trajectory is None:
         print(f"{plan_path}: status {plan.status}, no motion: {what} of the terrain and the reason written to {out}")
-    elif plan.status not in ("optimal", "feasible"):
+    elif plan.status not in FEASIBLE:
         print(f"{plan_path}: status {plan.status}: {what} of the rejected motion written to {out}")
     else:
         print(f"{what} written to {out}{hint}")
-    return EXIT_OK if plan.status in ("optimal", "feasible") else EXIT_NO_PLAN
+    return EXIT_OK if plan.status in FEASIBLE else EXIT_NO_PLAN
 
 
 def cmd_view(args: argparse.Namespace) -> int:
@@ -641,10 +636,7 @@ def cmd_export(args: argparse.Namespace) -> int:
     from .export import SUFFIXES, ExportError, mode_schedule, write_export
     from .plan import load_plan
 
-    try:
-        plan = load_plan(args.plan)
-    except UnicodeDecodeError:
-        raise PlanFileError(args.plan, "", "not a text file (not UTF-8), so not a plan") from None
+    plan = load_plan(args.plan)
     out = Path(args.output) if args.output else _default_output(args.plan, SUFFIXES[args.format])
     try:
         write_export(plan, out, args.format, source=args.plan)
@@ -664,6 +656,7 @@ def cmd_export(args: argparse.Namespace) -> int:
     return EXIT_OK
 def cmd_simulate(args: argparse.Namespace) -> int:
     """Roll a plan out in MuJoCo under the whole-body controller; write the report."""
+    from .plan import FEASIBLE
     from .robot import load_robot
     from .simulate import simulate
     from .simulate.render import check_rendering, ffmpeg_executable, render_frames, write_frames, write_video
@@ -689,7 +682,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
                                 "(the simulated robot carries none)")
     if not 1 <= args.fps <= 240:
         raise _UsageError(f"argument --fps: {args.fps:g} is not in 1..240")
-    if plan.status not in ("optimal", "feasible"):
+    if plan.status not in FEASIBLE:
         print(f"{PROG}: warning: {args.plan}: status {plan.status}: simulating the motion the planner rejected",
               file=sys.stderr)
     report = simulate(plan, terrain, robot, record_frames=bool(args.video or args.frames), frames_fps=args.fps)

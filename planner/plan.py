@@ -415,6 +415,8 @@ def load_plan(path: str | Path) -> Plan:
         text = p.read_text()
     except OSError as exc:
         raise PlanFileError(str(path), "", f"cannot read file ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise PlanFileError(str(path), "", "not a text file (not UTF-8), so not a plan") from None
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:

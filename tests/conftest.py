@@ -42,3 +42,15 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         name = item.path.name
         if name in SLOW_MODULES or f"{name}::{getattr(item, 'originalname', item.name)}" in SLOW_TESTS:
             item.add_marker(pytest.mark.slow)
+
+
+@pytest.fixture(scope="session")
+def trot():  # type: ignore[no-untyped-def]
+    """HyQ trotting on the bundled flat terrain, planned once for the session (verified); the
+    previous plan of the replan tests."""
+    from planner.problem import make_problem
+    from planner.solve import plan
+
+    p = plan(make_problem("flat", "hyq", gait="trot"))
+    assert p.status in ("optimal", "feasible") and p.verification.passed, p.message
+    return p

@@ -23,13 +23,6 @@ from planner.terrain import load_terrain
 from planner.verify import verify
 
 
-@pytest.fixture(scope="module")
-def trot():
-    p = plan(make_problem("flat", "hyq", gait="trot"))
-    assert p.status in ("optimal", "feasible") and p.verification.passed, p.message
-    return p
-
-
 def _assert_starts_at(new, state):
     tr = new.trajectory
     assert tr is not None

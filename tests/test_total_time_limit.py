@@ -27,13 +27,6 @@ from planner.stages import conic
 from planner.stages.milp import MilpStage
 
 
-@pytest.fixture(scope="module")
-def trot():
-    p = plan(make_problem("flat", "hyq", gait="trot"))
-    assert p.status in ("optimal", "feasible") and p.verification.passed, p.message
-    return p
-
-
 def test_scopes_nest_to_the_earlier_end() -> None:
     assert math.isinf(deadline.seconds_left()) and not deadline.reached()
     assert deadline.clarabel_options() == {} and deadline.limited(30.0) == 30.0
