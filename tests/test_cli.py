@@ -238,3 +238,15 @@ def test_console_script_help() -> None:
     assert done.returncode == 0, done.stderr
     for command in ("terrains", "robots", "check", "plan", "verify"):
         assert command in done.stdout
+
+
+@pytest.mark.parametrize("command", [["view"], ["export", "--format", "csv"],
+                                     ["plan", "flat", "--at", "1.0", "--replan"]])
+def test_a_plan_file_that_is_not_text_is_named(tmp_path: Path, command: list[str],
+                                               capsys: pytest.CaptureFixture[str]) -> None:
+    """A binary file given as a plan: exit 2, the file named and why, no traceback."""
+    binary = tmp_path / "plan.json"
+    binary.write_bytes(b"\xff\xfe\x00\x81 not a plan")
+    assert main([*command, str(binary), "-o", str(tmp_path / "out.csv")]) == 2
+    err = capsys.readouterr().err
+    assert f"{binary}: not a text file (not UTF-8), so not a plan" in err and "Traceback" not in err
