@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, model_validator
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, field_validator, model_validator
 
 _STRICT = ConfigDict(strict=True, allow_inf_nan=False, extra="forbid")
 _CONTRACT = ConfigDict(strict=True, allow_inf_nan=False, extra="allow")
@@ -97,12 +97,22 @@ class PlanOptions(BaseModel):
     total_time_limit_s: float | None = Field(default=None, gt=0, description="wall-clock limit for the whole "
                                              "plan or replan (s): every solve and retry gets at most what is left; "
                                              "no plan by then: status timeout, with where it was reached")
+    replan_window_footsteps: int | None = Field(default=None, ge=0, le=64, description="a replan with the goal "
+                                                "unchanged plans this many footsteps (at least 4) and then follows "
+                                                "the previous plan; default 8; 0: replan the whole rest")
     dt: float | None = Field(default=None, ge=0.005, le=0.2, description="knot spacing of the plan (s)")
     mip_gap: float | None = Field(default=None, ge=0, lt=1, description="relative MIP gap at which HiGHS stops")
     goal_tolerance_m: float | None = Field(default=None, gt=0, description="final CoM distance to the goal (m)")
     payload_kg: float | None = Field(default=None, ge=0, description="extra mass carried at the CoM (kg)")
     swing_height_m: float | None = Field(default=None, gt=0, description="swing apex above the higher foothold (m)")
     verify: bool = Field(default=True, description="run the independent verifier (its report is in the plan)")
+
+    @field_validator("replan_window_footsteps")
+    @classmethod
+    def _window_of_every_leg(cls, value: int | None) -> int | None:
+        if value is not None and 0 < value < 4:
+            raise ValueError("at least 4 footsteps (every leg steps in the window), or 0 for none")
+        return value
 
 
 class ReplanIn(BaseModel):

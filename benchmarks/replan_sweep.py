@@ -9,6 +9,7 @@
     python benchmarks/replan_sweep.py --cuts 0.3 0.5 --measured ... --measured-via replan   # the same states,
                                    # replanned on the plan's contacts (replan(..., start_state=...))
     python benchmarks/replan_sweep.py ... --total-time-limit 1.0   # each replan limited to 1 s in all
+    python benchmarks/replan_sweep.py ... --replan-window 0   # replan the whole rest of the plan, never rejoin it
 
 Each terrain (from :mod:`planner.courses`, with its own task) is planned once, then replanned with
 :func:`planner.solve.replan` from that plan's state at t = 1 s and at half its duration, with the
@@ -70,8 +71,13 @@ def main(argv: list[str]) -> int:
                         "default) or replan it on the plan's contacts (replan(..., start_state=...))")
     parser.add_argument("--total-time-limit", type=float, metavar="S", default=None,
                         help="each replan's (or measured state's plan's) total_time_limit_s, seconds (default none)")
+    parser.add_argument("--replan-window", type=int, metavar="N", default=None,
+                        help="each replan's replan_window_footsteps (0: none, the whole rest of the plan; "
+                        "default: the planner's)")
     args = parser.parse_args(argv)
-    limit = {} if args.total_time_limit is None else {"total_time_limit_s": args.total_time_limit}
+    limit: dict[str, Any] = {} if args.total_time_limit is None else {"total_time_limit_s": args.total_time_limit}
+    if args.replan_window is not None:
+        limit["replan_window_footsteps"] = args.replan_window or None
     if args.measured and args.goal_shift:
         parser.error("--measured plans to the plan's own goal: give it without --goal-shift")
     shifts = args.goal_shift or [(GOAL_SHIFT_M, 0.0)]
@@ -99,8 +105,10 @@ def main(argv: list[str]) -> int:
             ok = (again.status in ("optimal", "feasible") and again.verification is not None
                   and again.verification.passed)
             moved = "" if args.goal_shift is None else f" goal {dx:+.2f} {dy:+.2f} m"
+            window = again.stats.get("replan_window")
             print(f"{name:28s} at {at:5.2f} of {duration:5.2f} s{moved} {'replanned' if ok else 'NO PLAN':9s} "
-                  f"{time.perf_counter() - t0:5.2f} s path {again.stats.get('replan_path')} "
+                  f"{time.perf_counter() - t0:5.2f} s path {again.stats.get('replan_path')}"
+                  f"{' rejoined after ' + str(window['footsteps']) if window else ''} "
                   f"reference {again.stats.get('replan_reference')} "
                   f"repairs {again.stats.get('torque_repairs', 0)} (first plan {first.stats.get('torque_repairs', 0)})"
                   f"{'' if ok else ' ' + again.message[:160]}", flush=True)
@@ -126,7 +134,11 @@ def _plan_measured(name: str, first: Any, terrain: Any, robot: str, gait: str, a
         new = plan(make_problem(terrain, robot, gait=gait, start_state=measured,
                                 goal=(goal["xy"][0], goal["xy"][1], goal.get("yaw", 0.0)), **(options or {})))
     ok = new.status in ("optimal", "feasible") and new.verification is not None and new.verification.passed
-    path = f" path {new.stats.get('replan_path')}" if via == "replan" else ""
+    window = new.stats.get("replan_window")
+    path = (f" path {new.stats.get('replan_path')}{' rejoined after ' + str(window['footsteps']) if window else ''}"
+            if via == "replan" else "")
+    if via == "replan" and new.stats.get("replan_window_failed"):
+        path += f" (window: {new.stats['replan_window_failed'][:80]})"
     print(f"{name:28s} at {t_cut:5.2f} of {duration:5.2f} s CoM {off[0]:+.2f} {off[1]:+.2f} m "
           f"{off[2]:+.2f} {off[3]:+.2f} m/s {'planned' if ok else 'NO PLAN':9s} {time.perf_counter() - t0:5.2f} s "
           f"footsteps {new.stats.get('footsteps')}{path}{'' if ok else ' ' + new.message[:160]}", flush=True)

@@ -10,8 +10,11 @@ Suites (seeds fixed, so runs on different machines are comparable):
 * ``replan``: what a walking robot pays to change its mind: a few bundled scenes (flat
   walk and trot, Exp. 3 stones, Exp. 1 step up) planned once, then re-planned with
   :func:`planner.solve.replan` from the plan's state at t = 1 s with the goal moved 5 cm,
-  ``--repeats`` times; per row the replan time (median, min–max), the path each replan
-  took (``fixed_integers``, ``milp`` or ``plan_from_state``) and the targets (≤ 0.1 s median, ≤ 0.2 s worst).
+  ``--repeats`` times; and flat walk and Exp. 3 again from a measured state (the plan's at
+  t = 1 s with the CoM 2 cm aside) with the goal kept, as a robot replans while it walks; per
+  row the replan time (median, min–max), the path each replan took (``fixed_integers``, with
+  ``rejoined`` when it rejoined the previous plan, ``milp`` or ``plan_from_state``) and the
+  targets (≤ 0.1 s median, ≤ 0.2 s worst).
 * ``robots``: the ``paper`` suite for Go1.
 
 Every plan is timed from ``plan.stats``: the time that counts for the targets is
@@ -34,7 +37,7 @@ import platform
 import statistics
 import time
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -83,6 +86,11 @@ REPLAN_ROWS: tuple[tuple[str, str, str], ...] = (
     ("Exp. 1 walk", "exp1_step_up", "walk"),
 )
 """(row label, bundled terrain, gait) of the ``replan`` suite; ``--quick`` keeps flat trot."""
+REPLAN_MEASURED_OFFSET_M = (0.0, 0.02)  # rows "..., measured": the state at REPLAN_AT_S, the CoM moved this much (m)
+REPLAN_MEASURED_ROWS: tuple[str, ...] = ("flat walk", "Exp. 3 walk")
+"""Scenes of :data:`REPLAN_ROWS` replanned a second way: from a measured state off the plan
+(:data:`REPLAN_MEASURED_OFFSET_M`) with the goal kept, as a robot replans while it walks (the
+replan may rejoin the previous plan, ``planner.rejoin``)."""
 
 
 @dataclass(frozen=True)
@@ -254,11 +262,19 @@ def scaling_scenarios(surfaces: Iterable[int] = SCALING_SURFACES, footsteps: Ite
 
 
 def replan_scenarios() -> list[Scenario]:
-    """The scenes (HyQ) planned once and then re-planned mid-walk (:data:`REPLAN_ROWS`)."""
-    return [Scenario(suite="replan", name=label, terrain=terrain, gait=gait, target_s=REPLAN_TARGET_S,
-                     extra={"at_s": REPLAN_AT_S, "goal_shift_m": list(REPLAN_GOAL_SHIFT_M),
-                            "worst_target_s": REPLAN_WORST_TARGET_S})
-            for label, terrain, gait in REPLAN_ROWS]
+    """The scenes (HyQ) planned once and then re-planned mid-walk (:data:`REPLAN_ROWS`): the goal
+    moved, then (:data:`REPLAN_MEASURED_ROWS`) from a measured state with the goal kept."""
+    moved = [Scenario(suite="replan", name=label, terrain=terrain, gait=gait, target_s=REPLAN_TARGET_S,
+                      extra={"at_s": REPLAN_AT_S, "goal_shift_m": list(REPLAN_GOAL_SHIFT_M),
+                             "worst_target_s": REPLAN_WORST_TARGET_S})
+             for label, terrain, gait in REPLAN_ROWS]
+    measured = [Scenario(suite="replan", name=f"{label}, measured", terrain=terrain, gait=gait,
+                         target_s=REPLAN_TARGET_S,
+                         extra={"at_s": REPLAN_AT_S, "goal_shift_m": [0.0, 0.0],
+                                "measured_offset_m": list(REPLAN_MEASURED_OFFSET_M),
+                                "worst_target_s": REPLAN_WORST_TARGET_S})
+                for label, terrain, gait in REPLAN_ROWS if label in REPLAN_MEASURED_ROWS]
+    return moved + measured
 
 
 def suite_scenarios(suite: str, quick: bool = False) -> list[Scenario]:
@@ -408,7 +424,8 @@ def run_scenario(sc: Scenario, repeats: int = 3, warmup: int = 1, time_limit_s: 
 def run_replan(sc: Scenario, replans: int = 5, time_limit_s: float | None = None,
                call: PlanCall | None = None, replan_call: ReplanCall | None = None) -> dict[str, Any]:
     """Plan ``sc`` once (cold), then re-plan it ``replans`` times with :func:`planner.solve.replan`
-    from its state at :data:`REPLAN_AT_S` with the goal moved by :data:`REPLAN_GOAL_SHIFT_M`.
+    from its state at :data:`REPLAN_AT_S` with the goal moved by :data:`REPLAN_GOAL_SHIFT_M`, or
+    (``sc.extra["measured_offset_m"]``) from that state with the CoM moved that much, the goal kept.
 
     The row's ``plan_s`` summarizes the replans (their ``plan_s``: verification excluded);
     ``cold_s`` is the first plan's time; ``replan_paths`` counts the paths the replans took;
@@ -427,15 +444,26 @@ def run_replan(sc: Scenario, replans: int = 5, time_limit_s: float | None = None
     cold["start_xy"], cold["goal_xy"] = list(map(float, base.start.xy)), list(map(float, base.goal.xy))
     cold["cold"] = True
     runs = [cold]
-    goal = (base.goal.xy[0] + REPLAN_GOAL_SHIFT_M[0], base.goal.xy[1] + REPLAN_GOAL_SHIFT_M[1], base.goal.yaw)
+    offset = sc.extra.get("measured_offset_m")
+    shift = REPLAN_GOAL_SHIFT_M if offset is None else (0.0, 0.0)
+    goal = (base.goal.xy[0] + shift[0], base.goal.xy[1] + shift[1], base.goal.yaw)
     opts: dict[str, Any] = {} if time_limit_s is None else {"time_limit_s": float(time_limit_s)}
     if previous.trajectory is not None and previous.status in FEASIBLE:
+        if offset is not None:  # a measured state off the plan, the goal kept
+            from .state import state_at
+
+            planned, _ = state_at(previous, REPLAN_AT_S)
+            opts["start_state"] = replace(planned, com_m=tuple(np.add(planned.com_m, (*offset, 0.0))))
         for _ in range(replans):
             t0 = time.perf_counter()
-            result = replan_call(previous, REPLAN_AT_S, goal=goal, terrain=base.terrain, **opts)
+            result = replan_call(previous, REPLAN_AT_S, goal=None if offset is not None else goal,
+                                 terrain=base.terrain, **opts)
             rec = _run_record(result, time.perf_counter() - t0)
             rec["cold"] = False
-            rec["replan_path"] = result.stats.get("replan_path")
+            window = result.stats.get("replan_window")
+            rec["replan_window_footsteps"] = window["footsteps"] if isinstance(window, dict) else None
+            rec["replan_path"] = (f"{result.stats.get('replan_path')}, rejoined" if isinstance(window, dict)
+                                  else result.stats.get("replan_path"))
             rec["replan_reason"] = result.stats.get("replan_reason")
             rec["replan_reference"] = result.stats.get("replan_reference")
             rec["replan_from_s"] = result.stats.get("replan_from_s")
@@ -600,7 +628,9 @@ def targets(report: dict[str, Any]) -> list[dict[str, Any]]:
                 paths[k] = paths.get(k, 0) + v
         how = ", ".join(f"{k} {v}" for k, v in paths.items()) or "none"
         out.append({"target": f"replan (planner.solve.replan from t = {REPLAN_AT_S:g} s, goal moved "
-                              f"{100 * math.hypot(*REPLAN_GOAL_SHIFT_M):g} cm) at or below {REPLAN_TARGET_S:g} s "
+                              f"{100 * math.hypot(*REPLAN_GOAL_SHIFT_M):g} cm, or from a measured state "
+                              f"{100 * math.hypot(*REPLAN_MEASURED_OFFSET_M):g} cm off with the goal kept) "
+                              f"at or below {REPLAN_TARGET_S:g} s "
                               f"median and {REPLAN_WORST_TARGET_S:g} s worst",
                     "measured": f"slowest row median {_f(worst_med)} s, slowest replan {_f(worst_max)} s; "
                                 f"paths: {how}; {sum(ok)}/{len(replan_rows)} rows meet it",

@@ -231,6 +231,10 @@ def cmd_plan(args: argparse.Namespace) -> int:
         options["time_limit_s"] = args.time_limit
     if args.total_time_limit is not None:
         options["total_time_limit_s"] = args.total_time_limit
+    if args.replan_window is not None:
+        if args.replan is None:
+            raise _UsageError(f"argument --replan-window: only with --replan PREVIOUS.json (see '{PROG} plan --help')")
+        options["replan_window_footsteps"] = args.replan_window
     if args.payload is not None:
         options["payload_kg"] = args.payload
     if args.no_verify:
@@ -289,7 +293,8 @@ def _finish_plan(args: argparse.Namespace, result: Any, terrain: Any, out: Path,
 
 
 _REPLAN_FLAGS = {"at_time_s": "--at", "goal": "--goal", "robot": "--robot", "footsteps": "--footsteps",
-                 "time_limit_s": "--time-limit", "total_time_limit_s": "--total-time-limit", "payload_kg": "--payload"}
+                 "time_limit_s": "--time-limit", "total_time_limit_s": "--total-time-limit", "payload_kg": "--payload",
+                 "replan_window_footsteps": "--replan-window"}
 
 
 def _cmd_replan(args: argparse.Namespace, terrain: Any, options: dict[str, Any]) -> int:
@@ -381,8 +386,11 @@ def _plan_summary(result: Any, out: Path, previous: str | None = None) -> str:
         at = f" at t = {cut:.2f} s" if isinstance(cut, int | float) and math.isfinite(cut) else ""
         why = str(stats.get("replan_reason") or "").rstrip(".")
         measured = "a measured state on " if stats.get("replan_state") == "measured" else ""
+        window = stats.get("replan_window")
+        rejoined = (f"; rejoined the previous plan after {window['footsteps']} footsteps, at its "
+                    f"t = {window['previous_join_s']:.2f} s" if isinstance(window, dict) else "")
         parts.append(f"Replan: from {measured}{previous or 'the previous plan'}{at}, "
-                     f"path {stats.get('replan_path', '?')}" + (f" ({why})" if why else "") + ".")
+                     f"path {stats.get('replan_path', '?')}" + (f" ({why})" if why else "") + rejoined + ".")
     parts.append(f"plan written to {out}")
     return " ".join(parts)
 
@@ -817,6 +825,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --replan: the robot's measured state at --at (JSON, the form of a plan's "
                    "start.state), planned from instead of the previous plan's own; its feet in stance and "
                    "gait_phase must be the plan's there")
+    p.add_argument("--replan-window", type=int, metavar="N",
+                   help="with --replan and the goal unchanged: plan the next N footsteps and walk on as the previous "
+                   "plan did after them (faster; default 8; 0: replan the whole rest of the plan)")
     p.set_defaults(func=cmd_plan)
 
     p = sub.add_parser(

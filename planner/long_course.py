@@ -200,7 +200,8 @@ def _plan_windows(problem: Problem, plan_window: Any, guide: Guide, commit: int,
             reference = BlendedReference(head=_rest_of(pieces[-1][0], pieces[-1][1]), tail=reference,
                                          blend_s=_slot_s(problem))
         window = replace(problem, goal=type(problem.goal)(xy=(goal[0], goal[1]), yaw=goal[2]),
-                         start_state=state, reference=reference, surface_ids=_surfaces_near(guide, s_from, s_to),
+                         start_state=state, start_seam=state is not None, reference=reference,
+                         surface_ids=_surfaces_near(guide, s_from, s_to),
                          options=replace(problem.options, footsteps=None, verify=True,
                                          tilt_acceleration_rad_s2=WINDOW_TILT_ACCELERATION_RAD_S2))
         if state is not None:

@@ -18,6 +18,7 @@ from .terrain import Pose2D, Terrain, load_terrain
 if TYPE_CHECKING:
     from .body_reference import BodyReference, ContinuedReference
     from .guide import Guide
+    from .rejoin import JoinState
     from .state import StartState
 
 GAITS: tuple[str, ...] = ("walk", "trot", "free")
@@ -62,6 +63,10 @@ class Options:
         shift_duration_s: four-leg support phase before each swing, seconds
             (None: 2·sqrt(h/g) for walk and free, 0.6·sqrt(h/g) for trot).
         final_duration_s: standing phase at the end, seconds (None: shift duration).
+        replan_window_footsteps: a replan with the goal unchanged plans this many footsteps
+            and rejoins the previous plan after them (:mod:`planner.rejoin`), when the previous
+            plan has more left (0 or None: the whole rest of the plan, always). Tried first; a window
+            that gives no verified plan falls back to the whole rest.
         milp_swing_knots: knots per swing phase in the MILP stage (coarse then fine).
         time_limit_s: wall-clock limit for the MILP solve, seconds.
         total_time_limit_s: wall-clock limit for the whole plan or replan, seconds (None, the
@@ -151,6 +156,7 @@ class Options:
     milp_swing_knots: int = 1
     time_limit_s: float = 30.0
     total_time_limit_s: float | None = None
+    replan_window_footsteps: int | None = 8
     milp_improve_s: float | None = 2.0
     milp_stall_s: float | None = None
     milp_stop_with_stage2: bool = True
@@ -195,6 +201,13 @@ class Problem:
             ``reference(times_s, motion_end_s)`` method) is stretched to the plan's motion.
         surface_ids: the surfaces the footsteps may use (None: every surface); a guide path
             prunes the candidates to the surfaces its legs reach near the route.
+        end_state: the state the plan ends in instead of at rest at the goal (a
+            :class:`planner.rejoin.JoinState`; conic stage only): a replan that rejoins the
+            previous plan (see :mod:`planner.rejoin`).
+        start_seam: the plan is a window of a longer plan, kept after another from its knot 0 on
+            (:mod:`planner.long_course`): knot 0's I ω is tied by the forward difference to knot 1
+            (the stitched plan's central difference there mixes both windows), not taken as the
+            start state's own angular velocity.
     """
 
     terrain: Terrain
@@ -206,6 +219,8 @@ class Problem:
     start_state: StartState | None = None
     reference: BodyReference | Guide | ContinuedReference | None = None
     surface_ids: frozenset[str] | None = None
+    end_state: JoinState | None = None
+    start_seam: bool = False
 
     def start_record(self) -> dict[str, Any]:
         """The plan's ``start`` field: CoM xy and yaw, and the state planned from (if any)."""
@@ -324,6 +339,10 @@ def _check_options(o: Options, gait: str) -> None:
     if o.total_time_limit_s is not None and not (isinstance(o.total_time_limit_s, (int, float))
                                                  and math.isfinite(o.total_time_limit_s) and o.total_time_limit_s > 0):
         bad("total_time_limit_s", f"must be a positive number of seconds or None, got {o.total_time_limit_s!r}")
+    w = o.replan_window_footsteps
+    if w is not None and not (isinstance(w, int) and not isinstance(w, bool) and (w == 0 or w >= 4)):
+        bad("replan_window_footsteps", f"must be a whole number of footsteps, at least 4 (0 or None: replan the "
+            f"whole rest), got {w!r}")
     if o.tilt_acceleration_rad_s2 is not None and not (math.isfinite(o.tilt_acceleration_rad_s2)
                                                        and o.tilt_acceleration_rad_s2 > 0):
         bad("tilt_acceleration_rad_s2",

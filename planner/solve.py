@@ -499,6 +499,8 @@ def _infeasible_reason(problem: Problem, footsteps: int, tried: list[int] | None
 
 REPLAN_SAME_GOAL_M = 0.1  # a replan whose goal moved less than this keeps the previous plan's orientation
 REPLAN_SAME_GOAL_YAW_RAD = 0.05  # ... and whose goal yaw moved less than this
+REJOIN_SAME_GOAL_M = 1e-3  # a replan may rejoin the previous plan (planner.rejoin) when its goal moved no more
+REJOIN_SAME_GOAL_RAD = 1e-3  # ... and its goal yaw no more than this: the previous plan's end is its end
 
 
 def replan(previous: Plan, at_time_s: float, goal: Any = None, terrain: Any = None, start_state: Any = None,
@@ -539,6 +541,15 @@ def replan(previous: Plan, at_time_s: float, goal: Any = None, terrain: Any = No
     goal turned or a plan file without ``trajectory.reference_rpy``); ``stats.replan_reference``
     says which.
 
+    With the goal unchanged (within ``REJOIN_SAME_GOAL_M`` and ``REJOIN_SAME_GOAL_RAD``), the
+    continued reference and more footsteps left than ``replan_window_footsteps`` (an option, 8 by
+    default), the first attempt plans only that many footsteps on the previous contacts and
+    rejoins the previous plan after them (:mod:`planner.rejoin`): its conic stage has the
+    window's knots, not the whole rest's, and from the join on the plan is the previous one,
+    knot for knot (``stats.replan_window``: footsteps, knots, the join's time in both plans).
+    The stitched plan is verified as a whole; a window with no verified plan falls back to the
+    whole rest (``stats.replan_window_failed`` says why).
+
     With ``total_time_limit_s`` (an option) the whole replan is limited to that many seconds
     (:mod:`planner.deadline`): no path starts once they are spent, and a replan without a plan
     by then is ``timeout`` (``stats.total_time_limit_reached``), on whichever path it was.
@@ -565,6 +576,7 @@ class _Replan(NamedTuple):
     default_steps: int  # footsteps left, rounded up to the gait's multiple
     multiple: int  # footstep counts are multiples of this (the gait's)
     counts_given: bool  # the caller chose the footstep count
+    goal_unchanged: bool  # the goal is the previous plan's (within REJOIN_SAME_GOAL_M and _RAD): it may rejoin it
 
 
 def _replan_setup(previous: Plan, at_time_s: float, goal: Any, terrain: Any, start_state: Any,
@@ -614,7 +626,9 @@ def _replan_setup(previous: Plan, at_time_s: float, goal: Any, terrain: Any, sta
             and base.options.max_tilt_deviation_rad == bounds["tilt_rad"]
             and base.options.long_stride == bool(bounds.get("long_stride", False))):
         info["deviation_bounds"] = bounds  # kept by the replans of this replan too
-    return _Replan(base, candidates, info, remaining, k_cut, default_steps, multiple, counts_given)
+    unchanged = (abs(_wrap(base.goal.yaw - float(previous.goal.get("yaw", base.goal.yaw)))) <= REJOIN_SAME_GOAL_RAD
+                 and float(np.linalg.norm(np.asarray(base.goal.xy) - old_goal)) <= REJOIN_SAME_GOAL_M)
+    return _Replan(base, candidates, info, remaining, k_cut, default_steps, multiple, counts_given, unchanged)
 
 
 def _replan_timeout(rp: _Replan, where: str, stats: dict[str, Any], t_start: float) -> Plan:
@@ -627,6 +641,12 @@ def _replan_timeout(rp: _Replan, where: str, stats: dict[str, Any], t_start: flo
 def _replan_fixed_path(rp: _Replan, previous: Plan, t_start: float) -> tuple[Plan | None, str]:
     """The previous contacts with the integers fixed, about each reference in turn: (the plan, or
     None when none was verified and the MILP comes next; why not)."""
+    window = rp.base.options.replan_window_footsteps
+    if window and rp.goal_unchanged and rp.candidates[0][0] == "continued" and not deadline.reached():
+        rejoined, why = _replan_window(rp, previous, window, t_start)
+        if rejoined is not None:
+            return rejoined, ""
+        rp.info["replan_window_failed"] = why  # and the rest of the plan is replanned whole
     failures = []
     for name, problem in rp.candidates:
         if deadline.reached():
@@ -638,6 +658,60 @@ def _replan_fixed_path(rp: _Replan, previous: Plan, t_start: float) -> tuple[Pla
                                                  "replan_reference": name}, t_start)), ""
         failures.append(f"{name}: {result.message}")
     return None, f"the previous contacts, shifted, give no verified plan ({'; '.join(failures)})"
+
+
+def _replan_window(rp: _Replan, previous: Plan, window: int, t_start: float) -> tuple[Plan | None, str]:
+    """The next ``window`` footsteps on the previous contacts about the continued reference, ending in
+    the previous plan's state at a knot after them, and the previous plan from there on
+    (:mod:`planner.rejoin`): (the verified stitched plan, or None; why not)."""
+    from .long_course import stitch
+    from .rejoin import join_knot, join_state, plan_after
+    from .verify import verify
+
+    k_td, why = join_knot(previous, rp.k_cut, rp.remaining, window)
+    if k_td is None:
+        return None, why
+    tr = previous.trajectory
+    assert tr is not None
+    end = join_state(previous, k_td)
+    continued = rp.candidates[0][1]
+    problem = replace(continued, end_state=end, options=replace(continued.options, footsteps=window))
+    solved = _fixed_stage2(problem, previous, rp.k_cut, rp.remaining[:window], t_start, final_s=problem.options.dt)
+    if isinstance(solved, Plan) and solved.status == "timeout":  # the total time limit stopped the window's solve
+        return replace(solved, message=f"{solved.message} (planning the window that rejoins the previous plan)",
+                       stats=_timed({**solved.stats, **rp.info, "replan_path": "fixed_integers",
+                                     "replan_reference": "continued"}, t_start)), ""
+    if isinstance(solved, Plan):
+        return None, solved.message
+    piece, _, sched2, _, stats = solved
+    t_old = np.asarray(tr.time, float)[rp.k_cut:k_td + 2] - float(tr.time[rp.k_cut])
+    if len(sched2.time) != len(t_old) or not np.allclose(sched2.time, t_old, atol=1e-6):
+        return None, "the window's knots are not the previous plan's"
+    assert piece.trajectory is not None
+    feet = end.feet
+    for s in piece.footsteps:  # each leg's last window footstep stands on the previous plan's foothold
+        last = max(piece.footsteps_of(s.leg), key=lambda f: f.index)
+        if s is last and float(np.max(np.abs(np.asarray(s.position) - feet[LEGS.index(s.leg)]))) > 1e-5:
+            return None, f"the window's {s.leg} foot does not end on the previous plan's foothold"
+    stitched = stitch(problem, [(piece, float(piece.trajectory.time[-1])), (plan_after(previous, k_td + 1), math.inf)])
+    for key in ("objective", "objective_conic"):  # the window's, not the stitched plan's
+        if key in stats:
+            stats[f"replan_window_{key}"] = stats.pop(key)
+    stats.update(rp.info)
+    stats.update(replan_path="fixed_integers", replan_reference="continued",
+                 footsteps=sum(1 for s in stitched.footsteps if s.touchdown > 1e-9),
+                 replan_window={"footsteps": window, "knots": int(sched2.n_knots),
+                                "join_s": float(t_old[-1]), "previous_join_s": float(tr.time[k_td + 1])})
+    stats["plan_s"] = time.perf_counter() - t_start
+    if not problem.options.verify:
+        return replace(stitched, stats=_timed(stats, t_start)), ""
+    tv = time.perf_counter()
+    report = verify(stitched, problem.terrain, problem.robot)
+    stats["verify_s"] = time.perf_counter() - tv
+    if not report.passed:
+        return None, (f"the window rejoined at {float(tr.time[k_td + 1]):.2f} s fails verification "
+                      f"({', '.join(c.name for c in report.failed())})")
+    return replace(stitched, stats=_timed(stats, t_start)).with_verification(report), ""
 
 
 def _replan_search(rp: _Replan, reason: str, t_start: float) -> Plan:
@@ -808,6 +882,20 @@ def _fixed_integer_replan_blocker(problem: Problem, previous: Plan, remaining: l
 
 def _replan_fixed(problem: Problem, previous: Plan, k_cut: int, remaining: list[Any], t_start: float) -> Plan:
     """Stage 2 alone, with the previous plan's remaining contacts and surfaces as the integers."""
+    solved = _fixed_stage2(problem, previous, k_cut, remaining, t_start)
+    if isinstance(solved, Plan):
+        return solved
+    result, stage2, sched2, fixed, stats = solved
+    if problem.options.verify:
+        result = _verified(problem, result, stage2, sched2, fixed, stats)
+    return replace(result, stats=_timed(stats, t_start))
+
+
+def _fixed_stage2(problem: Problem, previous: Plan, k_cut: int, remaining: list[Any], t_start: float,
+                  final_s: float | None = None) -> Plan | tuple[Plan, conic.ConicStage, Any, Fixed, dict[str, Any]]:
+    """Stage 2 on the previous plan's contacts and surfaces ``remaining`` (from knot ``k_cut``):
+    (the unverified plan, the stage, its schedule, the integers, stats), or the plan that says why
+    there is none. ``final_s``: the final phase's length, s (default: the gait's)."""
     from .model.gait import fixed_gait_matrix
 
     o = problem.options
@@ -816,7 +904,8 @@ def _replan_fixed(problem: Problem, previous: Plan, k_cut: int, remaining: list[
     msg = diagnose.start_stance(problem)
     if msg:
         return _empty_plan(problem, "infeasible", msg, footsteps, stats, t_start)
-    swing_s, shift_s, final_s = _durations(problem)
+    swing_s, shift_s, default_final_s = _durations(problem)
+    final_s = default_final_s if final_s is None else final_s
     first, phase = first_slot(problem, swing_s, shift_s)
     swing = fixed_gait_matrix(problem.gait, footsteps, phase)
     sched2 = build_schedule(problem.gait, footsteps, make_timing(swing_s, shift_s, final_s, o.dt, None, first),
@@ -847,6 +936,4 @@ def _replan_fixed(problem: Problem, previous: Plan, k_cut: int, remaining: list[
         return _empty_plan(problem, "infeasible", stage2.scp.message, footsteps, stats, t_start)
     result = extract_plan(problem, stage2.model.ctx, "feasible", "", stats, stage2.scp.polished)
     stats["plan_s"] = time.perf_counter() - t_start
-    if o.verify:
-        result = _verified(problem, result, stage2, sched2, fixed, stats)
-    return replace(result, stats=_timed(stats, t_start))
+    return result, stage2, sched2, fixed, stats

@@ -64,7 +64,9 @@ body_rotation               yes  ``max |L − I ω| ≤ 0.075 rad/s × λ_max(I)
                                  body (URDF inertia at the nominal
                                  configuration, rotated to each knot) turning
                                  with the orientation trajectory, ω by central
-                                 differences of the rotations
+                                 differences of the rotations (at knot 0 of a
+                                 plan from a state that gives its angular
+                                 velocity: that velocity)
 dynamic_equilibrium         yes  equilibrium LP margin ≥ −1e-6·m·g at every   N
                                  knot (worst = min); a knot without stance
                                  needs free flight, ``m‖a − g‖ ≤ 1e-3·m·g``
@@ -709,6 +711,13 @@ def _check_body_rotation(ctx: _Ctx) -> Check:
     nxt, prv = np.minimum(idx + 1, ctx.K - 1), np.maximum(idx - 1, 0)
     rel = Rotation.from_matrix(ctx.R[nxt]) * Rotation.from_matrix(ctx.R[prv]).inv()
     omega = rel.as_rotvec() / (ctx.t[nxt] - ctx.t[prv])[:, None]
+    state = ctx.plan.start.get("state") if isinstance(ctx.plan.start, dict) else None
+    measured = state.get("angular_velocity_rad_s") if isinstance(state, dict) else None
+    if isinstance(measured, list) and len(measured) == 3 and all(isinstance(v, (int, float)) for v in measured):
+        # knot 0 of a plan from a state is the state: its rate is the state's angular velocity, not
+        # the one-sided difference to knot 1 (a state cut where the sway's rate reverses has the
+        # average of the rates on both sides, which no first step continues)
+        omega[0] = np.asarray(measured, float)
     body = np.einsum("kij,jl,kml,km->ki", ctx.R, inertia_b, ctx.R, omega)  # R I Rᵀ ω
     err = np.abs(ctx.L - body)
     k, j = _argmax2(err)

@@ -60,12 +60,14 @@ def test_replan_mid_walk_reuses_the_contacts_and_starts_at_the_state(trot):
     assert verify(again, load_terrain("flat"), load_robot("hyq")).passed
 
 
-def test_replan_with_feet_in_swing_finishes_the_step(trot):
+@pytest.mark.parametrize("window", [8, None], ids=["rejoining", "whole_rest"])
+def test_replan_with_feet_in_swing_finishes_the_step(trot, window):
     state, t_cut = state_at(trot, 0.25)
     swinging = [LEGS[i] for i in range(4) if not state.in_stance[i]]
     assert sorted(swinging) == ["LF", "RH"] and state.swing_remaining_s > 0
-    new = replan(trot, 0.25)
+    new = replan(trot, 0.25, replan_window_footsteps=window)
     assert new.status in ("optimal", "feasible") and new.verification.passed, new.message
+    assert ("replan_window" in new.stats) == (window is not None), new.stats.get("replan_window_failed")
     _assert_starts_at(new, state)
     for name in swinging:
         leg = LEGS.index(name)
@@ -122,15 +124,17 @@ def test_a_plan_from_a_measured_state_off_the_previous_plan(trot):
     _assert_starts_at(new, measured)
 
 
-def test_a_replan_from_a_measured_state_keeps_the_previous_contacts(trot):
+@pytest.mark.parametrize("window", [8, None], ids=["rejoining", "whole_rest"])
+def test_a_replan_from_a_measured_state_keeps_the_previous_contacts(trot, window):
     # the robot 2 cm ahead of the plan and 0.05 m/s faster at t = 1 s: only the conic stage runs,
     # on the previous plan's contacts, and the plan starts at the measured state, not the plan's
     planned, t_cut = state_at(trot, 1.0)
     measured = dataclasses.replace(planned, com_m=tuple(np.add(planned.com_m, (0.02, 0.0, 0.0))),
                                    com_velocity_m_s=tuple(np.add(planned.com_velocity_m_s, (0.05, 0.0, 0.0))),
                                    shift_remaining_s=None)  # the gait clock is the plan's, whatever the robot says
-    new = replan(trot, 1.0, start_state=measured.to_dict())
+    new = replan(trot, 1.0, start_state=measured.to_dict(), replan_window_footsteps=window)
     assert new.status in ("optimal", "feasible") and new.verification.passed, new.message
+    assert ("replan_window" in new.stats) == (window is not None), new.stats.get("replan_window_failed")
     assert new.stats["replan_path"] == "fixed_integers" and new.stats["replan_state"] == "measured"
     _assert_starts_at(new, measured)
     assert np.linalg.norm(np.asarray(new.trajectory.com[0]) - planned.com_m) == pytest.approx(0.02, abs=1e-6)
@@ -141,7 +145,8 @@ def test_a_replan_from_a_measured_state_keeps_the_previous_contacts(trot):
     assert replan(trot, 1.0).stats["replan_state"] == "previous_plan"
 
 
-def test_a_measured_swing_target_off_the_plan_is_where_the_foot_lands(trot):
+@pytest.mark.parametrize("window", [8, None], ids=["rejoining", "whole_rest"])
+def test_a_measured_swing_target_off_the_plan_is_where_the_foot_lands(trot, window):
     # mid-swing, the robot measures its swinging feet landing 3 cm farther on than planned
     planned, _ = state_at(trot, 1.1)
     swinging = [leg for leg in range(4) if not planned.in_stance[leg]]
@@ -149,8 +154,9 @@ def test_a_measured_swing_target_off_the_plan_is_where_the_foot_lands(trot):
     targets = np.array(planned.swing_targets_m, float)
     targets[swinging, 0] += 0.03
     measured = dataclasses.replace(planned, swing_targets_m=tuple(map(tuple, targets)))
-    new = replan(trot, 1.1, start_state=measured)
+    new = replan(trot, 1.1, start_state=measured, replan_window_footsteps=window)
     assert new.status in ("optimal", "feasible") and new.verification.passed, new.message
+    assert ("replan_window" in new.stats) == (window is not None), new.stats.get("replan_window_failed")
     assert new.stats["replan_path"] == "fixed_integers"
     for leg in swinging:
         first = min((s for s in new.footsteps if s.leg == LEGS[leg] and s.touchdown > 1e-9), key=lambda s: s.touchdown)
@@ -456,11 +462,12 @@ def test_a_replan_on_a_ramp_continues_the_previous_plans_reference(go1_ramp_walk
 
 
 def test_a_replan_near_the_tilt_bound_continues_the_reference_with_the_states_rate(go1_stairs_trot):
-    # Go1 trotting up 7 cm stairs, cut at 1 s: the pitch deviation is 0.044 of its 0.05 rad bound,
-    # rising at 0.16 rad/s by the previous plan's central difference (the state's rate) and at
-    # 0.12 rad/s after the cut. Knot 0's I ω takes the forward difference to knot 1, which
-    # cannot reach the state's rate within the bound: with the interior knots' tolerance at knot
-    # 0 the continued reference was infeasible whatever the contacts.
+    # Go1 trotting up 7 cm stairs, cut at 1 s: the pitch deviation is 0.047 of its 0.05 rad bound,
+    # rising at 0.13 rad/s by the previous plan's central difference (the state's rate) and at
+    # 0.056 rad/s after the cut, up to the bound. A knot 0 whose I ω takes the forward difference to
+    # knot 1 cannot reach the state's rate within the bound: with the interior knots' tolerance
+    # there, and again with twice it, the continued reference was infeasible whatever the
+    # contacts. Knot 0's I ω is now the state's own (its orientation and angular velocity).
     tdict, terrain, first = go1_stairs_trot
     state, _ = state_at(first, 1.0)
     goal = tdict["task"]["goal"]
@@ -470,12 +477,17 @@ def test_a_replan_near_the_tilt_bound_continues_the_reference_with_the_states_ra
     assert new.stats["replan_reference"] == "continued"
     _assert_starts_at(new, state)
     s = new.stats
-    assert s["body_rotation_start_error_nms"] <= s["body_rotation_start_tolerance_nms"] * (1 + 1e-5)
     assert s["body_rotation_error_max_nms"] <= s["body_rotation_tolerance_nms"] * (1 + 1e-5)
-    assert s["body_rotation_start_tolerance_nms"] == pytest.approx(2 * s["body_rotation_tolerance_nms"])
+    # knot 0 is the state's: its momentum against I ω at the state's own rate, which the verifier
+    # checks (within the previous plan's own tie there), not a first step that cannot continue it
+    assert s["body_rotation_start_error_nms"] <= 2.5 * s["body_rotation_tolerance_nms"]
+    assert "body_rotation_start_tolerance_nms" not in s
+    assert {c.name: c for c in new.verification.checks}["body_rotation"].passed
 
 
-def test_a_replan_at_a_slot_boundary_with_the_yaw_deviation_at_its_bound_keeps_the_previous_contacts(go1_ramp_walk):
+@pytest.mark.parametrize("window", [8, None], ids=["rejoining", "whole_rest"])
+def test_a_replan_at_a_slot_boundary_with_the_yaw_deviation_at_its_bound_keeps_the_previous_contacts(go1_ramp_walk,
+                                                                                                     window):
     # 0.7 of the way up the ramp the cut is at a slot boundary where the yaw deviation sits at its
     # 0.1 rad bound and its rate steps from -0.11 to +0.04 rad/s: the state's (central) rate points
     # out of the bound. Both references used to be infeasible with the previous contacts, and the
@@ -483,9 +495,10 @@ def test_a_replan_at_a_slot_boundary_with_the_yaw_deviation_at_its_bound_keeps_t
     terrain, first = go1_ramp_walk
     at = round(0.7 * float(first.trajectory.time[-1]), 2)
     state, _ = state_at(first, at)
-    new = replan(first, at, terrain=terrain)
+    new = replan(first, at, terrain=terrain, replan_window_footsteps=window)
     assert new.status in ("optimal", "feasible") and new.verification.passed, new.message
     assert new.stats["replan_path"] == "fixed_integers", new.stats.get("replan_reason")
+    assert ("replan_window" in new.stats) == (window is not None), new.stats.get("replan_window_failed")
     _assert_starts_at(new, state)
 
 

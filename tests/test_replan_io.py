@@ -94,7 +94,35 @@ def test_cli_replan_from_a_measured_state(previous: Path, tmp_path: Path) -> Non
     assert not (tmp_path / "x.json").exists()
 
 
+def test_cli_replan_rejoins_the_previous_plan_unless_told_not_to(previous: Path, tmp_path: Path) -> None:
+    # the goal unchanged: the next 4 footsteps, then the previous plan knot for knot; with
+    # --replan-window 0 the whole rest is replanned
+    prev = load_plan(previous)
+    out = tmp_path / "rejoined.json"
+    code, stdout, stderr = _run("plan", "flat", "--replan", str(previous), "--at", "1.0", "--replan-window", "4",
+                                "-o", str(out))
+    assert code == 0, stdout + stderr
+    assert "rejoined the previous plan after 4 footsteps" in stdout, stdout
+    new = load_plan(out)
+    assert new.verification is not None and new.verification.passed
+    window = new.stats["replan_window"]
+    assert window["footsteps"] == 4
+    assert new.trajectory is not None and prev.trajectory is not None
+    k = int(np.argmin(np.abs(np.asarray(prev.trajectory.time) - window["previous_join_s"])))
+    j = int(np.argmin(np.abs(np.asarray(new.trajectory.time) - window["join_s"])))
+    np.testing.assert_array_equal(np.asarray(new.trajectory.com)[j:], np.asarray(prev.trajectory.com)[k:])
+    whole = tmp_path / "whole.json"
+    code, stdout, stderr = _run("plan", "flat", "--replan", str(previous), "--at", "1.0", "--replan-window", "0",
+                                "-o", str(whole))
+    assert code == 0, stdout + stderr
+    assert "rejoined" not in stdout and "replan_window" not in load_plan(whole).stats
+    code, stdout, stderr = _run("plan", "flat", "--replan", str(previous), "--at", "1.0", "--replan-window", "3",
+                                "-o", str(tmp_path / "x.json"))
+    assert code == 2 and "--replan-window" in stderr and "at least 4" in stderr, stdout + stderr
+
+
 @pytest.mark.parametrize("argv, needle", [
+    (["--replan-window", "8"], "--replan-window: only with --replan"),
     (["--replan", "PREV"], "--at"),
     (["--at", "1.0"], "--replan"),
     (["--replan", "PREV", "--at", "99"], "--at"),
@@ -171,6 +199,24 @@ def test_http_replan_inline_previous(client: TestClient, previous: Path) -> None
                                        "replan": {"previous": prev, "at_time_s": 1.0}})
     assert r.status_code == 200, r.text
     _check_replan(r.json(), prev)
+
+
+def test_http_replan_with_the_goal_unchanged_rejoins_the_previous_plan(client: TestClient, previous: Path) -> None:
+    prev = json.loads(previous.read_text())
+    r = client.post("/v1/plans", json={"terrain": "flat", "replan": {"previous": prev, "at_time_s": 1.0},
+                                       "options": {"replan_window_footsteps": 4}})
+    assert r.status_code == 200, r.text
+    plan = r.json()
+    _check_replan(plan, prev)
+    window = plan["stats"]["replan_window"]
+    assert window["footsteps"] == 4
+    k = int(np.argmin(np.abs(np.asarray(prev["trajectory"]["time"]) - window["previous_join_s"])))
+    j = int(np.argmin(np.abs(np.asarray(plan["trajectory"]["time"]) - window["join_s"])))
+    assert plan["trajectory"]["com"][j:] == prev["trajectory"]["com"][k:]
+    r = client.post("/v1/plans", json={"terrain": "flat", "replan": {"previous": prev, "at_time_s": 1.0},
+                                       "options": {"replan_window_footsteps": 0}})
+    assert r.status_code == 200, r.text
+    assert "replan_window" not in r.json()["stats"]
 
 
 def test_http_replan_from_a_finished_job(client: TestClient) -> None:

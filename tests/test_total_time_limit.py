@@ -71,6 +71,25 @@ def test_spent_limit_starts_no_replan_path(trot, monkeypatch: pytest.MonkeyPatch
     assert result.stats["replan_path"] == "fixed_integers"
 
 
+def test_a_rejoining_window_stopped_by_the_limit_says_so_and_nothing_runs_after_it(trot, monkeypatch) -> None:
+    real = conic.solve_conic_stage
+    calls = []
+
+    def late(*args: Any, **kwargs: Any) -> Any:  # the 1 s pass before the window's solve starts
+        calls.append(1)
+        time.sleep(1.1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(conic, "solve_conic_stage", late)
+    monkeypatch.setattr(solve_module, "_plan_with", lambda *a, **k: pytest.fail("the MILP ran after the limit"))
+    result = replan(trot, 1.0, total_time_limit_s=1.0)  # the goal unchanged: the window comes first
+    assert result.status == "timeout" and result.trajectory is None
+    assert result.message.startswith("the total time limit of 1 s (total_time_limit_s) was reached")
+    assert "(planning the window that rejoins the previous plan)" in result.message
+    assert result.stats["total_time_limit_reached"] is True and result.stats["replan_path"] == "fixed_integers"
+    assert len(calls) == 1
+
+
 def test_every_solver_gets_what_is_left_and_a_generous_limit_changes_nothing(trot, monkeypatch) -> None:
     unlimited = replan(trot, 1.0, goal=(1.05, 0.0))
     limits: list[tuple[float, dict[str, float]]] = []

@@ -180,6 +180,8 @@ def build_model(problem: Problem, stage: str, schedule: Schedule, fixed: Fixed |
     import time
 
     t0 = time.perf_counter()
+    if problem.end_state is not None and (stage != "conic" or fixed is None):
+        raise ValueError("a plan that ends in a join state (planner.rejoin) has its integers fixed: conic stage only")
     ctx = ModelContext(problem=problem, schedule=schedule, stage=stage, fixed=fixed)
     ctx.extra["milp_lift_points"] = milp_lift_points
     setup(ctx)
@@ -201,6 +203,7 @@ def build_model(problem: Problem, stage: str, schedule: Schedule, fixed: Fixed |
             ctx.extra["no_candidate"] = [i for i, c in enumerate(cand) if not c]
     regions.add_regions(ctx, cand)
     regions.fix_swing_targets(ctx)
+    regions.fix_end_footholds(ctx)
     # (12) yaw with piecewise-linear sin/cos
     yaw.add_yaw(ctx)
     # (16) contact forces, zero in swing

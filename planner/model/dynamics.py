@@ -7,9 +7,11 @@ each knot's heading frame, start at rest in the nominal stance, end at rest
 within ``goal_tolerance_m`` of the goal.
 
 Angular part (conic stage): angular momentum k about the CoM with
-k⁺ = k + Δt k̇, k(0) = 0, k(T) = 0, |k| bounded, and k consistent with the
-body's rotation: |k − I ω| ≤ :func:`rotation_tolerance` at every knot (wider at knot 0 of a
-plan from a state, :data:`START_ROTATION_CONSISTENCY_RAD_S`), with
+k⁺ = k + Δt k̇, k(0) = 0 (the state's), k(T) = 0 (the join's, for a plan that rejoins
+another: planner.rejoin), |k| bounded, and k consistent with the body's rotation:
+|k − I ω| ≤ :func:`rotation_tolerance` at every knot (at knot 0 of a plan from a state, none
+when the state gives its angular velocity, else :data:`START_ROTATION_CONSISTENCY_RAD_S`; none
+at the last knot of a plan that rejoins another), with
 I ω the composite rigid body's angular momentum for the plan's orientation
 trajectory (linear in the yaw, roll and pitch deviations from the reference,
 :func:`body_angular_momentum`): the body sways about its reference as its
@@ -43,6 +45,7 @@ from ..body_reference import angular_velocity, difference_matrix
 from . import costs, torque
 from . import friction as friction_module
 from .context import GRAVITY, ModelContext, abs_le, block_map, flat, in_frames
+from .yaw import knot_yaw_deviation
 
 HYQ_COM_HEIGHT_M = 0.527  # the authors' CoM height, the reference for scaling
 VEL_BOUND_HYQ = np.array([0.5, 0.4, 0.5])  # m/s
@@ -94,7 +97,12 @@ def add_linear_dynamics(ctx: ModelContext) -> None:
     cons += abs_le(in_frames(vel, heading), velocity_bounds(vmax, amax, heading[0].T @ vel0, sch.time))
     cons += abs_le(in_frames(acc, heading), np.tile(amax, (k, 1)))
     ctx.extra["com0"] = com0
-    cons += [com[0] == com0, vel[0] == vel0, vel[k - 1] == 0, acc[k - 1] == 0]
+    cons += [com[0] == com0, vel[0] == vel0]
+    end = ctx.problem.end_state
+    if end is not None:  # a replan that rejoins the previous plan: its state at the join
+        cons += [com[k - 1] == np.asarray(end.com_m, float), vel[k - 1] == np.asarray(end.com_velocity_m_s, float)]
+        return
+    cons += [vel[k - 1] == 0, acc[k - 1] == 0]
     goal = np.asarray(ctx.problem.goal.xy)
     tol = ctx.problem.options.goal_tolerance_m / math.sqrt(2)
     cons += abs_le(com[k - 1, :2] - goal, tol)
@@ -134,6 +142,13 @@ def initial_angular_momentum(ctx: ModelContext) -> np.ndarray:
     return np.zeros(3) if state is None else np.asarray(state.angular_momentum_nms, float)
 
 
+def final_angular_momentum(ctx: ModelContext) -> np.ndarray:
+    """(3,) centroidal angular momentum at the last knot, N·m·s (0 at rest; the join's when the
+    plan rejoins another, :mod:`planner.rejoin`)."""
+    end = ctx.problem.end_state
+    return np.zeros(3) if end is None else np.asarray(end.angular_momentum_nms, float)
+
+
 ROTATION_CONSISTENCY_RAD_S = 0.03  # |k − I ω| ≤ this × the largest principal inertia (N·m·s)
 # ... at knot 0 of a plan from a state. There the orientation and the angular momentum are the
 # state's, and the state's angular velocity is the rate it has at that instant: a state taken from
@@ -145,6 +160,12 @@ ROTATION_CONSISTENCY_RAD_S = 0.03  # |k − I ω| ≤ this × the largest princi
 # check): knot 0's deviation is data, so the first-order rate model the gap covers elsewhere errs
 # there only through the step to knot 1.
 START_ROTATION_CONSISTENCY_RAD_S = 0.06
+# A state that gives its angular velocity (every state taken from a plan does) has all of knot 0's
+# I ω: its orientation, and that rate, as the verifier reads it there. The tie at knot 0 is then
+# between numbers of the state alone, and knot 1's (its central difference from the state's
+# orientation) ties the first step: knot 0 has no row (planner.verify checks the state's own).
+# Not for a window of a long course (Problem.start_seam): in the stitched plan its knot 0 is an
+# inner knot, whose central difference reaches into the window before.
 
 
 def _skew(v: np.ndarray) -> np.ndarray:
@@ -187,19 +208,18 @@ def body_angular_momentum(ctx: ModelContext, deviation_nodes=None, tilt=None):  
     const, coef, gcoef = body_momentum_terms(ctx)
     k = ctx.n_knots
     diff = difference_matrix(ctx.schedule.time)
-    interp = ctx.extra["yaw_interp"]
     numeric_tilt = tilt is None or isinstance(tilt, np.ndarray)
     if deviation_nodes is not None and numeric_tilt:
         dev = np.zeros((k, 3))
-        dev[:, 2] = interp @ np.asarray(deviation_nodes, float)
+        dev[:, 2] = knot_yaw_deviation(ctx, np.asarray(deviation_nodes, float))
         if tilt is not None:
             dev[:, :2] = np.asarray(tilt, float)
         return const + np.einsum("kij,kj->ki", coef, diff @ dev) + np.einsum("kij,kj->ki", gcoef, dev)
     if deviation_nodes is not None:  # numbers for the yaw, an expression for the sway
-        yaw_dev = interp @ np.asarray(deviation_nodes, float)
+        yaw_dev = knot_yaw_deviation(ctx, np.asarray(deviation_nodes, float))
         out = const + coef[:, :, 2] * (diff @ yaw_dev)[:, None] + gcoef[:, :, 2] * yaw_dev[:, None]
     else:
-        yaw_dev = interp @ ctx.yaw_deviation_nodes
+        yaw_dev = knot_yaw_deviation(ctx, ctx.yaw_deviation_nodes)
         out = (const + cp.multiply(coef[:, :, 2], _columns(diff @ yaw_dev, k))
                + cp.multiply(gcoef[:, :, 2], _columns(yaw_dev, k)))
         tilt = ctx.tilt_deviation
@@ -224,13 +244,26 @@ def rotation_tolerance(robot) -> float:  # type: ignore[no-untyped-def]
     return ROTATION_CONSISTENCY_RAD_S * _largest_inertia_kgm2(robot)
 
 
+UNTIED_NMS_FACTOR = 10.0  # a knot without the tie: |k − I ω| within this × the |k| bound, far above any the plan has
+
+
 def rotation_tolerances(ctx: ModelContext) -> np.ndarray:
-    """(K,3) |k − I ω| allowed at each knot and component, N·m·s: :func:`rotation_tolerance`, and at knot 0 of a
-    plan from a state :data:`START_ROTATION_CONSISTENCY_RAD_S` × the largest principal inertia."""
+    """(K,3) |k − I ω| allowed at each knot and component, N·m·s: :func:`rotation_tolerance`; at knot 0 of a
+    plan from a state none when it gives its angular velocity, else :data:`START_ROTATION_CONSISTENCY_RAD_S` ×
+    the largest principal inertia; none at the last knot of a plan that rejoins another."""
     robot = ctx.problem.robot
     tol = np.full((ctx.n_knots, 3), rotation_tolerance(robot))
-    if ctx.problem.start_state is not None:
+    state = ctx.problem.start_state
+    if state is not None and state.angular_velocity_rad_s is not None and not ctx.problem.start_seam:
+        tol[0] = UNTIED_NMS_FACTOR * angular_momentum_bound(ctx)  # the state's own (see above)
+    elif state is not None:
         tol[0] = START_ROTATION_CONSISTENCY_RAD_S * _largest_inertia_kgm2(robot)
+    if ctx.problem.end_state is not None:
+        # the last knot of a plan that rejoins another is that plan's knot, with its k and its
+        # orientation (planner.rejoin); its I ω there takes the central difference to the knot after
+        # it, which this plan does not have (its one-sided difference sees a yaw held constant
+        # over the final phase): no tie there, the stitched plan is verified as a whole
+        tol[-1] = UNTIED_NMS_FACTOR * angular_momentum_bound(ctx)
     return tol
 
 
@@ -253,7 +286,7 @@ def add_angular_dynamics(ctx: ModelContext, trust_region_m: float = 0.05) -> Non
     dt = sch.dt[:, None]
     cons.append(ang[1:] == ang[:-1] + cp.multiply(dt, rate[:-1]))
     bound = angular_momentum_bound(ctx)
-    cons += [ang[0] == initial_angular_momentum(ctx), ang[k - 1] == 0] + abs_le(ang, bound)
+    cons += [ang[0] == initial_angular_momentum(ctx), ang[k - 1] == final_angular_momentum(ctx)] + abs_le(ang, bound)
     body = body_angular_momentum(ctx)
     ctx.extra["body_angular_momentum"] = body
     cons += abs_le(ang - body, rotation_tolerances(ctx))
@@ -317,7 +350,8 @@ CLARABEL_SETTINGS: dict[str, object] = {"iterative_refinement_enable": False, "t
 
 def polish_forces(ctx: ModelContext, feet: list[np.ndarray], com: np.ndarray, acc: np.ndarray,
                   normals: np.ndarray, friction: np.ndarray,
-                  orientation: dict[str, np.ndarray], sway: bool = True) -> dict[str, Any] | None:
+                  orientation: dict[str, np.ndarray], sway: bool = True,
+                  swing_reach: bool = True) -> dict[str, Any] | None:
     """Forces and angular momentum for a fixed motion, with exact angular dynamics.
 
     With the feet p_l and the CoM r fixed (the last SCP iterate), k̇ = Σ (p_l − r) × λ_l is
@@ -338,6 +372,8 @@ def polish_forces(ctx: ModelContext, feet: list[np.ndarray], com: np.ndarray, ac
             with two feet down, the motion alone fixes k̇ about the line through them.
         sway: re-solve the body sway (False: keep the iterate's; cheaper, enough with three
             or more feet down).
+        swing_reach: keep the re-solved sway within reach of the swing points as the model does
+            (:func:`planner.model.swing.swing_reach_points`), not only of the stance feet.
 
     Returns forces (4,K,3), margin (K,), ang and rate (K,3), tilt (K,2) when re-solved, and
     ``cost``: the polish's cost terms (:meth:`planner.model.costs.ConicCost.values`); None
@@ -359,21 +395,32 @@ def polish_forces(ctx: ModelContext, feet: list[np.ndarray], com: np.ndarray, ac
     dt = sch.dt[:, None]
     bound = angular_momentum_bound(ctx)
     cons += [ang[1:] == ang[:-1] + cp.multiply(dt, rate[:-1]), ang[0] == initial_angular_momentum(ctx),  # type: ignore[index]
-             ang[k - 1] == 0]
+             ang[k - 1] == final_angular_momentum(ctx)]
     tilt = None
     if ctx.tilt_deviation is not None and sway:
         from . import kinematics, yaw
+        from .swing import swing_reach_points
 
         tilt = cp.Variable((k, 2), name="polish_tilt")
         cons += [tilt[0] == ctx.start_deviation[:2]] + abs_le(tilt, float(ctx.problem.options.max_tilt_deviation_rad))
+        cons += yaw.end_tilt(ctx, tilt)
         cons += yaw.tilt_acceleration_bound(tilt, sch.time, ctx.problem.options.tilt_acceleration_rad_s2)
         # forward differences: a central-difference bound leaves knot-to-knot zig-zag free
         cons += abs_le(cp.multiply(1.0 / sch.dt[:, None], cp.diff(tilt, axis=0)), yaw.TILT_RATE_BOUND_RAD_S)
         dt_max = float(ctx.problem.options.max_tilt_deviation_rad)
+        footholds = np.asarray(ctx.footholds.value, float)
         for leg in range(4):
-            rows = np.nonzero(contact[:, leg])[0]
+            rows = kinematics.reach_knots(ctx, leg)
+            points = feet[leg][rows]
+            # and the swing points the model keeps within reach (planner.model.swing), so that the
+            # re-solved sway is a motion of the model: a plan replanned about its own reference
+            # (planner.solve.replan) then finds its own motion feasible
+            swing_points = swing_reach_points(ctx, leg, footholds) if swing_reach else None
+            if swing_points is not None:
+                points = np.vstack([points, swing_points[0]])
+                rows = np.concatenate([rows, swing_points[1]])
             if len(rows):
-                lhs, rhs = kinematics.sway_rows(ctx, leg, feet[leg][rows], rows, com, orientation["cos_nodes"],
+                lhs, rhs = kinematics.sway_rows(ctx, leg, points, rows, com, orientation["cos_nodes"],
                                                 orientation["sin_nodes"], tilt, dt_max)
                 if lhs is not None:
                     cons.append(lhs <= rhs)
@@ -484,7 +531,8 @@ def add_angular_mccormick(ctx: ModelContext) -> None:
     ang = cp.Variable((k, 3), name="angular_momentum_milp")
     dt = sch.dt[:, None]
     cons.append(ang[1:] == ang[:-1] + cp.multiply(dt, rate[:-1]))
-    cons += [ang[0] == initial_angular_momentum(ctx), ang[k - 1] == 0] + abs_le(ang, angular_momentum_bound(ctx))
+    cons += [ang[0] == initial_angular_momentum(ctx), ang[k - 1] == final_angular_momentum(ctx)]
+    cons += abs_le(ang, angular_momentum_bound(ctx))
     body = body_angular_momentum(ctx)
     ctx.extra["body_angular_momentum"] = body
     cons += abs_le(ang - body, rotation_tolerances(ctx))

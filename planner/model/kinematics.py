@@ -466,6 +466,16 @@ def reach_constraints(ctx: ModelContext, leg: int, points, rows: np.ndarray) -> 
     return [y == point, stacked @ y <= (rhs if relief is None else rhs + relief)]
 
 
+def reach_knots(ctx: ModelContext, leg: int) -> np.ndarray:
+    """The knots where ``leg``'s reach polytope binds (fixed gaits): its stance knots, but for the
+    last knot of a plan that rejoins another (:mod:`planner.rejoin`), which is the other plan's
+    (every number there is data: its CoM, feet and orientation), checked where the stitched plan is."""
+    rows = np.nonzero(np.asarray(ctx.contact)[:, leg] > 0.5)[0]
+    if ctx.problem.end_state is not None:
+        rows = rows[rows < ctx.n_knots - 1]
+    return rows
+
+
 def add_kinematics(ctx: ModelContext) -> None:
     cons = ctx.constraints
     free = ctx.is_free()
@@ -478,7 +488,7 @@ def add_kinematics(ctx: ModelContext) -> None:
             relax = sp.csr_matrix(np.kron(np.eye(ctx.n_knots), np.ones((m, 1)))) @ (big * (1 - ctx.contact[:, leg]))
             cons.append(lhs <= rhs + relax)
         else:
-            rows = np.nonzero(ctx.contact[:, leg] > 0.5)[0]
+            rows = reach_knots(ctx, leg)
             cons += reach_constraints(ctx, leg, ctx.feet(leg)[rows], rows)
     if ctx.stage == "milp":
         _add_com_box(ctx, big)

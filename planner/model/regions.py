@@ -211,3 +211,18 @@ def fix_swing_targets(ctx: ModelContext) -> None:
         if idx < 4:  # the leg does not step in slot 0 (cannot happen for a validated state)
             raise ValueError(f"leg {leg} is in swing at the start but does not step in the first slot")
         ctx.constraints.append(ctx.foothold_var[idx - 4] == targets[leg])
+
+
+def fix_end_footholds(ctx: ModelContext) -> None:
+    """A plan that rejoins another ends with every foot on that plan's foothold at the join
+    (:mod:`planner.rejoin`): each leg's last foothold is data."""
+    end = ctx.problem.end_state
+    if end is None:
+        return
+    sch = ctx.schedule
+    feet = end.feet
+    for leg in range(4):
+        idx = int(sch.after[sch.n_slots, leg])
+        if idx < 4:
+            raise ValueError(f"leg {leg} does not step before the join")
+        ctx.constraints.append(ctx.foothold_var[idx - 4] == feet[leg])

@@ -41,79 +41,101 @@ def add_swing(ctx: ModelContext) -> None:
     if ctx.is_free():
         _stay_put_free(ctx)  # the swing-height bound: in the conic stage, where the gait matrix is fixed
         return
-    sch = ctx.schedule
     cons = ctx.constraints
-    fh = ctx.footholds
-    state = ctx.problem.start_state
+    up = np.array([0.0, 0.0, EDGE_CLEARANCE_M])
     for leg in range(4):
-        rows = np.nonzero(sch.target_foothold[leg] >= 0)[0]
-        if len(rows) == 0:
+        sets = swing_point_sets(ctx, leg, ctx.footholds)
+        if not sets:
             continue
-        # mid-swing knot of each swing of this leg
-        groups: dict[int, list[int]] = {}
-        for kk in rows:
-            groups.setdefault(int(sch.target_foothold[leg, kk]), []).append(int(kk))
-        mids, prev, nxt, first, last, lifts, before, after = [], [], [], [], [], [], [], []
-        for tgt, ks in groups.items():
-            mids.append(ks[len(ks) // 2])
-            before.append(ks[0] - 1)
-            after.append(ks[-1] + 1)
-            first.append(ks[1] if len(ks) > 2 else ks[0])
-            last.append(ks[-1])
-            prev.append(int(sch.foothold_at[leg, ks[0]]))
-            nxt.append(tgt)
-            # the rest of a swing under way at the start: its lift-off is past (the foot is
-            # where the state says), only its flight to touch-down is constrained
-            lifts.append(not (state is not None and not state.in_stance[leg] and ks[0] == 0))
-        mids_a = np.array(mids)
-        p0 = fh[np.array(prev)]
-        p1 = fh[np.array(nxt)]
-        riser_lift, riser_touch = _risers(ctx, leg, prev, nxt)
-        if not all(lifts):  # the foot in the air at the start: the ground below it, at the target's height
-            assert state is not None and state.swing_targets_m is not None
-            below = np.array([*state.feet[leg, :2], state.swing_targets_m[leg][2]])
-            p0 = cp.vstack([below[None, :] if not lift else fh[int(i)][None, :]
-                            for lift, i in zip(lifts, prev, strict=True)])
-        # the middle of the step, at the higher foothold's height plus the clearance, is within
-        # reach at mid-swing (both heights: the polytope is convex, so the segment between them is)
-        mid = (p0 + p1) / 2
-        up = np.array([0.0, 0.0, EDGE_CLEARANCE_M])
-        sets: list[tuple[Any, np.ndarray]] = [(cp.hstack([mid[:, :2], z]), mids_a) for z in (p0[:, 2:3], p1[:, 2:3])]
-        # lifting straight up from p0 (coming straight down onto p1) to the height of the other
-        # foothold plus a clearance: the swing clears a riser between them without cutting its edge
-        # (on a grid with at least three knots per swing: with fewer, the first and last swing
-        # knots are the same instant and these points would bound the whole step at once)
-        # Not for a step across a hole with no riser next to the foothold: over a gap the foot may
-        # move on as it rises (the extractor draws such an arc), and a foot at the rear (front) of
-        # its reach at lift-off (touch-down) is not asked to reach a point above it as well.
-        if sch.timing.swing_knots >= 3:
-            first_a, last_a = np.array(first), np.array(last)
-            lift = np.nonzero(np.asarray(lifts, dtype=bool) & riser_lift)[0]
-            if len(lift):  # (a swing under way at the start has no lift-off points)
-                sets += [(cp.hstack([p0[:, :2], p1[:, 2:3]])[lift], first_a[lift]), (p0[lift], first_a[lift])]
-            touch = np.nonzero(riser_touch)[0]
-            if len(touch):
-                sets += [(cp.hstack([p1[:, :2], p0[:, 2:3]])[touch], last_a[touch]), (p1[touch], last_a[touch])]
-        elif ctx.stage == "milp" and ctx.extra.get("milp_lift_points"):
-            # (a retry of stage 1 after stage 2 found no motion, planner.solve) the coarse grid's
-            # swing is one instant: the same points at the stance knots around it (the CoM barely
-            # moves in a knot), where the step may climb a riser (its footholds' candidate surfaces
-            # differ in height), so the MILP chooses footholds the fine grid can lift off from and
-            # come down onto; HiGHS takes much longer with them, so not on the first attempt
-            climb = _riser_possible(ctx, prev, nxt) & np.asarray(lifts, dtype=bool)
-            before_a, after_a = np.array(before), np.array(after)
-            lift = np.nonzero(climb & (before_a >= 0))[0]
-            if len(lift):
-                sets += [(cp.hstack([p0[:, :2], p1[:, 2:3]])[lift], before_a[lift])]
-            touch = np.nonzero(climb & (after_a < sch.n_knots))[0]
-            if len(touch):
-                sets += [(cp.hstack([p1[:, :2], p0[:, 2:3]])[touch], after_a[touch])]
         if ctx.stage == "conic":  # one block of rows per leg (one cvxpy operator, not one per point set)
             pts = cp.vstack([q for q, _ in sets]) if len(sets) > 1 else sets[0][0]
             cons += reach_constraints(ctx, leg, pts + up[None, :], np.concatenate([r for _, r in sets]))
         else:  # the MILP's rows in their order (HiGHS's search depends on it)
             for pts, rows in sets:
                 cons += reach_constraints(ctx, leg, pts + up[None, :], rows)
+
+
+def swing_point_sets(ctx: ModelContext, leg: int, fh: Any) -> list[tuple[Any, np.ndarray]]:
+    """The points of ``leg``'s swings that must be within its reach, before the clearance
+    ``EDGE_CLEARANCE_M`` is added: [((n,3) points, (n,) knots)], from the footholds ``fh`` (the
+    model's expression, or numbers); [] when the leg does not step.
+    """
+    sch = ctx.schedule
+    state = ctx.problem.start_state
+    rows = np.nonzero(sch.target_foothold[leg] >= 0)[0]
+    if len(rows) == 0:
+        return []
+    # mid-swing knot of each swing of this leg
+    groups: dict[int, list[int]] = {}
+    for kk in rows:
+        groups.setdefault(int(sch.target_foothold[leg, kk]), []).append(int(kk))
+    mids, prev, nxt, first, last, lifts, before, after = [], [], [], [], [], [], [], []
+    for tgt, ks in groups.items():
+        mids.append(ks[len(ks) // 2])
+        before.append(ks[0] - 1)
+        after.append(ks[-1] + 1)
+        first.append(ks[1] if len(ks) > 2 else ks[0])
+        last.append(ks[-1])
+        prev.append(int(sch.foothold_at[leg, ks[0]]))
+        nxt.append(tgt)
+        # the rest of a swing under way at the start: its lift-off is past (the foot is
+        # where the state says), only its flight to touch-down is constrained
+        lifts.append(not (state is not None and not state.in_stance[leg] and ks[0] == 0))
+    mids_a = np.array(mids)
+    p0 = fh[np.array(prev)]
+    p1 = fh[np.array(nxt)]
+    riser_lift, riser_touch = _risers(ctx, leg, prev, nxt)
+    if not all(lifts):  # the foot in the air at the start: the ground below it, at the target's height
+        assert state is not None and state.swing_targets_m is not None
+        below = np.array([*state.feet[leg, :2], state.swing_targets_m[leg][2]])
+        p0 = cp.vstack([below[None, :] if not lift else fh[int(i)][None, :]
+                        for lift, i in zip(lifts, prev, strict=True)])
+    # the middle of the step, at the higher foothold's height plus the clearance, is within
+    # reach at mid-swing (both heights: the polytope is convex, so the segment between them is)
+    mid = (p0 + p1) / 2
+    sets: list[tuple[Any, np.ndarray]] = [(cp.hstack([mid[:, :2], z]), mids_a) for z in (p0[:, 2:3], p1[:, 2:3])]
+    # lifting straight up from p0 (coming straight down onto p1) to the height of the other
+    # foothold plus a clearance: the swing clears a riser between them without cutting its edge
+    # (on a grid with at least three knots per swing: with fewer, the first and last swing
+    # knots are the same instant and these points would bound the whole step at once)
+    # Not for a step across a hole with no riser next to the foothold: over a gap the foot may
+    # move on as it rises (the extractor draws such an arc), and a foot at the rear (front) of
+    # its reach at lift-off (touch-down) is not asked to reach a point above it as well.
+    if sch.timing.swing_knots >= 3:
+        first_a, last_a = np.array(first), np.array(last)
+        lift = np.nonzero(np.asarray(lifts, dtype=bool) & riser_lift)[0]
+        if len(lift):  # (a swing under way at the start has no lift-off points)
+            sets += [(cp.hstack([p0[:, :2], p1[:, 2:3]])[lift], first_a[lift]), (p0[lift], first_a[lift])]
+        touch = np.nonzero(riser_touch)[0]
+        if len(touch):
+            sets += [(cp.hstack([p1[:, :2], p0[:, 2:3]])[touch], last_a[touch]), (p1[touch], last_a[touch])]
+    elif ctx.stage == "milp" and ctx.extra.get("milp_lift_points"):
+        # (a retry of stage 1 after stage 2 found no motion, planner.solve) the coarse grid's
+        # swing is one instant: the same points at the stance knots around it (the CoM barely
+        # moves in a knot), where the step may climb a riser (its footholds' candidate surfaces
+        # differ in height), so the MILP chooses footholds the fine grid can lift off from and
+        # come down onto; HiGHS takes much longer with them, so not on the first attempt
+        climb = _riser_possible(ctx, prev, nxt) & np.asarray(lifts, dtype=bool)
+        before_a, after_a = np.array(before), np.array(after)
+        lift = np.nonzero(climb & (before_a >= 0))[0]
+        if len(lift):
+            sets += [(cp.hstack([p0[:, :2], p1[:, 2:3]])[lift], before_a[lift])]
+        touch = np.nonzero(climb & (after_a < sch.n_knots))[0]
+        if len(touch):
+            sets += [(cp.hstack([p1[:, :2], p0[:, 2:3]])[touch], after_a[touch])]
+    return sets
+
+
+def swing_reach_points(ctx: ModelContext, leg: int, footholds: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """((n,3) points m, (n,) knots) of ``leg``'s swing points for the numeric ``footholds`` (every
+    foothold of the schedule, (n_footholds,3)), clearance included: the force polish keeps the
+    re-solved sway within reach of them as the model does (None: the leg does not step)."""
+    sets = swing_point_sets(ctx, leg, np.asarray(footholds, float))
+    if not sets:
+        return None
+    up = np.array([0.0, 0.0, EDGE_CLEARANCE_M])
+    pts = [np.asarray(q.value if isinstance(q, cp.Expression) else q, float).reshape(-1, 3) for q, _ in sets]
+    return np.vstack(pts) + up[None, :], np.concatenate([np.asarray(r, int) for _, r in sets])
 
 
 RISER_TOLERANCE_M = 0.01  # terrain this much above a foothold between it and the other one is a riser to clear

@@ -76,6 +76,15 @@ def add_yaw(ctx: ModelContext) -> None:
     start = ctx.start_deviation
     dev_nodes = cp.hstack([np.full(1, start[2]), dev])
     cons += abs_le(cp.diff(dev_nodes), p.options.max_yaw_step_rad)
+    offset = np.zeros(sch.n_knots)  # added to the knots' interpolated deviation (knot_yaw_deviation)
+    if p.end_state is not None:  # a replan that rejoins the previous plan: its deviation there
+        at_node, at_join = (float(within(np.asarray(v), hi)) for v in p.end_state.yaw_deviation_rad)
+        cons.append(dev[n_nodes - 1] == at_node)
+        # the last knot is the joined plan's, whose yaw moves on from the node at its own rate
+        # (the final phase would hold it): its deviation is data, and I ω at the knot before the
+        # join sees the rate the stitched plan has
+        offset[-1] = at_join - at_node
+    ctx.extra["yaw_knot_offset"] = offset
     n_seg = len(cs)
     if n_seg == 1:
         c = cs[0] * dev + ci[0]
@@ -103,7 +112,7 @@ def add_yaw(ctx: ModelContext) -> None:
     if ctx.stage == "conic":  # roll and pitch sway about the reference (see planner.model.kinematics)
         tilt = cp.Variable((sch.n_knots, 2), name="tilt_deviation")
         bound = float(p.options.max_tilt_deviation_rad)
-        cons += [tilt[0] == start[:2]] + abs_le(tilt, bound)
+        cons += [tilt[0] == start[:2]] + abs_le(tilt, bound) + end_tilt(ctx, tilt)
         cons += tilt_acceleration_bound(tilt, sch.time, p.options.tilt_acceleration_rad_s2)
         # forward differences: a central-difference bound leaves knot-to-knot zig-zag free
         cons += abs_le(cp.multiply(1.0 / sch.dt[:, None], cp.diff(tilt, axis=0)), TILT_RATE_BOUND_RAD_S)
@@ -115,6 +124,43 @@ def add_yaw(ctx: ModelContext) -> None:
     ctx.extra["yaw_breaks"] = breaks
     ctx.extra["yaw_var"] = dev
     ctx.extra["yaw_interp"] = interpolation_matrix(ctx)
+
+
+def end_tilt(ctx: ModelContext, tilt) -> list:  # type: ignore[no-untyped-def, type-arg]
+    """The roll and pitch deviation at the last two knots of a plan that rejoins another (the
+    join's, :class:`planner.rejoin.JoinState`); none otherwise."""
+    end = ctx.problem.end_state
+    if end is None:
+        return []
+    k = ctx.schedule.n_knots
+    bound = float(ctx.problem.options.max_tilt_deviation_rad)
+    before, at = (within(np.asarray(v, float), bound) for v in end.tilt_deviation_rad)
+    return abs_le(tilt[k - 2] - before, JOIN_TILT_TOLERANCE_RAD) + abs_le(tilt[k - 1] - at, JOIN_TILT_TOLERANCE_RAD)
+
+
+JOIN_ROUNDING_RAD = 1e-6  # a joined plan's deviation this far outside a bound is rounding: moved inside
+# how far the sway may end from the joined plan's at the last two knots, rad. Pinned exactly, the
+# window often has no motion: the joined plan's sway runs at its rate bound (TILT_RATE_BOUND_RAD_S)
+# knot after knot, and with both ends pinned that path is the only one, which the joined plan's own
+# rounding (rates 6e-6 rad/s over the bound) leaves outside the set (HyQ trotting up a 15° ramp,
+# rejoined after 8 footsteps). A step this small at the seam changes the rate the verifier's
+# central differences see by at most 2·tolerance/(2·dt), 0.01 rad/s at dt 0.05 s: I times that is
+# a few hundredths of N·m·s, inside the gap between the model's and the verifier's rotation tolerances.
+JOIN_TILT_TOLERANCE_RAD = 2.5e-4
+
+
+def within(value: np.ndarray, bound: float) -> np.ndarray:
+    """``value`` (rad) inside ±``bound`` when it is outside by no more than :data:`JOIN_ROUNDING_RAD`
+    (left as it is when farther: the plan then has no motion, as it should not)."""
+    inner = bound * (1 - 1e-9)
+    v = np.asarray(value, float)
+    return np.where(np.abs(v) <= bound + JOIN_ROUNDING_RAD, np.clip(v, -inner, inner), v)
+
+
+def knot_yaw_deviation(ctx: ModelContext, deviation_nodes):  # type: ignore[no-untyped-def]
+    """(K,) yaw deviation at the knots, rad, from the slot-boundary nodes (numbers or an expression):
+    linear between nodes, and at the last knot of a plan that rejoins another, that plan's."""
+    return ctx.extra["yaw_interp"] @ deviation_nodes + ctx.extra["yaw_knot_offset"]
 
 
 def tilt_acceleration_bound(tilt, times_s: np.ndarray, bound_rad_s2: float | None) -> list:  # type: ignore[no-untyped-def, type-arg]

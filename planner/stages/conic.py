@@ -216,6 +216,12 @@ def run_scp(model: Model, fixed: Fixed, problem: Problem) -> ScpResult:
                            "cos_nodes": np.asarray(ctx.cos_nodes.value), "sin_nodes": np.asarray(ctx.sin_nodes.value)}
             pol = dynamics.polish_forces(ctx, feet, vals["com"], vals["acc"], normals, mu, orientation,
                                          sway=line_support)
+            if pol is None and line_support and not deadline.reached():
+                # the re-solved sway kept out of reach of no swing point has no forces: free it there,
+                # as the polish did before it kept them (HyQ trotting up 17 cm stairs, the goal 25 cm on);
+                # one attempt still, at this linearization
+                pol = dynamics.polish_forces(ctx, feet, vals["com"], vals["acc"], normals, mu, orientation,
+                                             sway=True, swing_reach=False)
             solve_s += time.perf_counter() - t0
             ctx.extra["conic_profile"]["polish_s"] += time.perf_counter() - t0
             if pol is None and deadline.reached():

@@ -19,6 +19,7 @@ from ..model.context import Fixed, ModelContext
 from ..model.gait import pattern_string
 from ..model.regions import in_flight_legs
 from ..model.swing import swing_height, swing_positions
+from ..model.yaw import knot_yaw_deviation
 from ..plan import LEGS, Footstep, Plan, Trajectory
 from ..problem import Problem
 
@@ -105,10 +106,16 @@ def extract_plan(problem: Problem, ctx: ModelContext, status: str, message: str,
     body = dynamics.body_angular_momentum(ctx, v["yaw_deviation_nodes"], v["tilt"])
     err = np.abs(ang - body)  # per component, N·m·s
     stats["body_rotation_tolerance_nms"] = dynamics.rotation_tolerance(problem.robot)
-    if problem.start_state is not None and len(err) > 1:  # knot 0 is the state's, with its own bound
+    state = problem.start_state
+    if state is not None and len(err) > 1:  # knot 0 is the state's, with its own bound
         stats["body_rotation_error_max_nms"] = float(np.max(err[1:]))
-        stats["body_rotation_start_error_nms"] = float(np.max(err[0]))
-        stats["body_rotation_start_tolerance_nms"] = float(dynamics.rotation_tolerances(ctx)[0, 0])
+        if state.angular_velocity_rad_s is not None and not problem.start_seam:  # the state's own k and I ω
+            r0 = rot[0]
+            own = r0 @ np.asarray(problem.robot.inertia_kgm2, float) @ r0.T @ np.asarray(state.angular_velocity_rad_s)
+            stats["body_rotation_start_error_nms"] = float(np.max(np.abs(ang[0] - own)))
+        else:
+            stats["body_rotation_start_error_nms"] = float(np.max(err[0]))
+            stats["body_rotation_start_tolerance_nms"] = float(dynamics.rotation_tolerances(ctx)[0, 0])
     else:
         stats["body_rotation_error_max_nms"] = float(np.max(err))
     traj = Trajectory(
@@ -136,7 +143,7 @@ def extract_plan(problem: Problem, ctx: ModelContext, status: str, message: str,
 def knot_orientations(ctx: ModelContext, deviation_nodes: np.ndarray,
                       tilt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """((K,3,3) R_k = R_ref,k Rz(δψ_k) Ry(δθ_k) Rx(δφ_k), (K,3) roll, pitch, yaw rad) of a solved stage."""
-    dev = ctx.extra["yaw_interp"] @ np.asarray(deviation_nodes, float)
+    dev = knot_yaw_deviation(ctx, np.asarray(deviation_nodes, float))
     tilt = np.asarray(tilt, float)
     rot = ctx.ref_rotations() @ rotation_zyx(dev, tilt[:, 1], tilt[:, 0])
     yaw, pitch, roll = euler_zyx(rot)
