@@ -136,7 +136,7 @@ def _plan_measured(name: str, first: Any, terrain: Any, robot: str, gait: str, a
     ok = new.status in ("optimal", "feasible") and new.verification is not None and new.verification.passed
     window = new.stats.get("replan_window")
     path = (f" path {new.stats.get('replan_path')}{' rejoined after ' + str(window['footsteps']) if window else ''}"
-            if via == "replan" else "")
+            f" reference {new.stats.get('replan_reference')}" if via == "replan" else "")
     if via == "replan" and new.stats.get("replan_window_failed"):
         path += f" (window: {new.stats['replan_window_failed'][:80]})"
     print(f"{name:28s} at {t_cut:5.2f} of {duration:5.2f} s CoM {off[0]:+.2f} {off[1]:+.2f} m "
