@@ -666,7 +666,6 @@ def _replan_window(rp: _Replan, previous: Plan, window: int, t_start: float) -> 
     (:mod:`planner.rejoin`): (the verified stitched plan, or None; why not)."""
     from .long_course import stitch
     from .rejoin import join_knot, join_state, plan_after
-    from .verify import verify
 
     k_td, why = join_knot(previous, rp.k_cut, rp.remaining, window)
     if k_td is None:
@@ -683,7 +682,7 @@ def _replan_window(rp: _Replan, previous: Plan, window: int, t_start: float) -> 
                                      "replan_reference": "continued"}, t_start)), ""
     if isinstance(solved, Plan):
         return None, solved.message
-    piece, _, sched2, _, stats = solved
+    piece, stage2, sched2, fixed, stats = solved
     t_old = np.asarray(tr.time, float)[rp.k_cut:k_td + 2] - float(tr.time[rp.k_cut])
     if len(sched2.time) != len(t_old) or not np.allclose(sched2.time, t_old, atol=1e-6):
         return None, "the window's knots are not the previous plan's"
@@ -693,7 +692,13 @@ def _replan_window(rp: _Replan, previous: Plan, window: int, t_start: float) -> 
         last = max(piece.footsteps_of(s.leg), key=lambda f: f.index)
         if s is last and float(np.max(np.abs(np.asarray(s.position) - feet[LEGS.index(s.leg)]))) > 1e-5:
             return None, f"the window's {s.leg} foot does not end on the previous plan's foothold"
-    stitched = stitch(problem, [(piece, float(piece.trajectory.time[-1])), (plan_after(previous, k_td + 1), math.inf)])
+    rest = plan_after(previous, k_td + 1)
+
+    def stitched_to_rest(window_plan: Plan) -> Plan:
+        assert window_plan.trajectory is not None
+        return stitch(problem, [(window_plan, float(window_plan.trajectory.time[-1])), (rest, math.inf)])
+
+    stitched = stitched_to_rest(piece)
     for key in ("objective", "objective_conic"):  # the window's, not the stitched plan's
         if key in stats:
             stats[f"replan_window_{key}"] = stats.pop(key)
@@ -705,13 +710,14 @@ def _replan_window(rp: _Replan, previous: Plan, window: int, t_start: float) -> 
     stats["plan_s"] = time.perf_counter() - t_start
     if not problem.options.verify:
         return replace(stitched, stats=_timed(stats, t_start)), ""
-    tv = time.perf_counter()
-    report = verify(stitched, problem.terrain, problem.robot)
-    stats["verify_s"] = time.perf_counter() - tv
-    if not report.passed:
+    # verified stitched to the rest; a torque-only failure repairs the window (planner.stages.torque_repair)
+    checked = verify_with_repair(problem, piece, stage2, sched2, fixed, stats, whole=stitched_to_rest)
+    if checked.repairs:
+        stats["torque_repairs"] = checked.repairs
+    if not checked.report.passed:
         return None, (f"the window rejoined at {float(tr.time[k_td + 1]):.2f} s fails verification "
-                      f"({', '.join(c.name for c in report.failed())})")
-    return replace(stitched, stats=_timed(stats, t_start)).with_verification(report), ""
+                      f"({', '.join(c.name for c in checked.report.failed())})")
+    return replace(checked.plan, stats=_timed(stats, t_start)).with_verification(checked.report), ""
 
 
 def _replan_search(rp: _Replan, reason: str, t_start: float) -> Plan:

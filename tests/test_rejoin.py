@@ -183,6 +183,32 @@ def test_a_window_that_cannot_rejoin_falls_back_to_the_whole_rest(trot, monkeypa
     assert new.stats["replan_path"] == "fixed_integers"
 
 
+def test_a_window_failing_only_joint_torque_is_repaired_on_its_knots_and_still_rejoins(trot, monkeypatch):
+    # the first verification of the stitched plan says joint_torque failed (and nothing else): a
+    # repair round re-solves the window with the exact Jacobians, and the stitched plan is verified again
+    import planner.stages.torque_repair as repair
+
+    real = repair.verify
+    seen = []
+
+    def torque_fails_once(plan_, terrain, robot):  # type: ignore[no-untyped-def]
+        report = real(plan_, terrain, robot)
+        seen.append(plan_.trajectory.n_knots)
+        if len(seen) == 1:
+            checks = tuple(dataclasses.replace(c, passed=False) if c.name == "joint_torque" else c
+                           for c in report.checks)
+            return dataclasses.replace(report, checks=checks, passed=False)
+        return report
+
+    monkeypatch.setattr(repair, "verify", torque_fails_once)
+    state, t_cut = state_at(trot, 1.0)
+    new = replan(trot, 1.0)
+    _assert_rejoins(new, trot, state, t_cut)
+    assert new.stats["torque_repairs"] == 1
+    k_cut = int(np.argmin(np.abs(np.asarray(trot.trajectory.time) - t_cut)))
+    assert seen == [trot.trajectory.n_knots - k_cut] * 2  # both times the whole stitched plan
+
+
 @pytest.mark.parametrize("value", [2, -1, 4.5, True, "8"])
 def test_a_bad_window_names_the_option(trot, value):
     with pytest.raises(InvalidInputError) as err:

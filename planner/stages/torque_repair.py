@@ -11,6 +11,7 @@ smaller share of it.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -41,14 +42,21 @@ class Verified:
 
 
 def verify_with_repair(problem: Problem, plan: Plan, stage: conic.ConicStage, schedule: Schedule,
-                       fixed: Fixed, stats: dict[str, Any]) -> Verified:
+                       fixed: Fixed, stats: dict[str, Any], whole: Callable[[Plan], Plan] | None = None) -> Verified:
     """Verify ``plan``; on a torque-only failure re-solve stage 2 with exact Jacobians.
 
+    ``whole``: the plan that is verified (and returned), made from each stage-2 plan (default:
+    that plan itself); a window that rejoins another plan is verified stitched to it
+    (:mod:`planner.rejoin`), and repaired on its own knots.
     ``stats`` gains ``verify_s`` (all verifications) and the stage-2 seconds of the repairs.
     No repair round starts once the plan's total time limit is reached (:mod:`planner.deadline`).
     """
+    def assemble(piece: Plan) -> Plan:
+        return piece if whole is None else whole(piece)
+
     t0 = time.perf_counter()
-    report = verify(plan, problem.terrain, problem.robot)
+    checked = assemble(plan)
+    report = verify(checked, problem.terrain, problem.robot)
     stats["verify_s"] = time.perf_counter() - t0
     repairs = 0
     scale = np.ones((4, 3))
@@ -66,9 +74,10 @@ def verify_with_repair(problem: Problem, plan: Plan, stage: conic.ConicStage, sc
         stage = again
         plan = extract_plan(problem, stage.model.ctx, plan.status, plan.message, stats, stage.scp.polished)
         t0 = time.perf_counter()
-        report = verify(plan, problem.terrain, problem.robot)
+        checked = assemble(plan)
+        report = verify(checked, problem.terrain, problem.robot)
         stats["verify_s"] += time.perf_counter() - t0
-    return Verified(plan=plan, report=report, stage=stage, repairs=repairs)
+    return Verified(plan=checked, report=report, stage=stage, repairs=repairs)
 
 
 def _linearized_at(stage: conic.ConicStage, schedule: Schedule, fixed: Fixed) -> Fixed:
