@@ -99,7 +99,7 @@ class PlanOptions(BaseModel):
                                              "no plan by then: status timeout, with where it was reached")
     replan_window_footsteps: int | None = Field(default=None, ge=0, le=64, description="a replan with the goal "
                                                 "unchanged plans this many footsteps (at least 4) and then follows "
-                                                "the previous plan; default 8; 0: replan the whole rest")
+                                                "the previous plan; default 4; 0: replan the whole rest")
     dt: float | None = Field(default=None, ge=0.005, le=0.2, description="knot spacing of the plan (s)")
     mip_gap: float | None = Field(default=None, ge=0, lt=1, description="relative MIP gap at which HiGHS stops")
     goal_tolerance_m: float | None = Field(default=None, gt=0, description="final CoM distance to the goal (m)")

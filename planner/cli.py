@@ -827,7 +827,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "gait_phase must be the plan's there")
     p.add_argument("--replan-window", type=int, metavar="N",
                    help="with --replan and the goal unchanged: plan the next N footsteps and walk on as the previous "
-                   "plan did after them (faster; default 8; 0: replan the whole rest of the plan)")
+                   "plan did after them (faster; default 4, one per leg; 0: replan the whole rest of the plan)")
     p.set_defaults(func=cmd_plan)
 
     p = sub.add_parser(

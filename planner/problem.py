@@ -156,7 +156,7 @@ class Options:
     milp_swing_knots: int = 1
     time_limit_s: float = 30.0
     total_time_limit_s: float | None = None
-    replan_window_footsteps: int | None = 8
+    replan_window_footsteps: int | None = 4
     milp_improve_s: float | None = 2.0
     milp_stall_s: float | None = None
     milp_stop_with_stage2: bool = True

@@ -542,7 +542,7 @@ def replan(previous: Plan, at_time_s: float, goal: Any = None, terrain: Any = No
     says which.
 
     With the goal unchanged (within ``REJOIN_SAME_GOAL_M`` and ``REJOIN_SAME_GOAL_RAD``), the
-    continued reference and more footsteps left than ``replan_window_footsteps`` (an option, 8 by
+    continued reference and more footsteps left than ``replan_window_footsteps`` (an option, 4 by
     default), the first attempt plans only that many footsteps on the previous contacts and
     rejoins the previous plan after them (:mod:`planner.rejoin`): its conic stage has the
     window's knots, not the whole rest's, and from the join on the plan is the previous one,

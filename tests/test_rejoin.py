@@ -86,7 +86,7 @@ def test_a_trot_replanned_with_its_goal_rejoins_the_plan_after_the_window(trot):
     state, t_cut = state_at(trot, 1.0)
     new = replan(trot, 1.0)
     window = _assert_rejoins(new, trot, state, t_cut)
-    assert window["footsteps"] == 8 and new.stats["replan_path"] == "fixed_integers"
+    assert window["footsteps"] == 4 and new.stats["replan_path"] == "fixed_integers"  # the default: one per leg
     assert new.stats["replan_reference"] == "continued"
     assert "replan_window_failed" not in new.stats
     # the window's own conic objective is reported as the window's, not as the plan's
@@ -109,8 +109,8 @@ def test_a_measured_walk_state_off_the_plan_is_absorbed_by_the_window(walk):
 
 def test_a_shorter_window_plans_fewer_knots_and_still_rejoins(walk):
     state, t_cut = state_at(walk, 1.0)
-    four = replan(walk, 1.0, replan_window_footsteps=4)
-    eight = replan(walk, 1.0)
+    four = replan(walk, 1.0)  # the default
+    eight = replan(walk, 1.0, replan_window_footsteps=8)
     w4 = _assert_rejoins(four, walk, state, t_cut)
     w8 = _assert_rejoins(eight, walk, state, t_cut)
     assert (w4["footsteps"], w8["footsteps"]) == (4, 8)
@@ -144,7 +144,7 @@ def test_a_ramp_trot_whose_sway_runs_at_its_rate_bound_rejoins_from_its_own_stat
     assert previous.status in ("optimal", "feasible") and previous.verification.passed, previous.message
     at = 4.1
     state, t_cut = state_at(previous, at)
-    new = replan(previous, at, terrain=terrain)
+    new = replan(previous, at, terrain=terrain, replan_window_footsteps=8)  # the window that had no motion
     _assert_rejoins(new, previous, state, t_cut)
 
 
@@ -158,7 +158,7 @@ def test_a_moved_goal_replans_the_whole_rest(trot):
 
 def test_too_few_footsteps_left_for_the_window_says_so_and_replans_the_rest(trot):
     late = float(trot.trajectory.time[-1]) - 1.0
-    new = replan(trot, late)
+    new = replan(trot, late, replan_window_footsteps=8)
     assert new.status in ("optimal", "feasible") and new.verification.passed, new.message
     assert "replan_window" not in new.stats
     assert "no more than the window's 8" in new.stats["replan_window_failed"]
