@@ -682,34 +682,31 @@ def _replan_window(rp: _Replan, previous: Plan, window: int, t_start: float) -> 
                                      "replan_reference": "continued"}, t_start)), ""
     if isinstance(solved, Plan):
         return None, solved.message
-    piece, stage2, sched2, fixed, stats = solved
+    piece, stage2, sched2, fixed, stats = solved.plan, solved.stage, solved.schedule, solved.fixed, solved.stats
     t_old = np.asarray(tr.time, float)[rp.k_cut:k_td + 2] - float(tr.time[rp.k_cut])
     if len(sched2.time) != len(t_old) or not np.allclose(sched2.time, t_old, atol=1e-6):
         return None, "the window's knots are not the previous plan's"
-    assert piece.trajectory is not None
-    feet = end.feet
-    for s in piece.footsteps:  # each leg's last window footstep stands on the previous plan's foothold
-        last = max(piece.footsteps_of(s.leg), key=lambda f: f.index)
-        if s is last and float(np.max(np.abs(np.asarray(s.position) - feet[LEGS.index(s.leg)]))) > 1e-5:
-            return None, f"the window's {s.leg} foot does not end on the previous plan's foothold"
+    for leg, name in enumerate(LEGS):  # each leg's last window footstep stands on the previous plan's foothold
+        last = piece.footsteps_of(name)[-1]
+        if float(np.max(np.abs(np.asarray(last.position) - end.feet[leg]))) > 1e-5:
+            return None, f"the window's {name} foot does not end on the previous plan's foothold"
     rest = plan_after(previous, k_td + 1)
 
     def stitched_to_rest(window_plan: Plan) -> Plan:
         assert window_plan.trajectory is not None
         return stitch(problem, [(window_plan, float(window_plan.trajectory.time[-1])), (rest, math.inf)])
 
-    stitched = stitched_to_rest(piece)
     for key in ("objective", "objective_conic"):  # the window's, not the stitched plan's
         if key in stats:
             stats[f"replan_window_{key}"] = stats.pop(key)
     stats.update(rp.info)
     stats.update(replan_path="fixed_integers", replan_reference="continued",
-                 footsteps=sum(1 for s in stitched.footsteps if s.touchdown > 1e-9),
+                 footsteps=len(rp.remaining),  # the window's and the rest's: a foot standing across the join is one
                  replan_window={"footsteps": window, "knots": int(sched2.n_knots),
                                 "join_s": float(t_old[-1]), "previous_join_s": float(tr.time[k_td + 1])})
     stats["plan_s"] = time.perf_counter() - t_start
     if not problem.options.verify:
-        return replace(stitched, stats=_timed(stats, t_start)), ""
+        return replace(stitched_to_rest(piece), stats=_timed(stats, t_start)), ""
     # verified stitched to the rest; a torque-only failure repairs the window (planner.stages.torque_repair)
     checked = verify_with_repair(problem, piece, stage2, sched2, fixed, stats, whole=stitched_to_rest)
     if checked.repairs:
@@ -891,17 +888,26 @@ def _replan_fixed(problem: Problem, previous: Plan, k_cut: int, remaining: list[
     solved = _fixed_stage2(problem, previous, k_cut, remaining, t_start)
     if isinstance(solved, Plan):
         return solved
-    result, stage2, sched2, fixed, stats = solved
+    result, stats = solved.plan, solved.stats
     if problem.options.verify:
-        result = _verified(problem, result, stage2, sched2, fixed, stats)
+        result = _verified(problem, result, solved.stage, solved.schedule, solved.fixed, stats)
     return replace(result, stats=_timed(stats, t_start))
 
 
+class _FixedStage2(NamedTuple):
+    """Stage 2 on a previous plan's contacts: the unverified plan and what its verification needs."""
+
+    plan: Plan
+    stage: conic.ConicStage
+    schedule: Any
+    fixed: Fixed
+    stats: dict[str, Any]
+
+
 def _fixed_stage2(problem: Problem, previous: Plan, k_cut: int, remaining: list[Any], t_start: float,
-                  final_s: float | None = None) -> Plan | tuple[Plan, conic.ConicStage, Any, Fixed, dict[str, Any]]:
-    """Stage 2 on the previous plan's contacts and surfaces ``remaining`` (from knot ``k_cut``):
-    (the unverified plan, the stage, its schedule, the integers, stats), or the plan that says why
-    there is none. ``final_s``: the final phase's length, s (default: the gait's)."""
+                  final_s: float | None = None) -> Plan | _FixedStage2:
+    """Stage 2 on the previous plan's contacts and surfaces ``remaining`` (from knot ``k_cut``), or
+    the plan that says why there is none. ``final_s``: the final phase's length, s (default: the gait's)."""
     from .model.gait import fixed_gait_matrix
 
     o = problem.options
@@ -942,4 +948,4 @@ def _fixed_stage2(problem: Problem, previous: Plan, k_cut: int, remaining: list[
         return _empty_plan(problem, "infeasible", stage2.scp.message, footsteps, stats, t_start)
     result = extract_plan(problem, stage2.model.ctx, "feasible", "", stats, stage2.scp.polished)
     stats["plan_s"] = time.perf_counter() - t_start
-    return result, stage2, sched2, fixed, stats
+    return _FixedStage2(result, stage2, sched2, fixed, stats)

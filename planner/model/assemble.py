@@ -39,8 +39,6 @@ from . import costs, dynamics, friction, gait, kinematics, regions, swing, torqu
 from .context import Fixed, ModelContext
 from .gait import Schedule
 
-START_DEVIATION_TOL_RAD = 1e-6  # a continued plan's deviation this far outside its bounds is rounding: clipped
-
 
 @dataclass
 class Model:
@@ -81,7 +79,7 @@ def stage_reference(problem: Problem, schedule: Schedule) -> tuple[BodyReference
         if isinstance(problem.reference, ContinuedReference):
             i0 = int(np.argmin(ref.time_s))
             dev = deviation_from(np.array([ref.roll_rad[i0], ref.pitch_rad[i0], ref.yaw_rad[i0]]), rpy)
-        if dev is not None and bool(np.all(np.abs(dev) <= bounds + START_DEVIATION_TOL_RAD)):
+        if dev is not None and bool(np.all(np.abs(dev) <= bounds + yaw.DEVIATION_ROUNDING_RAD)):
             start_dev = np.clip(dev, -bounds, bounds)
         else:
             omega = problem.start_state.angular_velocity_rad_s

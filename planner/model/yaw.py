@@ -138,7 +138,9 @@ def end_tilt(ctx: ModelContext, tilt) -> list:  # type: ignore[no-untyped-def, t
     return abs_le(tilt[k - 2] - before, JOIN_TILT_TOLERANCE_RAD) + abs_le(tilt[k - 1] - at, JOIN_TILT_TOLERANCE_RAD)
 
 
-JOIN_ROUNDING_RAD = 1e-6  # a joined plan's deviation this far outside a bound is rounding: moved inside
+# a deviation taken from another plan (a state it continues, a plan it rejoins) this far outside its
+# bound is rounding: moved inside
+DEVIATION_ROUNDING_RAD = 1e-6
 # how far the sway may end from the joined plan's at the last two knots, rad. Pinned exactly, the
 # window often has no motion: the joined plan's sway runs at its rate bound (TILT_RATE_BOUND_RAD_S)
 # knot after knot, and with both ends pinned that path is the only one, which the joined plan's own
@@ -150,11 +152,11 @@ JOIN_TILT_TOLERANCE_RAD = 2.5e-4
 
 
 def within(value: np.ndarray, bound: float) -> np.ndarray:
-    """``value`` (rad) inside ±``bound`` when it is outside by no more than :data:`JOIN_ROUNDING_RAD`
+    """``value`` (rad) inside ±``bound`` when it is outside by no more than :data:`DEVIATION_ROUNDING_RAD`
     (left as it is when farther: the plan then has no motion, as it should not)."""
     inner = bound * (1 - 1e-9)
     v = np.asarray(value, float)
-    return np.where(np.abs(v) <= bound + JOIN_ROUNDING_RAD, np.clip(v, -inner, inner), v)
+    return np.where(np.abs(v) <= bound + DEVIATION_ROUNDING_RAD, np.clip(v, -inner, inner), v)
 
 
 def knot_yaw_deviation(ctx: ModelContext, deviation_nodes):  # type: ignore[no-untyped-def]
